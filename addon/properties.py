@@ -18,6 +18,50 @@ class TandemRenderSettings(bpy.types.PropertyGroup):
         default=0,
         min=0,
     )
+    strategy: bpy.props.EnumProperty(
+        name="Strategy",
+        description="Which acceleration tree traces which rays (the image is the same for all three)",
+        items=(
+            (
+                "coupled",
+                "Coupled",
+                "BVH bundles for camera, shadow and coherent secondary rays; "
+                "kd-tree (BSP) packets for the other secondary, AO and GI rays",
+            ),
+            ("bvh", "BVH only", "One bounding volume hierarchy for all rays"),
+            ("bsp", "BSP only", "One SAH kd-tree for all rays"),
+        ),
+        default="coupled",
+    )
+    max_depth: bpy.props.IntProperty(
+        name="Max Depth",
+        description="Levels of ideal reflection and refraction rays (mirror and glass materials)",
+        default=1,
+        min=0,
+        max=8,
+    )
+    ao_samples: bpy.props.IntProperty(
+        name="AO Samples",
+        description="Ambient occlusion rays per shading point and sample; the world lights what they reach (0 = off)",
+        default=0,
+        min=0,
+        max=256,
+    )
+    ao_distance: bpy.props.FloatProperty(
+        name="AO Distance",
+        description="Length of the ambient occlusion rays",
+        default=10.0,
+        min=1e-6,
+        soft_max=1000.0,
+        subtype="DISTANCE",
+    )
+    gi_bounces: bpy.props.IntProperty(
+        name="GI Bounces",
+        description="Diffuse global illumination bounces (0 = direct light only)",
+        default=0,
+        min=0,
+        max=16,
+    )
     tile_size: bpy.props.IntProperty(
         name="Tile Size",
         description="Side of the square tiles the image is rendered and streamed in",

@@ -46,7 +46,7 @@ def render_frame(engine, depsgraph):
         width=width,
         height=height,
         camera=exported.camera.as_dict(),
-        base_colors=exported.materials.base_color_array(),
+        **exported.materials.arrays(),
         triangle_material=exported.mesh.triangle_material,
         light_positions=exported.lights.positions,
         light_intensities=exported.lights.intensities,
@@ -58,9 +58,14 @@ def render_frame(engine, depsgraph):
         threads=_threads(scene),
         tile_size=settings.tile_size,
         transparent_background=scene.render.film_transparent,
+        strategy=settings.strategy,
+        max_depth=settings.max_depth,
+        ao_samples=settings.ao_samples,
+        ao_distance=settings.ao_distance,
+        gi_bounces=settings.gi_bounces,
     )
     layer_name = depsgraph.view_layer.name
-    engine.update_stats("", f"Tandem | {exported.mesh.triangle_count:,} triangles | building BVH")
+    engine.update_stats("", f"Tandem | {exported.mesh.triangle_count:,} triangles | building trees")
     job.start()
     try:
         _stream_tiles(engine, job, layer_name, exported.mesh.triangle_count)
@@ -76,7 +81,7 @@ def render_frame(engine, depsgraph):
         instances=exported.mesh.instances,
         unique_meshes=exported.mesh.unique_meshes,
         lights=exported.lights.count,
-        materials=len(exported.materials.base_colors) - 1,
+        materials=len(exported.materials.surfaces) - 1,
         export_seconds=export_seconds,
         width=width,
         height=height,
@@ -87,10 +92,30 @@ def render_frame(engine, depsgraph):
     state = "cancelled" if stats["cancelled"] else "done"
     engine.update_stats(
         "",
-        f"Tandem | {state} | {stats['triangles']:,} triangles | BVH {stats['build_seconds']:.2f} s | "
-        f"render {stats['render_seconds']:.2f} s | {stats['mrays_per_s']:.1f} Mrays/s | "
+        f"Tandem | {state} | {stats['triangles']:,} triangles | {describe_trees(stats)} | "
+        f"render {stats['render_seconds']:.2f} s | {describe_ray_types(stats)} | "
         f"{describe_error(stats['estimated_error'])}",
     )
+
+
+def describe_trees(stats):
+    """Which trees the render built, in how long and how much memory."""
+    built = [
+        f"{name.upper()} {tree['seconds']:.2f} s {tree['bytes'] / 2**20:.1f} MiB"
+        for name, tree in stats["trees"].items()
+        if tree["built"]
+    ]
+    return ", ".join(built) or "no tree built"
+
+
+def describe_ray_types(stats):
+    """Rays traced per type with their speed and route, e.g. 'primary 1.2M 20.1 Mrays/s (bvh bundle)'."""
+    parts = [
+        f"{name} {t['rays'] / 1e6:.2f}M {t['mrays_per_s']:.1f} Mrays/s ({t['tree']} {t['mode']})"
+        for name, t in stats["ray_types"].items()
+        if t["rays"]
+    ]
+    return ", ".join(parts) or "no rays"
 
 
 def describe_error(estimate):

@@ -45,6 +45,21 @@ class RENDER_PT_tandem_sampling(TandemPanel, bpy.types.Panel):
         layout.prop(settings, "seed")
 
 
+class RENDER_PT_tandem_light_paths(TandemPanel, bpy.types.Panel):
+    bl_label = "Light Paths"
+
+    def draw(self, context):
+        settings = context.scene.tandem
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(settings, "max_depth")
+        layout.prop(settings, "gi_bounces")
+        layout.prop(settings, "ao_samples")
+        row = layout.row()
+        row.enabled = settings.ao_samples > 0
+        row.prop(settings, "ao_distance")
+
+
 class RENDER_PT_tandem_performance(TandemPanel, bpy.types.Panel):
     bl_label = "Performance"
     bl_options = {"DEFAULT_CLOSED"}
@@ -52,6 +67,7 @@ class RENDER_PT_tandem_performance(TandemPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
+        layout.prop(context.scene.tandem, "strategy")
         layout.prop(context.scene.tandem, "tile_size")
         layout.prop(context.scene.render, "threads_mode", text="Threads")
         row = layout.row()
@@ -59,7 +75,7 @@ class RENDER_PT_tandem_performance(TandemPanel, bpy.types.Panel):
         row.prop(context.scene.render, "threads")
 
 
-CLASSES = (RENDER_PT_tandem_sampling, RENDER_PT_tandem_performance)
+CLASSES = (RENDER_PT_tandem_sampling, RENDER_PT_tandem_light_paths, RENDER_PT_tandem_performance)
 
 
 def _stock_panels():

@@ -23,7 +23,9 @@ add_library(tandem_engine STATIC
   src/accel/bvh_build.cpp
   src/accel/kd_build.cpp
   src/scene/scene.cpp
+  src/render/dispatch.cpp
   src/render/integrator.cpp
+  src/render/render_plan.cpp
   src/render/tile_renderer.cpp)
 target_include_directories(tandem_engine PUBLIC src)
 target_link_libraries(tandem_engine PUBLIC Threads::Threads)

@@ -29,7 +29,21 @@ def plane_scene(with_blocker=False):
     return vertices, indices
 
 
-def make_job(vertices, indices, width=64, height=64, camera=None, albedo=(0.5, 0.5, 0.5), lights=None, **kwargs):
+def make_job(
+    vertices,
+    indices,
+    width=64,
+    height=64,
+    camera=None,
+    albedo=(0.5, 0.5, 0.5),
+    lights=None,
+    base_colors=None,
+    triangle_material=None,
+    world_color=(0.1, 0.2, 0.3),
+    **kwargs,
+):
+    """A RenderJob over (vertices, indices); one grey material unless `base_colors` and
+    `triangle_material` say otherwise; extra keywords go to RenderJob."""
     scene = tandem_core.Scene(vertices, indices)
     if lights is None:
         lights = [((0.0, 0.0, 2.0), (10.0, 10.0, 10.0))]
@@ -40,12 +54,12 @@ def make_job(vertices, indices, width=64, height=64, camera=None, albedo=(0.5, 0
         width=width,
         height=height,
         camera=camera or ortho_down_camera(),
-        base_colors=np.array([albedo], np.float32),
-        triangle_material=np.zeros(len(indices), np.uint32),
+        base_colors=np.array([albedo] if base_colors is None else base_colors, np.float32).reshape(-1, 3),
+        triangle_material=np.zeros(len(indices), np.uint32) if triangle_material is None else triangle_material,
         light_positions=positions,
         light_intensities=intensities,
         light_cast_shadow=np.ones(len(positions), bool),
-        world_color=np.array([0.1, 0.2, 0.3], np.float32),
+        world_color=np.array(world_color, np.float32),
         **kwargs,
     )
     return job

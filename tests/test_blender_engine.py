@@ -104,13 +104,14 @@ def test_demo_scene_renders_its_objects(tmp_path):
     pixels = render_to_pixels(scene, tmp_path)
     stats = session.LAST_STATS
     assert stats["triangles"] > 10000 and stats["lights"] == 2
-    assert stats["instances"] == 5
-    # Rows are bottom-up. Suzanne (orange) left of centre, the sphere (blue) right of it.
+    assert stats["instances"] == 6
+    # Rows are bottom-up. Suzanne (orange) left of centre.
     suzanne = pixels[45, 50, :3]
-    sphere = pixels[40, 107, :3]
     assert suzanne[0] > 2 * suzanne[2], f"expected orange at Suzanne, got {suzanne}"
-    assert sphere[2] > 2 * sphere[0], f"expected blue at the sphere, got {sphere}"
     assert np.isfinite(pixels).all()
+    # The mirror and the glass sphere make secondary rays; the demo sets 4 levels.
+    assert stats["ray_types"]["secondary"]["rays"] > 0 and scene.tandem.max_depth == 4
+    assert stats["strategy"] == "coupled" and stats["trees"]["bvh"]["built"]
 
 
 def test_cancel_stops_rendering_promptly(monkeypatch, tmp_path):
@@ -165,12 +166,15 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     material = bpy.data.materials["Grey"]
     bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Metallic"].default_value = 1.0
+    bsdf.inputs["Coat Weight"].default_value = 0.5
     scene.collection.objects.link(bpy.data.objects["Plane"].copy())  # a second user of the material
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     notes = [w for w in exported.warnings if "'Grey'" in w]
-    assert len(notes) == 1 and "metallic" in notes[0] and "specular layer" in notes[0]
+    # Metallic is modelled (as an ideal mirror), so a rough metal says roughness is left out.
+    assert len(notes) == 1 and "roughness" in notes[0] and "coat" in notes[0]
+    assert exported.materials.arrays()["metallic"][1] == 1.0
     bsdf.inputs["Metallic"].default_value = 0.0
-    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    bsdf.inputs["Coat Weight"].default_value = 0.0
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert not [w for w in exported.warnings if "'Grey'" in w]
 

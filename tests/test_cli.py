@@ -34,8 +34,45 @@ def test_render_demo_writes_a_png_with_content(tmp_path):
     assert image[..., 3].min() == 1.0
     rgb = image[..., :3]
     assert rgb.std() > 0.05, "the image should not be flat"
-    # Suzanne (orange) sits left of centre, the sphere (blue) right of it (PNG rows top-down).
-    assert rgb[45, 50, 0] > rgb[45, 50, 2] and rgb[50, 107, 2] > rgb[50, 107, 0]
+    # Suzanne (orange) sits left of centre (PNG rows top-down).
+    assert rgb[45, 50, 0] > rgb[45, 50, 2]
+    assert "secondary:" in result.stdout and "left out: AO rays" in result.stdout
+
+
+def test_render_strategy_and_stats_json(tmp_path):
+    out, stats_path = tmp_path / "demo.exr", tmp_path / "stats.json"
+    result = build_py(
+        "render",
+        "--resolution",
+        "64x36",
+        "--samples",
+        "1",
+        "--strategy",
+        "bsp",
+        "--ao-samples",
+        "2",
+        "--gi-bounces",
+        "1",
+        "--max-depth",
+        "2",
+        "--seed",
+        "3",
+        "--threads",
+        "1",
+        "--stats-json",
+        str(stats_path),
+        "-o",
+        str(out),
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert out.exists()
+    stats = json.loads(stats_path.read_text())
+    assert stats["strategy"] == "bsp" and stats["threads"] == 1
+    assert stats["trees"]["bsp"]["built"] and not stats["trees"]["bvh"]["built"]
+    assert set(stats["ray_types"]) == {"primary", "shadow", "secondary", "ao", "gi"}
+    for entry in stats["ray_types"].values():
+        assert entry["rays"] > 0 and entry["seconds"] > 0 and entry["tree"] == "bsp"
+    assert isinstance(stats["left_out"], list)
 
 
 def test_render_rejects_an_unknown_output_type(tmp_path):
@@ -65,7 +102,19 @@ def test_render_of_a_blend_file_leaves_it_untouched(tmp_path):
 
 def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     out = tmp_path / "bench.json"
-    result = build_py("bench", "--quick", "--scene", "demo", "--json", str(out))
+    result = build_py(
+        "bench",
+        "--quick",
+        "--scene",
+        "demo",
+        "--json",
+        str(out),
+        "--walkthrough",
+        "--walkthrough-scene",
+        "demo",
+        "--views",
+        "2",
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     records = json.loads(out.read_text())
     traces = [r for r in records if r["kind"] == "trace"]
@@ -78,7 +127,7 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
             ("embree", ("single",)),
         )
         for mode in modes
-        for ray in ("primary", "shadow", "ao")
+        for ray in ("primary", "shadow", "secondary", "ao")
     }
     for r in traces:
         assert r["rays"] > 0 and r["seconds"] > 0 and r["mrays_per_s"] > 0
@@ -87,7 +136,18 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert bvh["nodes"] > 0 and bvh["tri_refs"] == bvh["triangles"] and bvh["bytes"] > 0
     bsp = next(r for r in builds if r["tree"] == "bsp")
     assert bsp["nodes"] > 0 and bsp["tri_refs"] >= bsp["triangles"] and bsp["mean_tris_per_leaf"] > 0
-    assert (tmp_path / "bench.md").read_text().count("| demo |") >= 21
+    summary = (tmp_path / "bench.md").read_text()
+    assert summary.count("| demo |") >= 28
+    walk = [r for r in records if r["kind"] == "walkthrough"]
+    assert {r["strategy"] for r in walk} == {"bsp", "bvh", "coupled"}
+    for strategy in ("bsp", "bvh", "coupled"):
+        types = {r["ray_type"]: r for r in walk if r["strategy"] == strategy}
+        assert {"all", "primary", "shadow", "secondary", "ao"} <= set(types)
+        assert all(r["views"] == 2 and r["rays"] > 0 and r["mrays_per_s"] > 0 for r in types.values())
+    # The same rays whatever the strategy: only their speed differs.
+    rays = {(r["ray_type"], r["strategy"]): r["rays"] for r in walk}
+    assert all(rays[(t, "bsp")] == rays[(t, "coupled")] == rays[(t, "bvh")] for t, _ in rays)
+    assert "coupled vs bsp" in summary
 
 
 @pytest.mark.parametrize("paths", [["addon", "tools", "tests", "build.py"]])

@@ -7,6 +7,9 @@ Records (a JSON list):
    "seconds", "mrays_per_s", "box_tests_per_ray", "tri_tests_per_ray", "agree_vs_embree"}
   {"kind": "build", "scene", "tree", "seconds", "bytes", "nodes", "tri_refs", "max_depth", ...}
   {"kind": "machine", ...} once per run.
+  {"kind": "walkthrough", "scene", "triangles", "strategy", "ray_type", "views", "rays",
+   "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
+   "all" counts every ray over the render's wall time, the others their trace time.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
 (coincident duplicate triangles) as agreeing. Seconds are wall time of one call on arrays
 already in memory (ray generation is not timed), the best of --repeat calls.
@@ -31,10 +34,11 @@ from embreex import rtcore_scene  # noqa: E402
 from embreex.mesh_construction import TriangleMesh  # noqa: E402
 
 import tandem_core  # noqa: E402
-from tools.rays import ao_rays, camera_rays, shadow_rays, surface_hits  # noqa: E402
+from tools.rays import ao_rays, camera_rays, reflection_rays, shadow_rays, surface_hits  # noqa: E402
 from tools.scenes import SCENES, load_scene  # noqa: E402
+from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_markdown  # noqa: E402
 
-RAY_TYPES = ("primary", "shadow", "ao")
+RAY_TYPES = ("primary", "shadow", "secondary", "ao")
 TANDEM_TREES = ("bvh", "bsp")
 TANDEM_MODES = ("single", "simd", "bundle")
 # AO rays reach 10 % of the scene diagonal: local occlusion, as in the paper's AO setup.
@@ -118,11 +122,12 @@ def machine_record():
 def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
     primary = camera_rays(spec.view, width, height)
     sets = {"primary": primary}
-    if {"shadow", "ao"} & set(ray_types):
+    if {"shadow", "secondary", "ao"} & set(ray_types):
         hits = tandem_scene.intersect(primary.origins, primary.directions, threads=0)
         surface = surface_hits(mesh.vertices, mesh.indices, primary, hits)
         diagonal = float(np.linalg.norm(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))
         sets["shadow"] = shadow_rays(surface, spec.light)
+        sets["secondary"] = reflection_rays(surface)
         sets["ao"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal)
     return {name: sets[name] for name in ray_types}
 
@@ -241,7 +246,9 @@ def markdown(records):
             (
                 e
                 for e in traces
-                if e["tree"] == r["tree"] and e["mode"] == "single" and e["scene"] == r["scene"]
+                if e["tree"] == r["tree"]
+                and e["mode"] == "single"
+                and e["scene"] == r["scene"]
                 and e["ray_type"] == r["ray_type"]
             ),
             None,
@@ -296,21 +303,39 @@ def main(argv=None):
     parser.add_argument("--json", default=str(ROOT / "results" / "bench.json"))
     parser.add_argument("--scenes-dir", default=None)
     parser.add_argument("--quick", action="store_true", help="256x256 rays and one call per measurement")
+    parser.add_argument(
+        "--walkthrough", action="store_true", help="also render camera paths per strategy (the paper's Table 1)"
+    )
+    parser.add_argument(
+        "--walkthrough-scene",
+        action="append",
+        dest="walkthrough_scenes",
+        help=f"walkthrough scene; repeatable (default: {', '.join(WALKTHROUGH_SCENES)})",
+    )
+    parser.add_argument("--views", type=int, default=8, help="views per walkthrough (default 8)")
+    parser.add_argument(
+        "--walkthrough-resolution", type=parse_resolution, default=None, help="WxH per view (default 512x512)"
+    )
+    parser.add_argument("--no-trace", action="store_true", help="skip the ray-set benchmarks (walkthrough only)")
     args = parser.parse_args(argv)
+    args.walkthrough_resolution = args.walkthrough_resolution or ((128, 128) if args.quick else (512, 512))
     args.resolution = args.resolution or ((256, 256) if args.quick else (1024, 1024))
     args.repeat = args.repeat or (1 if args.quick else 3)
     args.tandem_trees = [t for t in args.trees if t in TANDEM_TREES]
     scenes = args.scenes or list(SCENES)
 
     records = [machine_record()]
-    for name in scenes:
+    for name in [] if args.no_trace else scenes:
         t0 = time.perf_counter()
         bench_scene(name, args, records)
         print(f"[bench] {name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    if args.walkthrough:
+        for name in args.walkthrough_scenes or WALKTHROUGH_SCENES:
+            run_walkthrough(name, args, records)
     output = Path(args.json)
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(json.dumps(records, indent=1) + "\n")
-    summary = markdown(records)
+    summary = markdown(records) + "\n" + walkthrough_markdown(records)
     output.with_suffix(".md").write_text(summary)
     print(summary)
     print(f"wrote {output} and {output.with_suffix('.md')}")

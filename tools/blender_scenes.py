@@ -11,12 +11,19 @@ from mathutils import Matrix, Vector
 from .scenes import SCENES, scene_path
 
 
-def _principled(name, color):
+def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45):
+    """A Principled BSDF inside Tandem's model: no specular layer; metal and glass smooth."""
     material = bpy.data.materials.new(name)
     if material.node_tree is None:  # Blender < 5 creates materials without nodes
         material.use_nodes = True
     bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Base Color"].default_value = (*color, 1.0)
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    bsdf.inputs["Metallic"].default_value = metallic
+    bsdf.inputs["Transmission Weight"].default_value = transmission
+    bsdf.inputs["IOR"].default_value = ior
+    if metallic > 0.0 or transmission > 0.0:
+        bsdf.inputs["Roughness"].default_value = 0.0
     material.diffuse_color = (*color, 1.0)
     return material
 
@@ -91,7 +98,8 @@ def _box(lower, upper):
 
 
 def build_demo_scene():
-    """A room (floor, back and left wall), Suzanne, a sphere, two point lights, a camera."""
+    """A room (floor, back and left wall, a mirror on the back wall), Suzanne, a glass
+    sphere, two point lights, a camera: camera, shadow and secondary rays all occur."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     floor = _principled("Floor", (0.7, 0.7, 0.68))
@@ -100,6 +108,8 @@ def build_demo_scene():
     _add_mesh_object("Floor", *_box((-4, -4, -0.1), (4, 4, 0)), floor)
     _add_mesh_object("Back Wall", *_box((-4, 4, 0), (4, 4.1, 4)), wall)
     _add_mesh_object("Left Wall", *_box((-4.1, -4, 0), (-4, 4, 4)), red)
+    mirror = _principled("Mirror", (0.92, 0.92, 0.92), metallic=1.0)
+    _add_mesh_object("Mirror", *_box((-1.5, 3.95, 0.6), (3.5, 4.0, 3.2)), mirror)
 
     bpy.ops.mesh.primitive_monkey_add(size=1.6, location=(-1.3, 0.0, 1.0), rotation=(math.radians(-20), 0, 0))
     suzanne = bpy.context.active_object
@@ -112,7 +122,7 @@ def build_demo_scene():
     bpy.ops.mesh.primitive_uv_sphere_add(radius=0.8, segments=64, ring_count=32, location=(1.3, 0.0, 0.8))
     sphere = bpy.context.active_object
     sphere.name = "Sphere"
-    sphere.data.materials.append(_principled("Sphere", (0.15, 0.3, 0.8)))
+    sphere.data.materials.append(_principled("Glass", (0.9, 0.95, 1.0), transmission=1.0, ior=1.5))
     shade_smooth(sphere)
 
     _add_point_light("Key Light", (2.5, -2.5, 3.5), 600.0, (1.0, 0.95, 0.85))
@@ -120,6 +130,9 @@ def build_demo_scene():
     _add_camera((0.0, -7.5, 2.2), (0.0, 0.0, 1.0), (0, 0, 1), lens=35.0)
     _set_world((0.05, 0.06, 0.08))
     scene.render.resolution_x, scene.render.resolution_y = 960, 540
+    # Light crosses the glass sphere in two refractions and comes back from the mirror in
+    # a third: 4 levels show the sphere clear, in the mirror too.
+    scene.tandem.max_depth = 4
     return scene
 
 

@@ -1,5 +1,6 @@
 """Deterministic ray sets for benchmarks and tests: camera rays in 8x8 tiles, shadow rays
-toward a point light and cosine-hemisphere ambient-occlusion rays from primary hits.
+toward a point light, mirror reflection rays and cosine-hemisphere ambient-occlusion
+rays from primary hits.
 Everything is numpy; nothing here is timed."""
 
 from dataclasses import dataclass
@@ -93,6 +94,7 @@ class SurfaceHits:
     points: np.ndarray
     normals: np.ndarray
     mask: np.ndarray
+    directions: np.ndarray  # of the rays that hit
 
 
 def surface_hits(vertices, indices, rays, hits):
@@ -110,7 +112,7 @@ def surface_hits(vertices, indices, rays, hits):
     normals = normals / np.where(length > 0, length, 1)
     flip = np.einsum("ij,ij->i", normals, rays.directions[mask]) > 0
     normals[flip] *= -1
-    return SurfaceHits(points, normals, mask)
+    return SurfaceHits(points, normals, mask, rays.directions[mask].astype(np.float64))
 
 
 def shadow_rays(surface, light_position):
@@ -119,6 +121,17 @@ def shadow_rays(surface, light_position):
     n = origins.shape[0]
     # t in [0, 1] spans the segment to the light, as in the renderer.
     return RaySet(origins, directions, np.ones(n, np.float32), "occluded")
+
+
+def reflection_rays(surface):
+    """Mirror reflections of the primary rays at their hits: secondary rays in the order of
+    their primary rays, so those of one flat surface stay together."""
+    d = surface.directions
+    n = surface.normals
+    directions = d - 2.0 * np.einsum("ij,ij->i", d, n)[:, None] * n
+    origins = offset_ray_origin(surface.points, surface.normals)
+    count = origins.shape[0]
+    return RaySet(origins, directions.astype(np.float32), np.full(count, np.inf, np.float32), "intersect")
 
 
 # The AO samples of one 2x2 packet come from one random cell of the unit square, split into

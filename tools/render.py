@@ -1,6 +1,7 @@
 """`build.py render`: renders a scene through the Tandem engine in headless Blender."""
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -33,6 +34,14 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, default=0, help="render threads (default: all cores)")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--scenes-dir", default=None, help="folder with the shared OBJ scenes")
+    parser.add_argument(
+        "--strategy", choices=("coupled", "bsp", "bvh"), default=None, help="which tree traces which rays"
+    )
+    parser.add_argument("--max-depth", type=int, default=None, help="reflection/refraction levels (0-8)")
+    parser.add_argument("--ao-samples", type=int, default=None, help="AO rays per shading point (0 = off)")
+    parser.add_argument("--ao-distance", type=float, default=None, help="AO ray length in scene units")
+    parser.add_argument("--gi-bounces", type=int, default=None, help="diffuse GI bounces (0 = off)")
+    parser.add_argument("--stats-json", default=None, help="write the render statistics to this JSON file")
     args = parser.parse_args(argv)
 
     addon.register()
@@ -51,6 +60,14 @@ def main(argv=None):
         scene.tandem.samples = 4
     if args.seed is not None:
         scene.tandem.seed = args.seed
+    for option in ("strategy", "max_depth", "ao_samples", "ao_distance", "gi_bounces"):
+        value = getattr(args, option)
+        if value is not None:
+            try:
+                setattr(scene.tandem, option, value)
+            except (TypeError, ValueError) as error:
+                print(f"error: --{option.replace('_', '-')}: {error}", file=sys.stderr)
+                return 2
     if args.threads > 0:
         scene.render.threads_mode = "FIXED"
         scene.render.threads = args.threads
@@ -80,14 +97,27 @@ def main(argv=None):
         return 1
     print(
         f"Tandem: {name}: {stats['triangles']:,} triangles ({stats['instances']} instances), "
-        f"{stats['width']}x{stats['height']}, {stats['samples']} spp, {stats['threads']} threads\n"
-        f"  export {stats['export_seconds']:.3f} s, BVH build {stats['build_seconds']:.3f} s, "
-        f"render {stats['render_seconds']:.3f} s\n"
-        f"  {stats['primary_rays']:,} primary + {stats['shadow_rays']:,} shadow rays: "
-        f"{stats['mrays_per_s']:.2f} Mrays/s\n"
+        f"{stats['width']}x{stats['height']}, {stats['samples']} spp, {stats['threads']} threads, "
+        f"strategy {stats['strategy']}\n"
+        f"  export {stats['export_seconds']:.3f} s, trees: {session.describe_trees(stats)}, "
+        f"render {stats['render_seconds']:.3f} s, {stats['mrays_per_s']:.2f} Mrays/s overall"
+    )
+    for ray_type, t in stats["ray_types"].items():
+        print(
+            f"  {ray_type:>9}: {t['rays']:>12,} rays, {t['mrays_per_s']:7.2f} Mrays/s per thread "
+            f"({t['tree']} {t['mode']})"
+        )
+    for reason in stats["left_out"]:
+        print(f"  left out: {reason}")
+    print(
         f"  {session.describe_error(stats['estimated_error'])} (relative RMS, from even/odd half-sample images)\n"
         f"  wrote {output}"
     )
+    if args.stats_json:
+        path = Path(args.stats_json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(stats, indent=2, sort_keys=True) + "\n")
+        print(f"  wrote {path}")
     return 0
 
 

@@ -1,9 +1,26 @@
-"""The material table: one entry per Blender material used, plus a default."""
+"""The material table: one entry per Blender material used, plus a default.
+
+Tandem's surface model is the paper's: a Lambertian base, an ideal mirror and ideal
+glass, mixed by the Principled BSDF's Metallic and Transmission weights, plus emission.
+Inputs outside that model are reported once per material."""
+
+from dataclasses import dataclass
 
 import numpy as np
 
 # Blender's default surface colour for objects without a material.
 DEFAULT_BASE_COLOR = (0.8, 0.8, 0.8)
+# Blender's default IOR of the Principled BSDF.
+DEFAULT_IOR = 1.45
+
+
+@dataclass(frozen=True)
+class SurfaceModel:
+    base_color: tuple = DEFAULT_BASE_COLOR
+    metallic: float = 0.0
+    transmission: float = 0.0
+    ior: float = DEFAULT_IOR
+    emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
 
 
 def _principled_node(material):
@@ -20,61 +37,65 @@ def _principled_node(material):
     return node if node.type == "BSDF_PRINCIPLED" else None
 
 
-# Principled BSDF inputs Tandem does not model yet, with the value at which leaving them
-# out changes nothing: a material that sets one otherwise gets a warning.
+# Principled BSDF inputs Tandem does not model, with the value at which leaving them out
+# changes nothing: a material that sets one otherwise gets a warning.
 UNMODELLED_INPUTS = (
-    ("Metallic", 0.0, "metallic"),
     ("Specular IOR Level", 0.0, "specular layer"),
-    ("Transmission Weight", 0.0, "transmission"),
     ("Coat Weight", 0.0, "coat"),
     ("Sheen Weight", 0.0, "sheen"),
     ("Subsurface Weight", 0.0, "subsurface"),
-    ("Emission Strength", 0.0, "emission"),
     ("Alpha", 1.0, "alpha"),
 )
+# Inputs that must be unlinked because Tandem reads their value, not a texture.
+VALUE_INPUTS = ("Base Color", "Metallic", "Transmission Weight", "IOR", "Emission Color", "Emission Strength")
 
 
-def _unmodelled_inputs(node):
-    names = []
-    for socket_name, neutral, label in UNMODELLED_INPUTS:
-        socket = node.inputs.get(socket_name)
-        if socket is not None and (socket.is_linked or abs(float(socket.default_value) - neutral) > 1e-6):
-            names.append(label)
-    return names
+def _differs(socket, neutral):
+    return socket is not None and (socket.is_linked or abs(float(socket.default_value) - neutral) > 1e-6)
 
 
-def base_color_of(material, warnings):
-    """Linear RGB base colour: the Principled BSDF input, else the viewport colour."""
+def surface_of(material, warnings):
+    """Tandem's surface model of a Blender material (None: the default grey)."""
     if material is None:
-        return DEFAULT_BASE_COLOR
+        return SurfaceModel()
     node = _principled_node(material)
-    if node is not None:
-        ignored = _unmodelled_inputs(node)
-        if ignored:
+    if node is None:
+        if material.node_tree is not None and any(n.type == "OUTPUT_MATERIAL" for n in material.node_tree.nodes):
             warnings.append(
-                f"material '{material.name}': rendered as diffuse only; not modelled yet: {', '.join(ignored)}"
+                f"material '{material.name}': only the Principled BSDF is supported so far, using its viewport colour"
             )
-        socket = node.inputs["Base Color"]
-        if socket.is_linked:
-            warnings.append(
-                f"material '{material.name}': linked Base Color is not supported yet, using its viewport colour"
-            )
-            return tuple(material.diffuse_color[:3])
-        return tuple(socket.default_value[:3])
-    if material.node_tree is not None and any(n.type == "OUTPUT_MATERIAL" for n in material.node_tree.nodes):
+        return SurfaceModel(base_color=tuple(material.diffuse_color[:3]))
+    notes = [label for name, neutral, label in UNMODELLED_INPUTS if _differs(node.inputs.get(name), neutral)]
+    linked = [name for name in VALUE_INPUTS if node.inputs[name].is_linked]
+    values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
+    metallic = min(max(float(values["Metallic"]), 0.0), 1.0)
+    transmission = min(max(float(values["Transmission Weight"]), 0.0), 1.0)
+    if (metallic > 0.0 or transmission > 0.0) and _differs(node.inputs.get("Roughness"), 0.0):
+        notes.append("roughness (metal and glass are rendered as ideal mirror and glass)")
+    if notes:
+        warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
+    if linked:
         warnings.append(
-            f"material '{material.name}': only the Principled BSDF is supported so far, using its viewport colour"
+            f"material '{material.name}': textures are not supported yet, using the unlinked values of "
+            f"{', '.join(linked)}"
         )
-    return tuple(material.diffuse_color[:3])
+    strength = max(float(values["Emission Strength"]), 0.0)
+    return SurfaceModel(
+        base_color=tuple(values["Base Color"][:3]),
+        metallic=metallic,
+        transmission=transmission,
+        ior=min(max(float(values["IOR"]), 1.0), 1000.0),
+        emission=tuple(c * strength for c in values["Emission Color"][:3]),
+    )
 
 
 class MaterialTable:
-    """Maps Blender materials to indices of the native material array (0 = default)."""
+    """Maps Blender materials to indices of the native material arrays (0 = default)."""
 
     def __init__(self, warnings):
         self._warnings = warnings
         self._index = {}
-        self.base_colors = [DEFAULT_BASE_COLOR]
+        self.surfaces = [SurfaceModel()]
         self.names = ["<default>"]
 
     def index_of(self, material):
@@ -82,8 +103,8 @@ class MaterialTable:
             return 0
         key = material.as_pointer()
         if key not in self._index:
-            self._index[key] = len(self.base_colors)
-            self.base_colors.append(base_color_of(material, self._warnings))
+            self._index[key] = len(self.surfaces)
+            self.surfaces.append(surface_of(material, self._warnings))
             self.names.append(material.name)
         return self._index[key]
 
@@ -92,5 +113,17 @@ class MaterialTable:
         slots = [self.index_of(slot.material) for slot in obj.material_slots]
         return np.array(slots or [0], dtype=np.uint32)
 
-    def base_color_array(self):
-        return np.array(self.base_colors, dtype=np.float32).reshape(-1, 3)
+    def arrays(self):
+        """The RenderJob keyword arguments of the table."""
+
+        def column(name, width=None):
+            values = np.array([getattr(s, name) for s in self.surfaces], dtype=np.float32)
+            return values.reshape(-1, width) if width else values
+
+        return {
+            "base_colors": column("base_color", 3),
+            "metallic": column("metallic"),
+            "transmission": column("transmission"),
+            "ior": column("ior"),
+            "emission": column("emission", 3),
+        }

@@ -11,6 +11,8 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <optional>
+#include <stdexcept>
 #include <string>
 
 #include "../core/parallel.h"
@@ -217,13 +219,76 @@ struct RenderJobArgs {
     RenderSettings settings;
 };
 
+// Per-material surface inputs beyond the base colour; None leaves Material's defaults.
+struct MaterialInputs {
+    nb::handle metallic, transmission, ior, emission;
+};
+
+// Options of the tracer proper: strategy and which secondary ray types to trace.
+struct TraceOptions {
+    std::string strategy;
+    std::uint32_t max_depth;
+    std::uint32_t ao_samples;
+    float ao_distance;
+    std::uint32_t gi_bounces;
+};
+
+void read_material_inputs(const MaterialInputs& in, std::vector<Material>& materials) {
+    const std::size_t count = materials.size();
+    auto per_material = [&](nb::handle h, const char* name, auto&& assign) {
+        if (h.is_none()) return;
+        const std::vector<float> values = float_per_row(h, name, count);
+        for (std::size_t m = 0; m < count; ++m) assign(materials[m], values[m], m);
+    };
+    auto unit_weight = [](const char* name, float Material::*field) {
+        return [name, field](Material& mat, float w, std::size_t m) {
+            if (!(w >= 0.0f && w <= 1.0f)) fail(std::string(name) + "[" + std::to_string(m) + "] must lie in [0, 1]");
+            mat.*field = w;
+        };
+    };
+    per_material(in.metallic, "metallic", unit_weight("metallic", &Material::metallic));
+    per_material(in.transmission, "transmission", unit_weight("transmission", &Material::transmission));
+    per_material(in.ior, "ior", [](Material& mat, float ior, std::size_t m) {
+        // Blender's IOR sockets accept [1, 1000]; below 1 or non-finite is not a medium.
+        if (!(ior >= 1.0f && ior <= 1000.0f)) fail("ior[" + std::to_string(m) + "] must lie in [1, 1000]");
+        mat.ior = ior;
+    });
+    if (!in.emission.is_none()) {
+        std::size_t rows = 0;
+        const std::vector<float> e = float_rows(in.emission, "emission", 3, rows);
+        if (rows != count) fail("emission must have one row per material (" + std::to_string(count) + ")");
+        for (std::size_t m = 0; m < count; ++m) {
+            const Vec3f c{e[3 * m], e[3 * m + 1], e[3 * m + 2]};
+            if (!all_finite(c) || c.x < 0.0f || c.y < 0.0f || c.z < 0.0f) {
+                fail("emission row " + std::to_string(m) + " must be finite and >= 0");
+            }
+            materials[m].emission = c;
+        }
+    }
+}
+
+void apply_trace_options(const TraceOptions& o, RenderSettings& settings) {
+    try {
+        settings.strategy = parse_strategy(o.strategy);
+    } catch (const std::invalid_argument& e) {
+        fail(e.what());
+    }
+    if (o.max_depth > kMaxSpecularDepth) fail("max_depth must be at most " + std::to_string(kMaxSpecularDepth));
+    if (o.ao_samples > kMaxAoSamples) fail("ao_samples must be at most " + std::to_string(kMaxAoSamples));
+    if (o.gi_bounces > kMaxDiffuseBounces) fail("gi_bounces must be at most " + std::to_string(kMaxDiffuseBounces));
+    if (!(o.ao_distance > 0.0f) || !std::isfinite(o.ao_distance)) fail("ao_distance must be finite and > 0");
+    settings.max_depth = o.max_depth;
+    settings.ao_samples = o.ao_samples;
+    settings.ao_distance = o.ao_distance;
+    settings.gi_bounces = o.gi_bounces;
+}
+
 RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::uint32_t height,
-                                           const nb::dict& camera, nb::handle base_colors,
-                                           nb::handle triangle_material, nb::handle light_positions,
-                                           nb::handle light_intensities, nb::handle light_cast_shadow,
-                                           nb::handle world_color, nb::handle corner_normals, std::uint32_t samples,
-                                           std::uint32_t seed,
-                                           unsigned threads, std::uint32_t tile_size, bool transparent_background) {
+                              const nb::dict& camera, nb::handle base_colors, const MaterialInputs& material_inputs,
+                              nb::handle triangle_material, nb::handle light_positions, nb::handle light_intensities,
+                              nb::handle light_cast_shadow, nb::handle world_color, nb::handle corner_normals,
+                              std::uint32_t samples, std::uint32_t seed, unsigned threads, std::uint32_t tile_size,
+                              bool transparent_background, const TraceOptions& trace_options) {
     if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
         fail("image size must be between 1 and " + std::to_string(kMaxImageSide) + " pixels per side, got " +
              std::to_string(width) + "x" + std::to_string(height));
@@ -239,8 +304,11 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
     for (std::size_t m = 0; m < material_count; ++m) {
         const Vec3f c{colors[3 * m], colors[3 * m + 1], colors[3 * m + 2]};
         if (!all_finite(c)) fail("base_colors row " + std::to_string(m) + " is not finite");
-        shading.materials.push_back({c});
+        Material material;
+        material.base_color = c;
+        shading.materials.push_back(material);
     }
+    read_material_inputs(material_inputs, shading.materials);
     std::size_t tri_rows = 0;
     shading.triangle_material =
         index_rows(triangle_material, "triangle_material", 1, tri_rows, material_count, "material count");
@@ -285,6 +353,7 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
     settings.threads = threads;
     settings.tile_size = tile_size;
     settings.transparent_background = transparent_background;
+    apply_trace_options(trace_options, settings);
     return {scene.scene, std::move(shading), make_camera(camera), settings};
 }
 
@@ -302,13 +371,59 @@ nb::list wait_tiles(RenderJob& job, double timeout) {
     return out;
 }
 
+nb::dict tree_report(const Scene& scene, TreeKind tree) {
+    nb::dict d;
+    const std::optional<TreeStats> stats = scene.stats_if_built(tree);
+    d["built"] = stats.has_value();
+    d["seconds"] = stats ? stats->seconds : 0.0;
+    d["bytes"] = stats ? stats->bytes : 0;
+    return d;
+}
+
+const char* mode_name(std::size_t mode) {
+    static constexpr const char* kNames[kModeCount] = {"single", "simd", "bundle"};
+    return kNames[mode];
+}
+
+// One ray type's counts: totals, plus the route(s) its rays took. "tree" and "mode" join
+// the routes' names with '+' when a type was split (coherent bundles and the rest).
+nb::dict ray_type_report(const RayTypeCounts& c) {
+    nb::list routes;
+    std::string trees, modes;
+    auto join = [](std::string& list, const std::string& name) {
+        if (list.find(name) == std::string::npos) list += (list.empty() ? "" : "+") + name;
+    };
+    for (std::size_t t = 0; t < kTreeCount; ++t) {
+        for (std::size_t m = 0; m < kModeCount; ++m) {
+            if (c.rays[t][m] == 0) continue;
+            nb::dict r;
+            r["tree"] = tree_name(static_cast<TreeKind>(t));
+            r["mode"] = mode_name(m);
+            r["rays"] = c.rays[t][m];
+            r["seconds"] = c.seconds[t][m];
+            routes.append(r);
+            join(trees, tree_name(static_cast<TreeKind>(t)));
+            join(modes, mode_name(m));
+        }
+    }
+    nb::dict d;
+    const double seconds = c.total_seconds();
+    d["rays"] = c.total_rays();
+    d["seconds"] = seconds;
+    d["mrays_per_s"] = seconds > 0.0 ? static_cast<double>(c.total_rays()) / seconds * 1e-6 : 0.0;
+    d["tree"] = trees;
+    d["mode"] = modes;
+    d["routes"] = routes;
+    return d;
+}
+
 nb::dict render_stats(const RenderJob& job) {
     const RenderStats s = job.stats();
     const double seconds = s.render_seconds;
-    const std::uint64_t rays = s.rays.primary + s.rays.shadow;
+    const std::uint64_t rays = s.rays.total_rays();
     nb::dict d;
-    d["primary_rays"] = s.rays.primary;
-    d["shadow_rays"] = s.rays.shadow;
+    d["primary_rays"] = s.rays.of(RayType::Primary).total_rays();
+    d["shadow_rays"] = s.rays.of(RayType::Shadow).total_rays();
     d["rays"] = rays;
     d["box_tests"] = s.rays.trace.box_tests;
     d["tri_tests"] = s.rays.trace.tri_tests;
@@ -323,6 +438,19 @@ nb::dict render_stats(const RenderJob& job) {
     d["error"] = s.error;
     const double estimate = s.noise.relative_rmse();
     d["estimated_error"] = estimate >= 0.0 ? nb::cast(estimate) : nb::none();
+    d["strategy"] = strategy_name(job.settings().strategy);
+    nb::dict trees;
+    for (const TreeKind tree : {TreeKind::Bvh, TreeKind::Bsp}) trees[tree_name(tree)] = tree_report(job.scene(), tree);
+    d["trees"] = trees;
+    nb::dict types;
+    for (std::size_t t = 0; t < kRayTypeCount; ++t) {
+        const RayType type = static_cast<RayType>(t);
+        if (job.plan().has(type) || s.rays.of(type).total_rays() > 0) types[ray_type_name(type)] = ray_type_report(s.rays.of(type));
+    }
+    d["ray_types"] = types;
+    nb::list left_out;
+    for (const std::string& reason : job.plan().left_out) left_out.append(reason);
+    d["left_out"] = left_out;
     return d;
 }
 
@@ -371,19 +499,26 @@ NB_MODULE(tandem_core, m) {
              [](RenderJob* self, const PyScene& scene, std::uint32_t width, std::uint32_t height, const nb::dict& camera,
                 nb::handle base_colors, nb::handle triangle_material, nb::handle light_positions,
                 nb::handle light_intensities, nb::handle light_cast_shadow, nb::handle world_color,
-                nb::handle corner_normals, std::uint32_t samples,
-                std::uint32_t seed, unsigned threads, std::uint32_t tile_size, bool transparent_background) {
+                nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
+                nb::handle emission, std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                std::uint32_t tile_size, bool transparent_background, const std::string& strategy,
+                std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
-                     scene, width, height, camera, base_colors, triangle_material, light_positions, light_intensities,
-                     light_cast_shadow, world_color, corner_normals, samples, seed, threads, tile_size,
-                     transparent_background);
+                     scene, width, height, camera, base_colors, {metallic, transmission, ior, emission},
+                     triangle_material, light_positions, light_intensities, light_cast_shadow, world_color,
+                     corner_normals, samples, seed, threads, tile_size, transparent_background,
+                     {strategy, max_depth, ao_samples, ao_distance, gi_bounces});
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
              },
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
              "light_positions"_a, "light_intensities"_a, "light_cast_shadow"_a, "world_color"_a,
-             "corner_normals"_a = nb::none(), "samples"_a = 1u,
-             "seed"_a = 0u, "threads"_a = 0u, "tile_size"_a = 32u, "transparent_background"_a = false)
+             "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
+             "ior"_a = nb::none(), "emission"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "tile_size"_a = 32u, "transparent_background"_a = false, "strategy"_a = "coupled", "max_depth"_a = 1u,
+             "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u,
+             "Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior (M,) and "
+             "emission (M, 3). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")
         .def("start", &RenderJob::start)
         .def("wait_tiles", &wait_tiles, "timeout"_a = 0.05,
              "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4]), ...] finished since the last call.")

@@ -53,6 +53,7 @@ inline Vec3f vabs(const Vec3f& v) { return {std::fabs(v.x), std::fabs(v.y), std:
 inline int max_axis(const Vec3f& v) {
     return (v.x >= v.y && v.x >= v.z) ? 0 : (v.y >= v.z ? 1 : 2);
 }
+inline float max_component(const Vec3f& v) { return std::max(v.x, std::max(v.y, v.z)); }
 inline bool all_finite(const Vec3f& v) {
     return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z);
 }

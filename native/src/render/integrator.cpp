@@ -1,11 +1,13 @@
 #include "integrator.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 
 #include "../core/float_bounds.h"
 #include "sampler.h"
+#include "scatter.h"
 
 namespace tandem {
 namespace {
@@ -14,21 +16,18 @@ namespace {
 // light placed exactly on a surface must not be shadowed by that surface.
 constexpr float kShadowRayEnd = 1.0f - 1.0f / 4096.0f;
 
-}  // namespace
+// The bundle size of the BVH and BSP bundle kernels (8x8 rays).
+constexpr std::uint32_t kBundleRays = 64;
 
-DirectLightingIntegrator::DirectLightingIntegrator(const Scene& scene, const ShadingInputs& shading,
-                                                   const Camera& camera, std::uint32_t image_width,
-                                                   std::uint32_t image_height, std::uint32_t seed,
-                                                   bool transparent_background)
-    : scene_(scene),
-      shading_(shading),
-      camera_(camera),
-      width_(image_width),
-      height_(image_height),
-      seed_(seed),
-      transparent_background_(transparent_background) {}
+// Coplanarity for coherent secondary bundles, as angles, so the test does not depend on
+// the scene's scale: normals within ~0.25 degrees, and every triangle's first vertex
+// within a slope of 1/256 of the first triangle's plane. The test only picks the route
+// of the reflected bundle (all routes give the same hits), so it may be loose.
+constexpr float kCoplanarNormalCos = 0.99999f;
+constexpr float kCoplanarSlope = 1.0f / 256.0f;
 
-namespace {
+// Children of a path vertex, for path_child_key.
+constexpr std::uint32_t kReflectionChild = 0, kRefractionChild = 1, kBounceChild = 2;
 
 // Pixels of a w x h tile in bundle order: 8x8 blocks row by row, 2x2 packets inside a
 // block row by row, pixels inside a packet row by row (see Scene::intersect's grouping).
@@ -48,101 +47,296 @@ void bundle_order(std::uint32_t w, std::uint32_t h, std::vector<std::uint32_t>& 
     }
 }
 
-// Primary and shadow rays are coherent: BVH 8x8 bundles.
-constexpr TraceMode kPrimaryMode = TraceMode::Bundle;
-constexpr TraceMode kShadowMode = TraceMode::Bundle;
+void add_rgb(std::vector<float>& accum, std::uint32_t pixel, const Vec3f& c) {
+    float* out = &accum[4 * static_cast<std::size_t>(pixel)];
+    out[0] += c.x;
+    out[1] += c.y;
+    out[2] += c.z;
+}
 
 }  // namespace
 
-void DirectLightingIntegrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_index,
-                                               std::vector<float>& accum, TileScratch& s,
-                                               RayCounts& counts) const {
+void Wave::clear(RayType wave_type) {
+    type = wave_type;
+    rays.clear();
+    paths.clear();
+    coherent.clear();
+    bundle_starts.clear();
+    hits.clear();
+}
+
+Integrator::Integrator(const Scene& scene, const ShadingInputs& shading, const Camera& camera,
+                       const RenderSettings& settings, const RenderPlan& plan)
+    : scene_(scene), shading_(shading), camera_(camera), settings_(settings), plan_(plan) {}
+
+std::uint32_t Integrator::image_pixel(const TileRect& tile, std::uint32_t local) const {
+    return (tile.y + local / tile.w) * settings_.width + tile.x + local % tile.w;
+}
+
+void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const {
     const std::size_t pixels = static_cast<std::size_t>(tile.w) * tile.h;
     if (s.order_rect.w != tile.w || s.order_rect.h != tile.h || s.ray_pixel.size() != pixels) {
         bundle_order(tile.w, tile.h, s.ray_pixel);
         s.order_rect = tile;
     }
-    s.primary_rays.resize(pixels);
-    s.primary_hits.resize(pixels);
+    Wave& wave = s.camera;
+    wave.clear(RayType::Primary);
     for (std::size_t k = 0; k < pixels; ++k) {
         const std::uint32_t local = s.ray_pixel[k];
         const std::uint32_t px = tile.x + local % tile.w;
         const std::uint32_t py = tile.y + local / tile.w;
-        const PixelSampler sampler(seed_, py * width_ + px);
+        const SampleStream jitter(settings_.seed, py * settings_.width + px,
+                                  stream_key(0, SampleUse::PixelJitter));
         float jx, jy;
-        sampler.sample(sample_index, jx, jy);
-        s.primary_rays[k] = camera_.generate((static_cast<float>(px) + jx) / static_cast<float>(width_),
-                                             (static_cast<float>(py) + jy) / static_cast<float>(height_));
+        jitter.sample(sample_index, jx, jy);
+        const Ray ray = camera_.generate((static_cast<float>(px) + jx) / static_cast<float>(settings_.width),
+                                         (static_cast<float>(py) + jy) / static_cast<float>(settings_.height));
+        wave.push(ray, {Vec3f(1.0f), local, 0, 0, 0});
     }
-    scene_.intersect(s.primary_rays, s.primary_hits, TreeKind::Bvh, kPrimaryMode, 1, counts.trace);
-    counts.primary += pixels;
+    // Camera rays come in bundles: all coherent, and each full 64-ray block is an 8x8
+    // bundle whose reflections may stay one.
+    std::fill(wave.coherent.begin(), wave.coherent.end(), std::uint8_t{1});
+    for (std::uint32_t start = 0; start + kBundleRays <= pixels; start += kBundleRays) wave.bundle_starts.push_back(start);
+}
 
-    s.shade_origin.clear();
-    s.shade_normal.clear();
-    s.shade_smooth.clear();
-    s.shade_albedo.clear();
-    s.shade_pixel.clear();
-    for (std::size_t k = 0; k < pixels; ++k) {
-        const std::uint32_t local = s.ray_pixel[k];
-        float* out = &accum[4 * local];
-        const Hit& hit = s.primary_hits[k];
+void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
+                                 TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
+    make_camera_wave(tile, sample_index, s);
+    s.camera.hits.resize(s.camera.size());
+    dispatcher.intersect(RayType::Primary, s.camera.rays, s.camera.coherent, s.camera.hits, counts);
+
+    // Level 0 is the camera wave; level n > 0 holds the secondary and GI rays of level n - 1.
+    std::array<const Wave*, 2> level = {&s.camera, nullptr};
+    for (;;) {
+        s.points.clear();
+        s.next_secondary.clear(RayType::Secondary);
+        s.next_bounce.clear(RayType::DiffuseBounce);
+        for (const Wave* wave : level) {
+            if (!wave) continue;
+            shade_wave(*wave, accum, s);
+            spawn_specular(*wave, s);
+        }
+        light_points(accum, s, dispatcher, counts);
+        occlude_points(tile, sample_index, accum, s, dispatcher, counts);
+        spawn_bounces(tile, sample_index, s);
+        if (s.next_secondary.size() == 0 && s.next_bounce.size() == 0) break;
+        std::swap(s.secondary, s.next_secondary);
+        std::swap(s.bounce, s.next_bounce);
+        for (Wave* wave : {&s.secondary, &s.bounce}) {
+            wave->hits.resize(wave->size());
+            dispatcher.intersect(wave->type, wave->rays, wave->coherent, wave->hits, counts);
+        }
+        level = {&s.secondary, &s.bounce};
+    }
+}
+
+// Background, emission, and the diffuse points of a traced wave.
+void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const {
+    const bool camera = wave.type == RayType::Primary;
+    // With AO on, AO rays stand for the world's light on diffuse surfaces, so a GI ray
+    // that escapes adds nothing (it would count that light twice).
+    const bool bounce_sees_world = !(wave.type == RayType::DiffuseBounce && plan_.has(RayType::AmbientOcclusion));
+    for (std::size_t i = 0; i < wave.size(); ++i) {
+        const PathVertex& path = wave.paths[i];
+        const Hit& hit = wave.hits[i];
         if (!hit.found()) {
-            out[0] += shading_.world_color.x;
-            out[1] += shading_.world_color.y;
-            out[2] += shading_.world_color.z;
-            out[3] += transparent_background_ ? 0.0f : 1.0f;
+            if (bounce_sees_world) add_rgb(accum, path.pixel, path.throughput * shading_.world_color);
+            if (camera && !settings_.transparent_background) accum[4 * static_cast<std::size_t>(path.pixel) + 3] += 1.0f;
             continue;
         }
-        out[3] += 1.0f;
+        if (camera) accum[4 * static_cast<std::size_t>(path.pixel) + 3] += 1.0f;
         const auto prim = static_cast<std::uint32_t>(hit.prim);
+        const Material& m = shading_.materials[shading_.triangle_material[prim]];
+        if (m.is_emissive()) add_rgb(accum, path.pixel, path.throughput * m.emission);
+        if (!m.is_diffuse()) continue;
         Vec3f n = normalize(scene_.geometric_normal(prim));
-        if (dot(n, s.primary_rays[k].dir) > 0.0f) n = -n;  // shade the side the camera sees
-        s.shade_origin.push_back(offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n));
-        s.shade_normal.push_back(n);
-        s.shade_smooth.push_back(shading_.shading_normal(prim, hit.u, hit.v, n));
-        s.shade_albedo.push_back(shading_.materials[shading_.triangle_material[prim]].base_color);
-        s.shade_pixel.push_back(local);
+        if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the ray arrives from
+        ShadePoint point;
+        point.origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
+        point.normal = n;
+        point.shading_normal = shading_.shading_normal(prim, hit.u, hit.v, n);
+        point.weight = path.throughput * m.base_color * m.diffuse_weight();
+        point.path = path;
+        point.coherent = wave.coherent[i];
+        s.points.push_back(point);
     }
+}
 
+// Whether the 64 rays from `start` all hit one homogeneous surface: coplanar triangles
+// of one material (the paper's Fig. 7), so their mirror images form one coherent bundle.
+bool Integrator::bundle_is_homogeneous(const Wave& wave, std::uint32_t start) const {
+    const Hit& first = wave.hits[start];
+    if (!first.found()) return false;
+    const auto prim0 = static_cast<std::uint32_t>(first.prim);
+    const std::uint32_t material = shading_.triangle_material[prim0];
+    const Vec3f n0 = normalize(scene_.geometric_normal(prim0));
+    const Vec3f p0 = scene_.surface_point(prim0, 0.0f, 0.0f);
+    for (std::uint32_t i = start + 1; i < start + kBundleRays; ++i) {
+        const Hit& hit = wave.hits[i];
+        if (!hit.found()) return false;
+        const auto prim = static_cast<std::uint32_t>(hit.prim);
+        if (prim == prim0) continue;
+        if (shading_.triangle_material[prim] != material) return false;
+        const Vec3f n = normalize(scene_.geometric_normal(prim));
+        if (!(std::fabs(dot(n, n0)) >= kCoplanarNormalCos)) return false;
+        const Vec3f d = scene_.surface_point(prim, 0.0f, 0.0f) - p0;
+        if (!(std::fabs(dot(d, n0)) <= kCoplanarSlope * length(d))) return false;
+    }
+    return true;
+}
+
+// Ideal reflection and refraction children of the wave's specular hits: first every
+// reflection child, then every refraction child, each in the wave's order. The children
+// of a homogeneous coherent bundle are then 64 consecutive rays: a coherent bundle again.
+void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
+    if (!plan_.has(RayType::Secondary)) return;
+    s.bundle_homogeneous.assign(wave.size(), 0);
+    for (const std::uint32_t start : wave.bundle_starts) {
+        if (bundle_is_homogeneous(wave, start)) {
+            std::fill_n(s.bundle_homogeneous.begin() + start, kBundleRays, std::uint8_t{1});
+        }
+    }
+    Wave& next = s.next_secondary;
+    for (const std::uint32_t child : {kReflectionChild, kRefractionChild}) {
+        std::size_t bundle = 0;        // next entry of wave.bundle_starts
+        std::size_t bundle_first = 0;  // first child made by the current bundle's rays
+        for (std::size_t i = 0; i < wave.size(); ++i) {
+            const bool starts_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] == i;
+            if (starts_bundle) bundle_first = next.size();
+            const PathVertex& path = wave.paths[i];
+            const Hit& hit = wave.hits[i];
+            if (hit.found() && path.specular_depth < settings_.max_depth) {
+                const auto prim = static_cast<std::uint32_t>(hit.prim);
+                const Material& m = shading_.materials[shading_.triangle_material[prim]];
+                if (m.is_specular()) {
+                    const Vec3f d = normalize(wave.rays[i].dir);
+                    const Vec3f ng_outward = normalize(scene_.geometric_normal(prim));
+                    const bool entering = dot(d, ng_outward) < 0.0f;
+                    const Vec3f ng = entering ? ng_outward : -ng_outward;  // faces the ray
+                    const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, ng);
+                    const float eta = entering ? 1.0f / m.ior : m.ior;
+                    const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
+                    const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
+                    const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
+                    PathVertex c = path;
+                    c.specular_depth = static_cast<std::uint8_t>(path.specular_depth + 1);
+                    c.key = path_child_key(path.key, child);
+                    if (child == kReflectionChild) {
+                        // Metal reflects tinted, glass reflects white with the Fresnel weight.
+                        c.throughput = path.throughput * (m.base_color * m.metallic + Vec3f(m.glass_weight() * fresnel));
+                        Vec3f r = reflect(d, ns);
+                        if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
+                        if (max_component(c.throughput) > 0.0f) next.push({offset_ray_origin(p, ng), r, 0.0f, kInfinity}, c);
+                    } else {
+                        Vec3f t;
+                        bool refracted = refract(d, ns, eta, t) && dot(t, ng) < 0.0f;
+                        if (!refracted) refracted = refract(d, ng, eta, t);
+                        c.throughput = path.throughput * m.base_color * (m.glass_weight() * (1.0f - fresnel));
+                        if (refracted && max_component(c.throughput) > 0.0f) {
+                            next.push({offset_ray_origin(p, -ng), t, 0.0f, kInfinity}, c);
+                        }
+                    }
+                }
+            }
+            const bool ends_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] + kBundleRays - 1 == i;
+            if (ends_bundle) {
+                if (s.bundle_homogeneous[i] && next.size() - bundle_first == kBundleRays) {
+                    std::fill_n(next.coherent.begin() + static_cast<std::ptrdiff_t>(bundle_first), kBundleRays,
+                                std::uint8_t{1});
+                    next.bundle_starts.push_back(static_cast<std::uint32_t>(bundle_first));
+                }
+                ++bundle;
+            }
+        }
+    }
+}
+
+// Direct light from the point lights at every diffuse point, with one shadow ray per
+// point and light that casts shadows: lights in the outer loop, so the shadow rays of one
+// light from one bundle's points stay together.
+void Integrator::light_points(std::vector<float>& accum, TileScratch& s, RayDispatcher& dispatcher,
+                              RayCounts& counts) const {
     s.shadow_rays.clear();
+    s.shadow_coherent.clear();
     s.shadow_pixel.clear();
     s.shadow_radiance.clear();
     constexpr float kInvPi = std::numbers::inv_pi_v<float>;
     for (const PointLight& light : shading_.point_lights) {
-        for (std::size_t k = 0; k < s.shade_origin.size(); ++k) {
-            const Vec3f& origin = s.shade_origin[k];
-            const Vec3f to_light = light.position - origin;
+        for (const ShadePoint& point : s.points) {
+            const Vec3f to_light = light.position - point.origin;
             const float dist2 = dot(to_light, to_light);
             // The light must be in front of the surface itself (no light through it) and of
             // the shading normal, which sets the cosine.
-            const float cos_theta = dot(s.shade_smooth[k], to_light);
-            if (!(cos_theta > 0.0f) || !(dot(s.shade_normal[k], to_light) > 0.0f) || !(dist2 > 0.0f)) continue;
+            const float cos_theta = dot(point.shading_normal, to_light);
+            if (!(cos_theta > 0.0f) || !(dot(point.normal, to_light) > 0.0f) || !(dist2 > 0.0f)) continue;
             // Lambert: albedo / pi * I * cos / d^2, with cos = dot(n, l) / d.
             const float geometry = cos_theta / (dist2 * std::sqrt(dist2));
-            const Vec3f radiance = s.shade_albedo[k] * light.intensity * (kInvPi * geometry);
+            const Vec3f radiance = point.weight * light.intensity * (kInvPi * geometry);
             if (!light.cast_shadow) {
-                float* out = &accum[4 * s.shade_pixel[k]];
-                out[0] += radiance.x;
-                out[1] += radiance.y;
-                out[2] += radiance.z;
+                add_rgb(accum, point.path.pixel, radiance);
                 continue;
             }
-            s.shadow_rays.push_back({origin, to_light, 0.0f, kShadowRayEnd});
-            s.shadow_pixel.push_back(s.shade_pixel[k]);
+            s.shadow_rays.push_back({point.origin, to_light, 0.0f, kShadowRayEnd});
+            s.shadow_coherent.push_back(point.coherent);
+            s.shadow_pixel.push_back(point.path.pixel);
             s.shadow_radiance.push_back(radiance);
         }
     }
-
     if (s.shadow_rays.empty()) return;
     s.shadow_blocked.resize(s.shadow_rays.size());
-    scene_.occluded(s.shadow_rays, s.shadow_blocked, TreeKind::Bvh, kShadowMode, 1, counts.trace);
-    counts.shadow += s.shadow_rays.size();
+    dispatcher.occluded(RayType::Shadow, s.shadow_rays, s.shadow_coherent, s.shadow_blocked, counts);
     for (std::size_t r = 0; r < s.shadow_rays.size(); ++r) {
-        if (s.shadow_blocked[r]) continue;
-        float* out = &accum[4 * s.shadow_pixel[r]];
-        out[0] += s.shadow_radiance[r].x;
-        out[1] += s.shadow_radiance[r].y;
-        out[2] += s.shadow_radiance[r].z;
+        if (!s.shadow_blocked[r]) add_rgb(accum, s.shadow_pixel[r], s.shadow_radiance[r]);
+    }
+}
+
+// Ambient occlusion: the world's light on a diffuse point, seen through N cosine-weighted
+// rays of length ao_distance: albedo * world * (unblocked fraction).
+void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
+                                TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
+    if (!plan_.has(RayType::AmbientOcclusion) || s.points.empty()) return;
+    const std::uint32_t n = settings_.ao_samples;
+    s.ao_rays.clear();
+    for (const ShadePoint& point : s.points) {
+        const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
+                                  stream_key(point.path.key, SampleUse::AmbientOcclusion));
+        for (std::uint32_t j = 0; j < n; ++j) {
+            float u1, u2;
+            stream.sample(sample_index * n + j, u1, u2);
+            s.ao_rays.push_back({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f,
+                                 settings_.ao_distance});
+        }
+    }
+    s.ao_coherent.assign(s.ao_rays.size(), 0);
+    s.ao_blocked.resize(s.ao_rays.size());
+    dispatcher.occluded(RayType::AmbientOcclusion, s.ao_rays, s.ao_coherent, s.ao_blocked, counts);
+    const float per_ray = 1.0f / static_cast<float>(n);
+    for (std::size_t k = 0; k < s.points.size(); ++k) {
+        std::uint32_t open = 0;
+        for (std::uint32_t j = 0; j < n; ++j) open += s.ao_blocked[k * n + j] == 0;
+        if (open) {
+            add_rgb(accum, s.points[k].path.pixel,
+                    s.points[k].weight * shading_.world_color * (static_cast<float>(open) * per_ray));
+        }
+    }
+}
+
+// One cosine-weighted GI ray per diffuse point that has bounces left; its throughput is
+// the point's albedo weight (the cosine and 1/pi cancel against the sampling density).
+void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const {
+    if (!plan_.has(RayType::DiffuseBounce)) return;
+    for (const ShadePoint& point : s.points) {
+        if (point.path.diffuse_depth >= settings_.gi_bounces) continue;
+        const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
+                                  stream_key(point.path.key, SampleUse::DiffuseBounce));
+        float u1, u2;
+        stream.sample(sample_index, u1, u2);
+        PathVertex c = point.path;
+        c.throughput = point.weight;
+        c.key = path_child_key(point.path.key, kBounceChild);
+        c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
+        s.next_bounce.push({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f, kInfinity},
+                           c);
     }
 }
 

@@ -1,17 +1,24 @@
-// Direct lighting for Lambertian surfaces: one wavefront per tile and sample — all
-// primary rays of the tile are traced together, then all their shadow rays, light by
-// light — so each ray type reaches the tracer as a coherent batch. Primary rays are laid
-// out in bundle order (8x8 blocks of 2x2 packets) and both ray types are traced as BVH
-// 8x8 bundles, the paper's choice for primary and shadow rays.
+// The tile integrator: Whitted-style ideal reflection and refraction, point lights with
+// shadow rays, ambient occlusion and diffuse GI bounces, traced as wavefronts. One sample
+// pass of a tile traces all camera rays together (8x8 bundles), then, level by level,
+// all shadow rays, all AO rays and the next level's secondary and GI rays, each wave a
+// single batch of one ray type that the RayDispatcher routes to its tree and packet size.
+//
+// Every wave keeps a canonical order (the parents' order, reflection children before
+// refraction children), and every pixel adds its contributions in that order whatever
+// route a ray took, so the image does not depend on the strategy, the thread count or
+// the tile size: only the trace route of a ray depends on those.
 #pragma once
 
 #include <cstdint>
 #include <vector>
 
-#include "../accel/stats.h"
 #include "../core/ray.h"
 #include "../scene/scene.h"
 #include "camera.h"
+#include "dispatch.h"
+#include "render_plan.h"
+#include "settings.h"
 #include "shading.h"
 
 namespace tandem {
@@ -20,54 +27,84 @@ struct TileRect {
     std::uint32_t x = 0, y = 0, w = 0, h = 0;
 };
 
-// Rays traced, by type, plus the traversal work they cost.
-struct RayCounts {
-    std::uint64_t primary = 0;
-    std::uint64_t shadow = 0;
-    TraceStats trace;
+// The path a ray of a wave extends.
+struct PathVertex {
+    Vec3f throughput;         // what the path's radiance is multiplied by
+    std::uint32_t pixel = 0;  // within the tile
+    std::uint32_t key = 0;    // path identity: picks its sample streams
+    std::uint8_t specular_depth = 0;
+    std::uint8_t diffuse_depth = 0;
+};
 
-    RayCounts& operator+=(const RayCounts& o) {
-        primary += o.primary;
-        shadow += o.shadow;
-        trace += o.trace;
-        return *this;
+// Rays of one type traced as one batch, with their paths, in canonical order.
+struct Wave {
+    RayType type = RayType::Primary;
+    std::vector<Ray> rays;
+    std::vector<PathVertex> paths;
+    std::vector<std::uint8_t> coherent;        // per ray: part of a coherent bundle
+    std::vector<std::uint32_t> bundle_starts;  // first ray of each coherent 64-ray bundle, ascending
+    std::vector<Hit> hits;
+
+    void clear(RayType wave_type);
+    void push(const Ray& ray, const PathVertex& path) {
+        rays.push_back(ray);
+        paths.push_back(path);
+        coherent.push_back(0);
     }
+    std::size_t size() const { return rays.size(); }
+};
+
+// A diffuse surface point to light: by the point lights, by AO, by a GI bounce.
+struct ShadePoint {
+    Vec3f origin;          // hit point, offset to the side the ray came from
+    Vec3f normal;          // geometric normal on that side
+    Vec3f shading_normal;  // on the same side
+    Vec3f weight;          // path throughput * diffuse albedo
+    PathVertex path;
+    std::uint8_t coherent = 0;  // the ray that found it was coherent
 };
 
 // Buffers a worker reuses from one tile pass to the next.
 struct TileScratch {
-    TileRect order_rect;                      // the tile size ray_pixel was made for
-    std::vector<std::uint32_t> ray_pixel;     // pixel (within the tile) of each primary ray
-    std::vector<Ray> primary_rays;
-    std::vector<Hit> primary_hits;
-    std::vector<Vec3f> shade_origin;          // offset hit point of each shaded ray
-    std::vector<Vec3f> shade_normal;          // geometric normal facing the camera
-    std::vector<Vec3f> shade_smooth;          // shading normal on the same side
-    std::vector<Vec3f> shade_albedo;
-    std::vector<std::uint32_t> shade_pixel;
+    TileRect order_rect;                   // the tile size ray_pixel was made for
+    std::vector<std::uint32_t> ray_pixel;  // pixel (within the tile) of each camera ray
+    Wave camera, secondary, bounce, next_secondary, next_bounce;
+    std::vector<std::uint8_t> bundle_homogeneous;  // per ray of the wave being shaded
+    std::vector<ShadePoint> points;
     std::vector<Ray> shadow_rays;
-    std::vector<std::uint8_t> shadow_blocked;
-    std::vector<std::uint32_t> shadow_pixel;  // pixel (within the tile) each shadow ray lights
-    std::vector<Vec3f> shadow_radiance;       // what it adds if unblocked
+    std::vector<std::uint8_t> shadow_coherent, shadow_blocked;
+    std::vector<std::uint32_t> shadow_pixel;
+    std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
+    std::vector<Ray> ao_rays;
+    std::vector<std::uint8_t> ao_coherent, ao_blocked;
 };
 
-class DirectLightingIntegrator {
+class Integrator {
 public:
-    DirectLightingIntegrator(const Scene& scene, const ShadingInputs& shading, const Camera& camera,
-                             std::uint32_t image_width, std::uint32_t image_height, std::uint32_t seed,
-                             bool transparent_background);
+    Integrator(const Scene& scene, const ShadingInputs& shading, const Camera& camera, const RenderSettings& settings,
+               const RenderPlan& plan);
 
     // Adds sample `sample_index` of every pixel of `tile` to `accum` (RGBA per pixel,
     // rows bottom-up within the tile).
     void add_sample_pass(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
-                         TileScratch& scratch, RayCounts& counts) const;
+                         TileScratch& scratch, RayDispatcher& dispatcher, RayCounts& counts) const;
 
 private:
+    void make_camera_wave(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;
+    void shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const;
+    void spawn_specular(const Wave& wave, TileScratch& s) const;
+    bool bundle_is_homogeneous(const Wave& wave, std::uint32_t start) const;
+    void light_points(std::vector<float>& accum, TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const;
+    void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
+                        RayDispatcher& dispatcher, RayCounts& counts) const;
+    void spawn_bounces(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;
+    std::uint32_t image_pixel(const TileRect& tile, std::uint32_t local) const;
+
     const Scene& scene_;
     const ShadingInputs& shading_;
     const Camera& camera_;
-    std::uint32_t width_, height_, seed_;
-    bool transparent_background_;
+    const RenderSettings& settings_;
+    const RenderPlan& plan_;
 };
 
 }  // namespace tandem

@@ -1,6 +1,9 @@
-// Deterministic per-pixel sample points. Each pixel gets a hashed Cranley-Patterson
-// rotation of the R2 low-discrepancy sequence (Roberts 2018), so sample n of pixel p is
-// a pure function of (seed, p, n): the image is the same for any tile size or thread count.
+// Deterministic sample points. Each (pixel, stream) pair gets a hashed Cranley-Patterson
+// rotation of the R2 low-discrepancy sequence (Roberts 2018), so sample n of a stream is a
+// pure function of (seed, pixel, stream, n): the image is the same for any tile size,
+// thread count or tracing strategy. A stream is one 2D decision of a path (the pixel
+// jitter, the AO directions at one vertex, a GI bounce), keyed by the path's identity,
+// so the points along one stream stay stratified across the samples of a pixel.
 #pragma once
 
 #include <cstdint>
@@ -17,11 +20,23 @@ constexpr std::uint32_t hash_u32(std::uint32_t x) {
 // Maps 24 random bits to [0, 1); never returns 1.
 constexpr float u32_to_unit(std::uint32_t bits) { return static_cast<float>(bits >> 8) * (1.0f / 16777216.0f); }
 
-struct PixelSampler {
+// Streams of a path vertex, mixed into its key (see path_child_key).
+enum class SampleUse : std::uint32_t { PixelJitter = 0, AmbientOcclusion = 1, DiffuseBounce = 2 };
+
+constexpr std::uint32_t stream_key(std::uint32_t path_key, SampleUse use) {
+    return hash_u32(path_key * 4u + static_cast<std::uint32_t>(use));
+}
+
+// The key of a path's child: 0 is the camera path; kind distinguishes the children of one vertex.
+constexpr std::uint32_t path_child_key(std::uint32_t path_key, std::uint32_t kind) {
+    return hash_u32(path_key * 8u + kind + 1u);
+}
+
+struct SampleStream {
     float rotation_x, rotation_y;
 
-    PixelSampler(std::uint32_t seed, std::uint32_t pixel_index) {
-        const std::uint32_t h = hash_u32(pixel_index ^ hash_u32(seed));
+    SampleStream(std::uint32_t seed, std::uint32_t pixel_index, std::uint32_t stream) {
+        const std::uint32_t h = hash_u32(pixel_index ^ hash_u32(seed ^ hash_u32(stream)));
         rotation_x = u32_to_unit(h);
         rotation_y = u32_to_unit(hash_u32(h));
     }

@@ -8,8 +8,22 @@
 
 namespace tandem {
 
+// The surface model: a mix of a Lambertian base, a perfect mirror (metal) and a smooth
+// dielectric (glass), after the Principled BSDF's metallic and transmission weights,
+// plus emission. Rough lobes are not modelled: the paper's renderer traces ideal
+// reflection and refraction rays.
 struct Material {
-    Vec3f base_color{0.8f, 0.8f, 0.8f};  // linear RGB diffuse albedo
+    Vec3f base_color{0.8f, 0.8f, 0.8f};  // linear RGB: diffuse albedo, metal tint, glass tint
+    float metallic = 0.0f;               // weight of the mirror lobe
+    float transmission = 0.0f;           // weight of the glass lobe among the non-metal part
+    float ior = 1.45f;                   // glass index of refraction (Blender's default)
+    Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength)
+
+    float diffuse_weight() const { return (1.0f - metallic) * (1.0f - transmission); }
+    float glass_weight() const { return (1.0f - metallic) * transmission; }
+    bool is_diffuse() const { return diffuse_weight() > 0.0f && max_component(base_color) > 0.0f; }
+    bool is_specular() const { return metallic > 0.0f || glass_weight() > 0.0f; }
+    bool is_emissive() const { return max_component(emission) > 0.0f; }
 };
 
 // A point light with Cycles' convention: radiant intensity P / (4 pi) W/sr times colour.

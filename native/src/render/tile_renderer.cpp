@@ -11,7 +11,11 @@ namespace tandem {
 
 RenderJob::RenderJob(std::shared_ptr<const Scene> scene, ShadingInputs shading, Camera camera,
                      RenderSettings settings)
-    : scene_(std::move(scene)), shading_(std::move(shading)), camera_(camera), settings_(settings) {
+    : scene_(std::move(scene)),
+      shading_(std::move(shading)),
+      camera_(camera),
+      settings_(settings),
+      plan_(plan_render(shading_, settings_)) {
     const std::uint32_t ts = std::max<std::uint32_t>(settings_.tile_size, 1);
     for (std::uint32_t y = 0; y < settings_.height; y += ts) {
         for (std::uint32_t x = 0; x < settings_.width; x += ts) {
@@ -46,6 +50,8 @@ void RenderJob::record_error(const char* what) {
 void RenderJob::guarded_work(unsigned worker) {
     try {
         work(worker);
+    } catch (const BuildCancelled&) {
+        // a lazy tree build stopped by cancel(): cancel_ is set, the render ends cancelled
     } catch (const std::exception& e) {
         record_error(e.what());
     } catch (...) {
@@ -57,7 +63,13 @@ void RenderJob::run() {
     using clock = std::chrono::steady_clock;
     const auto t0 = clock::now();
     try {
-        scene_->bvh(&cancel_);  // lazy build, timed apart from rendering; Esc stops it too
+        // The camera rays' tree, timed apart from rendering; Esc stops it too. Other trees
+        // are built by the first batch routed to them.
+        if (plan_.primary_tree == TreeKind::Bvh) {
+            scene_->bvh(&cancel_);
+        } else {
+            scene_->kd_tree(&cancel_);
+        }
     } catch (const BuildCancelled&) {
         // cancel_ is already set: the workers below return at once
     } catch (const std::exception& e) {
@@ -110,8 +122,8 @@ NoiseSums RenderJob::finish_tile(std::vector<float>& even, const std::vector<flo
 }
 
 void RenderJob::work(unsigned /*worker*/) {
-    const DirectLightingIntegrator integrator(*scene_, shading_, camera_, settings_.width, settings_.height,
-                                              settings_.seed, settings_.transparent_background);
+    const Integrator integrator(*scene_, shading_, camera_, settings_, plan_);
+    RayDispatcher dispatcher(*scene_, settings_.strategy, &cancel_);
     TileScratch scratch;
     const std::uint32_t samples = std::max<std::uint32_t>(settings_.samples, 1);
     std::vector<float> odd;  // sum of the odd-numbered samples, for the error estimate
@@ -126,7 +138,7 @@ void RenderJob::work(unsigned /*worker*/) {
         std::uint32_t done = 0;
         for (; done < samples; ++done) {
             if (cancel_.load(std::memory_order_relaxed)) break;
-            integrator.add_sample_pass(rect, done, done % 2 == 0 ? tile.rgba : odd, scratch, counts);
+            integrator.add_sample_pass(rect, done, done % 2 == 0 ? tile.rgba : odd, scratch, dispatcher, counts);
         }
         const bool complete = done == samples;
         NoiseSums noise;

@@ -15,20 +15,11 @@
 #include "../scene/scene.h"
 #include "camera.h"
 #include "integrator.h"
+#include "render_plan.h"
+#include "settings.h"
 #include "shading.h"
 
 namespace tandem {
-
-struct RenderSettings {
-    std::uint32_t width = 0, height = 0;
-    std::uint32_t samples = 1;
-    std::uint32_t seed = 0;
-    // 32x32 pixels: 1024 primary rays per wavefront (16 bundles of 8x8 later), small
-    // enough that cancelling waits at most one tile pass.
-    std::uint32_t tile_size = 32;
-    unsigned threads = 0;  // 0 = all cores
-    bool transparent_background = false;
-};
 
 struct RenderedTile {
     TileRect rect;
@@ -56,8 +47,8 @@ struct NoiseSums {
 struct RenderStats {
     RayCounts rays;
     NoiseSums noise;  // over the finished tiles
-    double build_seconds = 0.0;
-    double render_seconds = 0.0;  // tracing and shading, after the build
+    double build_seconds = 0.0;   // the tree of the camera rays, built before the workers start
+    double render_seconds = 0.0;  // tracing and shading, after that build (lazy builds included)
     std::uint32_t tiles_done = 0;
     std::uint32_t tiles_total = 0;
     unsigned threads = 0;
@@ -82,6 +73,9 @@ public:
     // Blocks until all workers have stopped.
     void join();
     RenderStats stats() const;
+    const RenderPlan& plan() const { return plan_; }
+    const RenderSettings& settings() const { return settings_; }
+    const Scene& scene() const { return *scene_; }
 
 private:
     void run();
@@ -94,6 +88,7 @@ private:
     ShadingInputs shading_;
     Camera camera_;
     RenderSettings settings_;
+    RenderPlan plan_;
     std::vector<TileRect> tiles_;
 
     bool started_ = false;

@@ -225,9 +225,10 @@ const Bvh& Scene::bvh(const std::atomic<bool>* cancel) const {
     return *bvh_;
 }
 
-const KdTree& Scene::kd_tree() const {
+const KdTree& Scene::kd_tree(const std::atomic<bool>* cancel) const {
     const std::lock_guard<std::mutex> lock(build_mutex_);
     if (!kd_) {
+        if (cancel && cancel->load()) throw BuildCancelled();
         kd_ = std::make_unique<KdTree>(build_kd_tree(vertices_, indices_));
         order_kd_triangles_by_leaves(*kd_);
     }
@@ -241,6 +242,13 @@ bool Scene::is_built(TreeKind tree) const {
         case TreeKind::Bsp: return kd_ != nullptr;
     }
     return false;
+}
+
+std::optional<TreeStats> Scene::stats_if_built(TreeKind tree) const {
+    const std::lock_guard<std::mutex> lock(build_mutex_);
+    if (tree == TreeKind::Bvh && bvh_) return bvh_->stats;
+    if (tree == TreeKind::Bsp && kd_) return kd_->stats;
+    return std::nullopt;
 }
 
 TreeStats Scene::tree_stats(TreeKind tree) const {

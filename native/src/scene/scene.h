@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -78,9 +79,10 @@ public:
     // The trees, each built on first call (thread-safe).
     // `cancel`, if given, aborts a build in progress (BuildCancelled); the next call rebuilds.
     const Bvh& bvh(const std::atomic<bool>* cancel = nullptr) const;
-    const KdTree& kd_tree() const;
+    const KdTree& kd_tree(const std::atomic<bool>* cancel = nullptr) const;
     bool is_built(TreeKind tree) const;
     TreeStats tree_stats(TreeKind tree) const;  // builds the tree if needed
+    std::optional<TreeStats> stats_if_built(TreeKind tree) const;  // never builds
 
     // Batch queries. `threads` = 0 uses all cores.
     void intersect(std::span<const Ray> rays, std::span<Hit> hits, TreeKind tree, TraceMode mode, unsigned threads,

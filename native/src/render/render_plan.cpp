@@ -1,0 +1,72 @@
+#include "render_plan.h"
+
+namespace tandem {
+
+RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& settings) {
+    RenderPlan plan;
+    std::vector<bool> used(shading.materials.size(), false);
+    for (const std::uint32_t m : shading.triangle_material) used[m] = true;
+    bool diffuse = false, specular = false;
+    for (std::size_t m = 0; m < used.size(); ++m) {
+        if (!used[m]) continue;
+        diffuse = diffuse || shading.materials[m].is_diffuse();
+        specular = specular || shading.materials[m].is_specular();
+    }
+    bool shadowed_light = false;
+    for (const PointLight& light : shading.point_lights) shadowed_light = shadowed_light || light.cast_shadow;
+
+    auto set = [&](RayType type, bool on) { plan.traces[static_cast<std::size_t>(type)] = on; };
+    set(RayType::Primary, true);
+    set(RayType::Shadow, diffuse && shadowed_light);
+    set(RayType::Secondary, specular && settings.max_depth > 0);
+    set(RayType::AmbientOcclusion, diffuse && settings.ao_samples > 0);
+    set(RayType::DiffuseBounce, diffuse && settings.gi_bounces > 0);
+
+    auto& out = plan.left_out;
+    if (shading.point_lights.empty()) {
+        out.push_back("shadow rays: the scene has no lights");
+    } else if (!shadowed_light) {
+        out.push_back("shadow rays: no light casts shadows");
+    } else if (!diffuse) {
+        out.push_back("shadow rays: no diffuse surface to light");
+    }
+    if (!specular) {
+        out.push_back("secondary rays: no reflective or transmissive material");
+    } else if (settings.max_depth == 0) {
+        out.push_back("secondary rays: max depth is 0");
+    }
+    if (settings.ao_samples == 0) {
+        out.push_back("AO rays: ambient occlusion is off");
+    } else if (!diffuse) {
+        out.push_back("AO rays: no diffuse surface");
+    }
+    if (settings.gi_bounces == 0) {
+        out.push_back("GI rays: diffuse bounces are off");
+    } else if (!diffuse) {
+        out.push_back("GI rays: no diffuse surface");
+    }
+
+    plan.primary_tree = route(settings.strategy, RayType::Primary, true).tree;
+    // Shading points are coherent when their ray was (camera rays, coherent secondary
+    // bundles); only secondary and GI rays make incoherent ones.
+    const bool incoherent_points = plan.has(RayType::Secondary) || plan.has(RayType::DiffuseBounce);
+    auto may_route = [&](RayType type, bool coherent) {
+        if (plan.has(type)) plan.may_use[static_cast<std::size_t>(route(settings.strategy, type, coherent).tree)] = true;
+    };
+    may_route(RayType::Primary, true);
+    may_route(RayType::Shadow, true);
+    if (incoherent_points) may_route(RayType::Shadow, false);
+    may_route(RayType::Secondary, true);
+    may_route(RayType::Secondary, false);
+    may_route(RayType::AmbientOcclusion, false);
+    may_route(RayType::DiffuseBounce, false);
+    for (const TreeKind tree : {TreeKind::Bvh, TreeKind::Bsp}) {
+        if (!plan.may_use[static_cast<std::size_t>(tree)]) {
+            out.push_back(std::string(tree_name(tree)) + " tree: no ray type of this render uses it with strategy '" +
+                          strategy_name(settings.strategy) + "'");
+        }
+    }
+    return plan;
+}
+
+}  // namespace tandem

@@ -1,0 +1,28 @@
+// Before anything is traced: which ray types this scene and these settings can produce,
+// hence which trees the strategy may need, and what is left out and why. The trees
+// themselves are still built lazily, on the first batch routed to them, so a tree a
+// possible ray type would use is built only if such rays actually occur.
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include "dispatch.h"
+#include "settings.h"
+#include "shading.h"
+
+namespace tandem {
+
+struct RenderPlan {
+    std::array<bool, kRayTypeCount> traces{};  // per RayType: can this render produce it?
+    std::array<bool, kTreeCount> may_use{};    // per TreeKind: does a possible ray type route to it?
+    TreeKind primary_tree = TreeKind::Bvh;      // built before the workers start
+    std::vector<std::string> left_out;         // what is skipped, in words
+
+    bool has(RayType type) const { return traces[static_cast<std::size_t>(type)]; }
+};
+
+RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& settings);
+
+}  // namespace tandem

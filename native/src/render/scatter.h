@@ -1,0 +1,54 @@
+// Directions a surface scatters into: cosine-weighted hemisphere rays (AO, diffuse GI)
+// and the ideal mirror and refraction directions with the dielectric Fresnel factor.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "../core/vec.h"
+
+namespace tandem {
+
+// Cosine-weighted direction around the unit normal `n` from (u1, u2) in [0, 1)^2
+// (Malley's method: uniform on the disk, projected up). A direction that the shading
+// normal puts below the geometric surface (normal `ng`, same side as n) is mirrored
+// back above it, so AO and GI rays never start into the surface they leave.
+inline Vec3f cosine_hemisphere(float u1, float u2, const Vec3f& n, const Vec3f& ng) {
+    const float r = std::sqrt(u1);
+    const float phi = 2.0f * std::numbers::pi_v<float> * u2;
+    const float z = std::sqrt(std::max(0.0f, 1.0f - u1));
+    Vec3f t, b;
+    orthonormal_basis(n, t, b);
+    Vec3f d = t * (r * std::cos(phi)) + b * (r * std::sin(phi)) + n * z;
+    const float below = dot(d, ng);
+    if (below <= 0.0f) d = d - ng * (2.0f * below);
+    return d;
+}
+
+// Mirror direction of `d` about the unit normal `n`.
+inline Vec3f reflect(const Vec3f& d, const Vec3f& n) { return d - n * (2.0f * dot(d, n)); }
+
+// Unpolarised Fresnel reflectance of a smooth dielectric boundary, for the cosine of the
+// incident angle (> 0) and eta = n_incident / n_transmitted; 1 under total internal reflection.
+inline float fresnel_dielectric(float cos_i, float eta) {
+    const float sin2_t = eta * eta * std::max(0.0f, 1.0f - cos_i * cos_i);
+    if (sin2_t >= 1.0f) return 1.0f;
+    const float cos_t = std::sqrt(1.0f - sin2_t);
+    const float rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    const float rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return 0.5f * (rs * rs + rp * rp);
+}
+
+// Refraction of the unit direction `d` through the unit normal `n` that faces it
+// (dot(d, n) < 0), with eta as above. Returns false under total internal reflection.
+inline bool refract(const Vec3f& d, const Vec3f& n, float eta, Vec3f& out) {
+    const float cos_i = -dot(d, n);
+    const float sin2_t = eta * eta * std::max(0.0f, 1.0f - cos_i * cos_i);
+    if (sin2_t >= 1.0f) return false;
+    const float cos_t = std::sqrt(1.0f - sin2_t);
+    out = d * eta + n * (eta * cos_i - cos_t);
+    return true;
+}
+
+}  // namespace tandem

@@ -1,0 +1,38 @@
+// What a render is asked to do: image, sampling, and which ray types to trace how.
+#pragma once
+
+#include <cstdint>
+
+#include "dispatch.h"
+
+namespace tandem {
+
+// Deepest chain of reflection/refraction rays: each level can double the rays of a
+// glass path, so 8 levels already allow 256 paths per camera sample.
+constexpr std::uint32_t kMaxSpecularDepth = 8;
+// Most diffuse bounces: past a few, GI adds little that the next sample would not.
+constexpr std::uint32_t kMaxDiffuseBounces = 16;
+// Most AO rays per shading point and sample.
+constexpr std::uint32_t kMaxAoSamples = 256;
+
+struct RenderSettings {
+    std::uint32_t width = 0, height = 0;
+    std::uint32_t samples = 1;
+    std::uint32_t seed = 0;
+    // 32x32 pixels: 1024 primary rays per wavefront (16 bundles of 8x8), small enough
+    // that cancelling waits at most one tile pass.
+    std::uint32_t tile_size = 32;
+    unsigned threads = 0;  // 0 = all cores
+    bool transparent_background = false;
+
+    Strategy strategy = Strategy::Coupled;
+    // Reflection/refraction levels; 1 is the paper's setting.
+    std::uint32_t max_depth = 1;
+    // Ambient occlusion: rays per shading point (0 = off) and their length in scene units.
+    std::uint32_t ao_samples = 0;
+    float ao_distance = 10.0f;
+    // Diffuse global illumination bounces (0 = direct light only).
+    std::uint32_t gi_bounces = 0;
+};
+
+}  // namespace tandem

@@ -1,0 +1,228 @@
+"""The coupled strategy: every ray type, routed per the paper's Fig. 5, gives the same
+image as one tree for everything; trees are built only when a ray type needs them; and
+the secondary, AO and GI estimates are the right ones."""
+
+import numpy as np
+import pytest
+from meshes import grid, sphere
+from render_inputs import make_job, ortho_down_camera, render_image
+
+from tools.scenes import box, merge
+
+STRATEGIES = ("coupled", "bvh", "bsp")
+
+
+def perspective_camera(position, target, fov_tan=0.6):
+    position = np.array(position, np.float32)
+    back = position - np.array(target, np.float32)
+    back /= np.linalg.norm(back)
+    right = np.cross([0, 0, 1], back)
+    right /= np.linalg.norm(right)
+    up = np.cross(back, right)
+    return {
+        "position": position,
+        "right": right.astype(np.float32),
+        "up": up.astype(np.float32),
+        "back": back.astype(np.float32),
+        "window": np.array([-fov_tan, fov_tan, -fov_tan, fov_tan], np.float32),
+        "clip_start": 0.01,
+        "clip_end": 1000.0,
+    }
+
+
+def showcase():
+    """A floor (diffuse), a mirror wall (coplanar triangles, one material), a glass
+    sphere, a diffuse box and an emissive panel: every ray type occurs."""
+    floor_v, floor_i = grid(16, size=6.0)
+    mirror_v, mirror_i = grid(8, size=3.0)
+    mirror_v = mirror_v[:, [2, 0, 1]] + np.array([4.0, 0.0, 3.0], np.float32)  # the x = 4 plane
+    parts = [
+        (floor_v, floor_i),
+        (mirror_v, mirror_i),
+        sphere((0.0, -1.0, 1.2), 1.0, 16, 32),
+        box((-2.5, 1.0, 0.0), (-1.0, 2.5, 1.5)),
+        box((-1.0, -4.5, 2.5), (1.0, -4.4, 3.5)),
+    ]
+    materials = np.concatenate([np.full(len(i), k, np.uint32) for k, (_, i) in enumerate(parts)])
+    vertices, indices = merge(parts)
+    return vertices, indices, materials
+
+
+SHOWCASE_MATERIALS = {
+    "base_colors": [(0.6, 0.6, 0.6), (0.9, 0.9, 0.9), (1.0, 1.0, 1.0), (0.7, 0.3, 0.2), (0.0, 0.0, 0.0)],
+    "metallic": [0.0, 1.0, 0.0, 0.0, 0.0],
+    "transmission": [0.0, 0.0, 1.0, 0.0, 0.0],
+    "ior": [1.45, 1.45, 1.5, 1.45, 1.45],
+    "emission": [(0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), (4.0, 4.0, 3.0)],
+}
+
+
+def render_showcase(strategy, threads=1, tile_size=32, size=64, **overrides):
+    vertices, indices, materials = showcase()
+    options = {"samples": 2, "max_depth": 2, "ao_samples": 4, "ao_distance": 3.0, "gi_bounces": 1} | overrides
+    job = make_job(
+        vertices,
+        indices,
+        size,
+        size,
+        camera=perspective_camera((-5.0, -6.0, 4.0), (1.0, 0.0, 1.0)),
+        lights=[((0.0, -2.0, 5.0), (40.0, 40.0, 40.0)), ((-3.0, 3.0, 4.0), (20.0, 15.0, 10.0))],
+        base_colors=SHOWCASE_MATERIALS["base_colors"],
+        triangle_material=materials,
+        metallic=np.array(SHOWCASE_MATERIALS["metallic"], np.float32),
+        transmission=np.array(SHOWCASE_MATERIALS["transmission"], np.float32),
+        ior=np.array(SHOWCASE_MATERIALS["ior"], np.float32),
+        emission=np.array(SHOWCASE_MATERIALS["emission"], np.float32),
+        strategy=strategy,
+        threads=threads,
+        tile_size=tile_size,
+        **options,
+    )
+    image, _ = render_image(job, size, size)
+    return image, job.stats()
+
+
+@pytest.fixture(scope="module")
+def showcase_renders():
+    return {s: render_showcase(s) for s in STRATEGIES}
+
+
+def test_all_strategies_render_the_same_image(showcase_renders):
+    reference, _ = showcase_renders["bvh"]
+    assert np.isfinite(reference).all() and reference[..., :3].max() > 0.0
+    for strategy in ("coupled", "bsp"):
+        image, _ = showcase_renders[strategy]
+        assert np.array_equal(image, reference), strategy
+
+
+def test_coupled_routes_each_ray_type_as_figure_5(showcase_renders):
+    _, stats = showcase_renders["coupled"]
+    types = stats["ray_types"]
+    assert set(types) == {"primary", "shadow", "secondary", "ao", "gi"}
+    assert all(t["rays"] > 0 and t["seconds"] > 0 for t in types.values())
+    routes = {name: {(r["tree"], r["mode"]) for r in t["routes"]} for name, t in types.items()}
+    assert routes["primary"] == {("bvh", "bundle")}
+    assert routes["ao"] == {("bsp", "simd")}
+    assert routes["gi"] == {("bsp", "simd")}
+    # The mirror wall is one homogeneous surface: its reflections stay bundles on the BVH;
+    # the sphere's reflections and refractions go as packets to the BSP.
+    assert routes["secondary"] == {("bvh", "bundle"), ("bsp", "simd")}
+    assert routes["shadow"] == {("bvh", "bundle"), ("bsp", "simd")}
+    assert stats["trees"]["bvh"]["built"] and stats["trees"]["bsp"]["built"]
+    assert stats["trees"]["bsp"]["bytes"] > 0 and stats["left_out"] == []
+
+
+@pytest.mark.parametrize("strategy", ["bvh", "bsp"])
+def test_single_tree_strategies_build_only_their_tree(showcase_renders, strategy):
+    _, stats = showcase_renders[strategy]
+    other = "bsp" if strategy == "bvh" else "bvh"
+    assert stats["trees"][strategy]["built"] and not stats["trees"][other]["built"]
+    assert all(r["tree"] == strategy for t in stats["ray_types"].values() for r in t["routes"])
+    assert {r["mode"] for r in stats["ray_types"]["primary"]["routes"]} == {"bundle"}
+
+
+def test_image_does_not_depend_on_threads_or_tiles(showcase_renders):
+    reference, _ = showcase_renders["coupled"]
+    for threads, tile in ((2, 32), (2, 24), (1, 16)):
+        image, _ = render_showcase("coupled", threads=threads, tile_size=tile)
+        assert np.array_equal(image, reference), (threads, tile)
+
+
+def test_diffuse_scene_without_ao_or_gi_never_builds_the_bsp():
+    vertices, indices, _ = showcase()
+    job = make_job(vertices, indices, 32, 32, camera=perspective_camera((-5, -6, 4), (1, 0, 1)), samples=1)
+    render_image(job, 32, 32)
+    stats = job.stats()
+    assert stats["trees"]["bvh"]["built"] and not stats["trees"]["bsp"]["built"]
+    assert set(stats["ray_types"]) == {"primary", "shadow"}
+    left_out = " | ".join(stats["left_out"])
+    for reason in ("secondary rays", "AO rays", "GI rays", "bsp tree"):
+        assert reason in left_out
+
+
+def test_no_lights_means_no_shadow_rays():
+    vertices, indices, _ = showcase()
+    job = make_job(vertices, indices, 16, 16, camera=perspective_camera((-5, -6, 4), (1, 0, 1)), lights=[])
+    render_image(job, 16, 16)
+    stats = job.stats()
+    assert "shadow" not in stats["ray_types"] and stats["shadow_rays"] == 0
+    assert any("no lights" in reason for reason in stats["left_out"])
+
+
+def test_ao_only_builds_both_trees_as_the_dispatch_requires():
+    vertices, indices, _ = showcase()
+    job = make_job(
+        vertices, indices, 32, 32, camera=perspective_camera((-5, -6, 4), (1, 0, 1)), lights=[], ao_samples=4
+    )
+    render_image(job, 32, 32)
+    stats = job.stats()
+    assert stats["trees"]["bvh"]["built"] and stats["trees"]["bsp"]["built"]
+    assert set(stats["ray_types"]) == {"primary", "ao"}
+
+
+def _open_plane_job(**kwargs):
+    vertices, indices = grid(8, size=5.0)
+    return make_job(vertices, indices, 16, 16, lights=[], world_color=(0.2, 0.4, 0.8), **kwargs)
+
+
+@pytest.mark.parametrize("option", [{"ao_samples": 8}, {"gi_bounces": 2}])
+def test_open_plane_under_the_world_receives_albedo_times_world(option):
+    """Nothing occludes a plane from the sky, so AO and one GI bounce both see the whole
+    world: the plane's radiance is exactly albedo * world colour."""
+    job = _open_plane_job(albedo=(0.5, 0.25, 1.0), **option)
+    image, _ = render_image(job, 16, 16)
+    assert np.allclose(image[..., :3], np.array([0.5, 0.25, 1.0]) * [0.2, 0.4, 0.8], rtol=1e-6)
+
+
+def test_glass_sheet_conserves_energy_and_mirror_shows_the_world():
+    """Fresnel reflection up and refraction down through a one-sided glass sheet both
+    escape to the world, so the sheet shows exactly the world colour; a white mirror too."""
+    for material in (
+        {"transmission": np.ones(1, np.float32), "ior": np.full(1, 1.5, np.float32)},
+        {"metallic": np.ones(1, np.float32)},
+    ):
+        job = _open_plane_job(albedo=(1.0, 1.0, 1.0), **material)
+        image, _ = render_image(job, 16, 16)
+        assert np.allclose(image[..., :3], [0.2, 0.4, 0.8], rtol=1e-5), material
+
+
+def test_glass_reflects_four_percent_at_normal_incidence():
+    """Under a white sky, a glass sheet over a black floor shows only its Fresnel
+    reflection: ((n - 1) / (n + 1))^2 = 4 % for n = 1.5."""
+    vertices, indices = grid(8, size=5.0)
+    # A black floor under the glass absorbs the refracted rays.
+    under_v, under_i = grid(8, size=5.0, z=-1.0)
+    verts, inds = merge([(vertices, indices), (under_v, under_i)])
+    materials = np.concatenate([np.zeros(len(indices), np.uint32), np.ones(len(under_i), np.uint32)])
+    job = make_job(
+        verts,
+        inds,
+        16,
+        16,
+        lights=[],
+        world_color=(1.0, 1.0, 1.0),
+        base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
+        triangle_material=materials,
+        transmission=np.array([1.0, 0.0], np.float32),
+        ior=np.array([1.5, 1.45], np.float32),
+    )
+    image, _ = render_image(job, 16, 16)
+    assert np.allclose(image[..., :3], ((1.5 - 1) / (1.5 + 1)) ** 2, rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"strategy": "kd"}, "strategy"),
+        ({"max_depth": 9}, "max_depth"),
+        ({"ao_samples": 100000}, "ao_samples"),
+        ({"ao_distance": 0.0}, "ao_distance"),
+        ({"metallic": np.full(1, 2.0, np.float32)}, "metallic"),
+        ({"ior": np.full(1, 0.5, np.float32)}, "ior"),
+        ({"emission": np.full((1, 3), -1.0, np.float32)}, "emission"),
+    ],
+)
+def test_bad_trace_options_raise_value_error(override, message):
+    vertices, indices = grid(2)
+    with pytest.raises(ValueError, match=message):
+        make_job(vertices, indices, 8, 8, camera=ortho_down_camera(), **override)
