@@ -12,6 +12,22 @@ class TandemRenderSettings(bpy.types.PropertyGroup):
         soft_max=4096,
         max=1 << 20,
     )
+    time_limit: bpy.props.FloatProperty(
+        name="Time Limit",
+        description="Stop rendering after this many seconds, the tiles keeping the samples they have (0 = none)",
+        default=0.0,
+        min=0.0,
+        subtype="TIME_ABSOLUTE",
+        unit="TIME_ABSOLUTE",
+    )
+    noise_threshold: bpy.props.FloatProperty(
+        name="Noise Threshold",
+        description="Stop after the pass whose estimated relative RMS error falls below this (0 = none)",
+        default=0.0,
+        min=0.0,
+        max=1.0,
+        precision=4,
+    )
     seed: bpy.props.IntProperty(
         name="Seed",
         description="Seed of the sample pattern; the image depends only on it, not on threads or tiles",

@@ -54,6 +54,8 @@ def render_frame(engine, depsgraph):
         world_color=exported.world_color,
         corner_normals=exported.mesh.corner_normals,
         samples=settings.samples,
+        time_limit=settings.time_limit,
+        noise_threshold=settings.noise_threshold,
         seed=settings.seed,
         threads=_threads(scene),
         tile_size=settings.tile_size,
@@ -85,11 +87,12 @@ def render_frame(engine, depsgraph):
         export_seconds=export_seconds,
         width=width,
         height=height,
-        samples=settings.samples,
+        samples=stats["samples_done"],
+        samples_requested=settings.samples,
     )
     LAST_STATS.clear()
     LAST_STATS.update(stats)
-    state = "cancelled" if stats["cancelled"] else "done"
+    state = "cancelled" if stats["cancelled"] else f"done ({stats['stop_reason']})"
     engine.update_stats(
         "",
         f"Tandem | {state} | {stats['triangles']:,} triangles | {describe_trees(stats)} | "
@@ -125,6 +128,17 @@ def describe_error(estimate):
     return f"est. error {100.0 * estimate:.2f} %"
 
 
+def describe_progress(stats):
+    """'pass 3 | 8 spp | 1.25 s | est. error 2.10 %' after each finished pass."""
+    if not stats["passes"]:
+        return "first pass"
+    last = stats["passes"][-1]
+    return (
+        f"pass {len(stats['passes'])} | {last['samples']} spp | {last['seconds']:.2f} s | "
+        f"{describe_error(last['estimated_error'])}"
+    )
+
+
 def _stream_tiles(engine, job, layer_name, triangles):
     cancelled = False
     while True:
@@ -134,14 +148,9 @@ def _stream_tiles(engine, job, layer_name, triangles):
             result.layers[0].passes["Combined"].rect.foreach_set(rgba.reshape(-1))
             engine.end_result(result)
         stats = job.stats()
-        if stats["tiles_total"]:
-            engine.update_progress(stats["tiles_done"] / stats["tiles_total"])
+        engine.update_progress(stats["progress"])
         if tiles:
-            engine.update_stats(
-                "",
-                f"Tandem | {triangles:,} triangles | tile {stats['tiles_done']}/{stats['tiles_total']} | "
-                f"{describe_error(stats['estimated_error'])}",
-            )
+            engine.update_stats("", f"Tandem | {triangles:,} triangles | {describe_progress(stats)}")
         if not cancelled and cancel_requested(engine):
             job.cancel()
             cancelled = True

@@ -231,3 +231,55 @@ def test_bad_camera_raises_value_error():
     del camera["up"]
     with pytest.raises(ValueError, match="missing 'up'"):
         make_job(vertices, indices, 8, 8, camera=camera)
+
+
+def _noisy_job(**kwargs):
+    """A sphere over a plane lit by AO only: every sample is noisy."""
+    from meshes import grid
+
+    from tools.scenes import merge
+
+    vertices, indices = merge([grid(8, size=5.0), sphere(center=(0, 0, 1.0), radius=1.0, rings=16, segments=32)])
+    return make_job(vertices, indices, 48, 48, lights=[], ao_samples=1, ao_distance=3.0, **kwargs)
+
+
+def test_passes_double_the_samples_and_record_error_against_time():
+    job = _noisy_job(samples=16)
+    _, coverage = render_image(job, 48, 48)
+    stats = job.stats()
+    passes = stats["passes"]
+    assert [p["samples"] for p in passes] == [2, 4, 8, 16]
+    assert np.all(coverage == 4), "every pass streams every tile once"
+    seconds = [p["seconds"] for p in passes]
+    errors = [p["estimated_error"] for p in passes]
+    assert seconds == sorted(seconds) and seconds[-1] <= stats["render_seconds"]
+    # Monte Carlo error falls as 1 / sqrt(samples): about 2.8x from 2 to 16 samples.
+    assert errors[-1] < errors[0] / 2 and stats["estimated_error"] == errors[-1]
+    assert stats["stop_reason"] == "samples" and stats["samples_done"] == 16 and stats["progress"] == 1.0
+
+
+def test_noise_threshold_stops_when_the_estimate_is_below_it():
+    job = _noisy_job(samples=1 << 16, noise_threshold=0.05)
+    image, _ = render_image(job, 48, 48)
+    stats = job.stats()
+    assert stats["stop_reason"] == "noise threshold"
+    assert stats["estimated_error"] <= 0.05 < stats["passes"][-2]["estimated_error"]
+    assert stats["samples_done"] < 1 << 16 and np.isfinite(image).all()
+
+
+def test_time_limit_stops_the_render_with_every_tile_delivered():
+    job = _noisy_job(samples=1 << 20, time_limit=0.4, tile_size=16)
+    t0 = time.perf_counter()
+    image, coverage = render_image(job, 48, 48)
+    elapsed = time.perf_counter() - t0
+    stats = job.stats()
+    assert stats["stop_reason"] == "time limit" and not stats["cancelled"]
+    assert 0.4 <= stats["render_seconds"] < 0.6 and elapsed < 2.0
+    assert coverage.min() >= 1 and np.isfinite(image).all() and image[..., 3].min() == 1.0
+
+
+@pytest.mark.parametrize(("option", "value"), [("time_limit", -1.0), ("noise_threshold", float("nan"))])
+def test_bad_stopping_rules_raise_value_error(option, value):
+    vertices, indices = plane_scene()
+    with pytest.raises(ValueError, match=option):
+        make_job(vertices, indices, 8, 8, **{option: value})

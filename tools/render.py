@@ -25,6 +25,20 @@ def parse_resolution(text):
     return width, height
 
 
+def write_trace(path, stats):
+    """The render's error-against-time trace: samples, seconds, estimated error, rays per pass."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rows = stats["passes"]
+    if path.suffix.lower() == ".json":
+        path.write_text(json.dumps(rows, indent=1) + "\n")
+        return
+    lines = ["samples,seconds,estimated_error,rays"]
+    for r in rows:
+        error = "" if r["estimated_error"] is None else f"{r['estimated_error']:.6g}"
+        lines.append(f"{r['samples']},{r['seconds']:.6f},{error},{r['rays']}")
+    path.write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="build.py render", description=__doc__)
     parser.add_argument("scene", nargs="?", default="demo", help="built-in name, .obj or .blend (default: demo)")
@@ -41,7 +55,14 @@ def main(argv=None):
     parser.add_argument("--ao-samples", type=int, default=None, help="AO rays per shading point (0 = off)")
     parser.add_argument("--ao-distance", type=float, default=None, help="AO ray length in scene units")
     parser.add_argument("--gi-bounces", type=int, default=None, help="diffuse GI bounces (0 = off)")
+    parser.add_argument("--time-limit", type=float, default=None, help="stop after this many seconds (0 = none)")
+    parser.add_argument(
+        "--noise-threshold", type=float, default=None, help="stop once the estimated relative error is below this"
+    )
     parser.add_argument("--stats-json", default=None, help="write the render statistics to this JSON file")
+    parser.add_argument(
+        "--trace", default=None, help="write the error-against-time trace (one row per pass) to this .csv or .json"
+    )
     args = parser.parse_args(argv)
 
     addon.register()
@@ -60,7 +81,8 @@ def main(argv=None):
         scene.tandem.samples = 4
     if args.seed is not None:
         scene.tandem.seed = args.seed
-    for option in ("strategy", "max_depth", "ao_samples", "ao_distance", "gi_bounces"):
+    options = ("strategy", "max_depth", "ao_samples", "ao_distance", "gi_bounces", "time_limit", "noise_threshold")
+    for option in options:
         value = getattr(args, option)
         if value is not None:
             try:
@@ -97,8 +119,8 @@ def main(argv=None):
         return 1
     print(
         f"Tandem: {name}: {stats['triangles']:,} triangles ({stats['instances']} instances), "
-        f"{stats['width']}x{stats['height']}, {stats['samples']} spp, {stats['threads']} threads, "
-        f"strategy {stats['strategy']}\n"
+        f"{stats['width']}x{stats['height']}, {stats['samples']} of {stats['samples_requested']} spp "
+        f"(stopped by {stats['stop_reason']}), {stats['threads']} threads, strategy {stats['strategy']}\n"
         f"  export {stats['export_seconds']:.3f} s, trees: {session.describe_trees(stats)}, "
         f"render {stats['render_seconds']:.3f} s, {stats['mrays_per_s']:.2f} Mrays/s overall"
     )
@@ -109,6 +131,9 @@ def main(argv=None):
         )
     for reason in stats["left_out"]:
         print(f"  left out: {reason}")
+    for k, p in enumerate(stats["passes"], 1):
+        error = session.describe_error(p["estimated_error"])
+        print(f"  pass {k}: {p['samples']:>6} spp at {p['seconds']:8.3f} s: {error}")
     print(
         f"  {session.describe_error(stats['estimated_error'])} (relative RMS, from even/odd half-sample images)\n"
         f"  wrote {output}"
@@ -118,6 +143,9 @@ def main(argv=None):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(stats, indent=2, sort_keys=True) + "\n")
         print(f"  wrote {path}")
+    if args.trace:
+        write_trace(Path(args.trace), stats)
+        print(f"  wrote {args.trace}")
     return 0
 
 

@@ -226,6 +226,8 @@ struct MaterialInputs {
 
 // Options of the tracer proper: strategy and which secondary ray types to trace.
 struct TraceOptions {
+    double time_limit;
+    double noise_threshold;
     std::string strategy;
     std::uint32_t max_depth;
     std::uint32_t ao_samples;
@@ -277,6 +279,12 @@ void apply_trace_options(const TraceOptions& o, RenderSettings& settings) {
     if (o.ao_samples > kMaxAoSamples) fail("ao_samples must be at most " + std::to_string(kMaxAoSamples));
     if (o.gi_bounces > kMaxDiffuseBounces) fail("gi_bounces must be at most " + std::to_string(kMaxDiffuseBounces));
     if (!(o.ao_distance > 0.0f) || !std::isfinite(o.ao_distance)) fail("ao_distance must be finite and > 0");
+    if (!(o.time_limit >= 0.0) || !std::isfinite(o.time_limit)) fail("time_limit must be finite and >= 0 (0 = none)");
+    if (!(o.noise_threshold >= 0.0) || !std::isfinite(o.noise_threshold)) {
+        fail("noise_threshold must be finite and >= 0 (0 = none)");
+    }
+    settings.time_limit = o.time_limit;
+    settings.noise_threshold = o.noise_threshold;
     settings.max_depth = o.max_depth;
     settings.ao_samples = o.ao_samples;
     settings.ao_distance = o.ao_distance;
@@ -436,8 +444,21 @@ nb::dict render_stats(const RenderJob& job) {
     d["cancelled"] = s.cancelled;
     d["finished"] = s.finished;
     d["error"] = s.error;
-    const double estimate = s.noise.relative_rmse();
+    const double estimate = s.estimated_error();
     d["estimated_error"] = estimate >= 0.0 ? nb::cast(estimate) : nb::none();
+    d["samples_done"] = s.samples_done;
+    d["progress"] = s.progress;
+    d["stop_reason"] = stop_reason_name(s.stop_reason);
+    nb::list passes;
+    for (const PassRecord& pass : s.passes) {
+        nb::dict r;
+        r["samples"] = pass.samples;
+        r["seconds"] = pass.seconds;
+        r["estimated_error"] = pass.estimated_error >= 0.0 ? nb::cast(pass.estimated_error) : nb::none();
+        r["rays"] = pass.rays;
+        passes.append(r);
+    }
+    d["passes"] = passes;
     d["strategy"] = strategy_name(job.settings().strategy);
     nb::dict trees;
     for (const TreeKind tree : {TreeKind::Bvh, TreeKind::Bsp}) trees[tree_name(tree)] = tree_report(job.scene(), tree);
@@ -501,23 +522,26 @@ NB_MODULE(tandem_core, m) {
                 nb::handle light_intensities, nb::handle light_cast_shadow, nb::handle world_color,
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
                 nb::handle emission, std::uint32_t samples, std::uint32_t seed, unsigned threads,
-                std::uint32_t tile_size, bool transparent_background, const std::string& strategy,
+                std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
+                const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors, {metallic, transmission, ior, emission},
                      triangle_material, light_positions, light_intensities, light_cast_shadow, world_color,
                      corner_normals, samples, seed, threads, tile_size, transparent_background,
-                     {strategy, max_depth, ao_samples, ao_distance, gi_bounces});
+                     {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces});
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
              },
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
              "light_positions"_a, "light_intensities"_a, "light_cast_shadow"_a, "world_color"_a,
              "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
              "ior"_a = nb::none(), "emission"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
-             "tile_size"_a = 32u, "transparent_background"_a = false, "strategy"_a = "coupled", "max_depth"_a = 1u,
+             "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
+             "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u,
-             "Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior (M,) and "
+             "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
+             "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior (M,) and "
              "emission (M, 3). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")
         .def("start", &RenderJob::start)
         .def("wait_tiles", &wait_tiles, "timeout"_a = 0.05,

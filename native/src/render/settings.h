@@ -17,7 +17,12 @@ constexpr std::uint32_t kMaxAoSamples = 256;
 
 struct RenderSettings {
     std::uint32_t width = 0, height = 0;
+    // Stopping rules, as in Cycles: the render ends at `samples` per pixel, or when
+    // `time_limit` seconds of rendering have passed (0 = none), or after a pass whose
+    // estimated relative error is at most `noise_threshold` (0 = none).
     std::uint32_t samples = 1;
+    double time_limit = 0.0;
+    double noise_threshold = 0.0;
     std::uint32_t seed = 0;
     // 32x32 pixels: 1024 primary rays per wavefront (16 bundles of 8x8), small enough
     // that cancelling waits at most one tile pass.

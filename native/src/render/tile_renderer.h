@@ -1,8 +1,11 @@
-// Renders an image in tiles on native worker threads and hands finished tiles to the
-// caller as they complete, so the Blender engine can stream them into its result.
+// Renders an image progressively, in passes of samples over all tiles, on native worker
+// threads. After each pass the image's error is estimated without a reference (from the
+// even- and odd-sample halves) and the stopping rules are checked; tiles are handed to
+// the caller as each pass finishes them, so the Blender engine streams a refining image.
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <condition_variable>
 #include <cstdint>
@@ -23,10 +26,11 @@ namespace tandem {
 
 struct RenderedTile {
     TileRect rect;
-    std::vector<float> rgba;  // rect.w * rect.h pixels, rows bottom-up
+    std::vector<float> rgba;  // rect.w * rect.h pixels, rows bottom-up: the mean so far
+    std::uint32_t samples = 0;
 };
 
-// Sums behind the image's estimated error (see RenderJob::finish_tile).
+// Sums behind the image's estimated error (see estimate_noise).
 struct NoiseSums {
     double squared_error = 0.0;
     double squared_value = 0.0;
@@ -44,17 +48,33 @@ struct NoiseSums {
     }
 };
 
+// One point of the error-against-time trace: the state after a finished pass.
+struct PassRecord {
+    std::uint32_t samples = 0;   // per pixel, after this pass
+    double seconds = 0.0;        // since rendering started (after the camera tree's build)
+    double estimated_error = -1.0;  // relative RMS; negative with 1 sample
+    std::uint64_t rays = 0;      // all rays traced so far
+};
+
+enum class StopReason : std::uint8_t { Running, Samples, TimeLimit, NoiseThreshold, Cancelled, Error };
+const char* stop_reason_name(StopReason reason);
+
 struct RenderStats {
     RayCounts rays;
-    NoiseSums noise;  // over the finished tiles
     double build_seconds = 0.0;   // the tree of the camera rays, built before the workers start
     double render_seconds = 0.0;  // tracing and shading, after that build (lazy builds included)
-    std::uint32_t tiles_done = 0;
+    std::uint32_t tiles_done = 0;  // tiles that finished the latest pass
     std::uint32_t tiles_total = 0;
+    std::uint32_t samples_done = 0;  // per pixel, in every tile
+    double progress = 0.0;           // fraction of the sample budget done
+    std::vector<PassRecord> passes;
     unsigned threads = 0;
+    StopReason stop_reason = StopReason::Running;
     bool cancelled = false;
     bool finished = false;
     std::string error;  // set if the render stopped on an exception
+
+    double estimated_error() const { return passes.empty() ? -1.0 : passes.back().estimated_error; }
 };
 
 class RenderJob {
@@ -66,9 +86,9 @@ public:
 
     // Starts the build and the workers in the background and returns at once.
     void start();
-    // Waits up to `timeout_seconds` for tiles and returns those finished since the last call.
+    // Waits up to `timeout_seconds` for tiles and returns those updated since the last call.
     std::vector<RenderedTile> wait_tiles(double timeout_seconds);
-    // Asks the workers to stop; they finish the sample pass they are in (well under 100 ms).
+    // Asks the workers to stop; they finish the sample they are in (well under 100 ms).
     void cancel();
     // Blocks until all workers have stopped.
     void join();
@@ -78,10 +98,21 @@ public:
     const Scene& scene() const { return *scene_; }
 
 private:
+    // A tile's running sums: even- and odd-numbered samples apart, for the error estimate.
+    struct TileState {
+        TileRect rect;
+        std::vector<float> even, odd;  // RGBA sums, rows bottom-up
+        std::uint32_t samples = 0;
+    };
+    using Clock = std::chrono::steady_clock;
+
     void run();
-    void work(unsigned worker);
-    void guarded_work(unsigned worker);
-    static NoiseSums finish_tile(std::vector<float>& even, const std::vector<float>& odd, std::uint32_t samples);
+    void run_pass(std::uint32_t first_sample, std::uint32_t end_sample);
+    void work(std::uint32_t first_sample, std::uint32_t end_sample);
+    void guarded_work(std::uint32_t first_sample, std::uint32_t end_sample);
+    bool out_of_time() const;
+    NoiseSums estimate_noise() const;
+    static std::vector<float> tile_mean(const TileState& tile);
     void record_error(const char* what);
 
     std::shared_ptr<const Scene> scene_;
@@ -89,10 +120,12 @@ private:
     Camera camera_;
     RenderSettings settings_;
     RenderPlan plan_;
-    std::vector<TileRect> tiles_;
+    std::vector<TileState> tiles_;
+    Clock::time_point render_start_;
 
     bool started_ = false;
     std::atomic<bool> cancel_{false};
+    std::atomic<bool> stop_pass_{false};  // cancel or time limit: workers end the pass early
     std::atomic<std::uint32_t> next_tile_{0};
     std::thread coordinator_;
 
