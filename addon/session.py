@@ -143,7 +143,7 @@ def _stream_tiles(engine, job, layer_name, triangles):
     cancelled = False
     while True:
         tiles = job.wait_tiles(POLL_SECONDS)
-        for x, y, w, h, rgba in tiles:
+        for x, y, w, h, rgba, _samples in tiles:
             result = engine.begin_result(x, y, w, h, layer=layer_name)
             result.layers[0].passes["Combined"].rect.foreach_set(rgba.reshape(-1))
             engine.end_result(result)

@@ -72,7 +72,7 @@ def render_image(job, width, height):
     coverage = np.zeros((height, width), np.int32)
     while True:
         tiles = job.wait_tiles(0.05)
-        for x, y, w, h, rgba in tiles:
+        for x, y, w, h, rgba, _samples in tiles:
             image[y : y + h, x : x + w] = rgba
             coverage[y : y + h, x : x + w] += 1
         if job.stats()["finished"] and not tiles:

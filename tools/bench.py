@@ -10,6 +10,9 @@ Records (a JSON list):
   {"kind": "walkthrough", "scene", "triangles", "strategy", "ray_type", "views", "rays",
    "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
    "all" counts every ray over the render's wall time, the others their trace time.
+  {"kind": "error_vs_time", "scene", "strategy", "samples", "seconds", "rmse", "relmse",
+   "relative_rmse", "estimated_error"} with --error-vs-time (see tools/convergence.py).
+PNG plots of the walkthrough and of error against time go next to the JSON.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
 (coincident duplicate triangles) as agreeing. Seconds are wall time of one call on arrays
 already in memory (ray generation is not timed), the best of --repeat calls.
@@ -34,6 +37,8 @@ from embreex import rtcore_scene  # noqa: E402
 from embreex.mesh_construction import TriangleMesh  # noqa: E402
 
 import tandem_core  # noqa: E402
+from tools.convergence import error_markdown, run_error_vs_time  # noqa: E402
+from tools.plots import error_vs_time_plot, walkthrough_plot  # noqa: E402
 from tools.rays import ao_rays, camera_rays, reflection_rays, shadow_rays, surface_hits  # noqa: E402
 from tools.scenes import SCENES, load_scene  # noqa: E402
 from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_markdown  # noqa: E402
@@ -316,8 +321,13 @@ def main(argv=None):
     parser.add_argument(
         "--walkthrough-resolution", type=parse_resolution, default=None, help="WxH per view (default 512x512)"
     )
-    parser.add_argument("--no-trace", action="store_true", help="skip the ray-set benchmarks (walkthrough only)")
+    parser.add_argument("--no-trace", action="store_true", help="skip the ray-set benchmarks")
+    parser.add_argument("--error-vs-time", action="store_true", help="also measure error against run time per strategy")
+    parser.add_argument("--error-scene", default=None, help="scene of --error-vs-time (default: cornell, else demo)")
     args = parser.parse_args(argv)
+    args.error_resolution = (64, 64) if args.quick else (256, 256)
+    args.error_samples = 16 if args.quick else 256
+    args.reference_samples = 128 if args.quick else 4096
     args.walkthrough_resolution = args.walkthrough_resolution or ((128, 128) if args.quick else (512, 512))
     args.resolution = args.resolution or ((256, 256) if args.quick else (1024, 1024))
     args.repeat = args.repeat or (1 if args.quick else 3)
@@ -332,10 +342,18 @@ def main(argv=None):
     if args.walkthrough:
         for name in args.walkthrough_scenes or WALKTHROUGH_SCENES:
             run_walkthrough(name, args, records)
+    if args.error_vs_time:
+        name = args.error_scene or ("demo" if args.quick else "cornell")
+        run_error_vs_time(name, args, records)
     output = Path(args.json)
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(json.dumps(records, indent=1) + "\n")
-    summary = markdown(records) + "\n" + walkthrough_markdown(records)
+    summary = "\n".join((markdown(records), walkthrough_markdown(records), error_markdown(records)))
+    machine = records[0]
+    for plot, suffix in ((walkthrough_plot, "-walkthrough.png"), (error_vs_time_plot, "-error-vs-time.png")):
+        written = plot(records, output.with_name(output.stem + suffix), machine)
+        if written:
+            print(f"wrote {written}")
     output.with_suffix(".md").write_text(summary)
     print(summary)
     print(f"wrote {output} and {output.with_suffix('.md')}")

@@ -374,7 +374,7 @@ nb::list wait_tiles(RenderJob& job, double timeout) {
     nb::list out;
     for (RenderedTile& t : tiles) {
         out.append(nb::make_tuple(t.rect.x, t.rect.y, t.rect.w, t.rect.h,
-                                  to_numpy_image(std::move(t.rgba), t.rect.h, t.rect.w, 4)));
+                                  to_numpy_image(std::move(t.rgba), t.rect.h, t.rect.w, 4), t.samples));
     }
     return out;
 }
@@ -545,7 +545,8 @@ NB_MODULE(tandem_core, m) {
              "emission (M, 3). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")
         .def("start", &RenderJob::start)
         .def("wait_tiles", &wait_tiles, "timeout"_a = 0.05,
-             "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4]), ...] finished since the last call.")
+             "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4], samples), ...]: the tiles a pass "
+             "updated since the last call, each with its mean over `samples` samples per pixel.")
         .def("cancel", &RenderJob::cancel)
         .def("join", &RenderJob::join, nb::call_guard<nb::gil_scoped_release>())
         .def("stats", &render_stats);

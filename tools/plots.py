@@ -1,0 +1,83 @@
+"""PNG plots of a benchmark run (matplotlib, headless): error against time per strategy,
+and walkthrough Mrays/s per ray type and strategy."""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+COLORS = {"bsp": "tab:orange", "bvh": "tab:blue", "coupled": "tab:green", "cycles": "tab:red"}
+
+
+def _footer(fig, machine):
+    if machine:
+        fig.text(
+            0.01,
+            0.01,
+            f"{machine['cpu']} | commit {machine['commit']} | {machine['date']}",
+            fontsize=6,
+            color="grey",
+        )
+
+
+def error_vs_time_plot(records, path, machine=None):
+    rows = [r for r in records if r["kind"] == "error_vs_time"]
+    if not rows:
+        return None
+    scenes = sorted({r["scene"] for r in rows})
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.5 * len(scenes), 4.2), squeeze=False)
+    for ax, scene in zip(axes[0], scenes, strict=True):
+        for strategy in dict.fromkeys(r["strategy"] for r in rows if r["scene"] == scene):
+            mine = [r for r in rows if r["scene"] == scene and r["strategy"] == strategy]
+            seconds = [r["seconds"] for r in mine]
+            color = COLORS.get(strategy)
+            ax.loglog(seconds, [r["relative_rmse"] for r in mine], "o-", color=color, label=f"{strategy} measured")
+            est = [(r["seconds"], r["estimated_error"]) for r in mine if r["estimated_error"]]
+            if est:
+                ax.loglog(*zip(*est, strict=True), "x--", color=color, alpha=0.7, label=f"{strategy} estimated")
+        ax.set_title(f"{scene}: error against run time")
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel("relative RMS error")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    _footer(fig, machine)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def walkthrough_plot(records, path, machine=None):
+    rows = [r for r in records if r["kind"] == "walkthrough"]
+    if not rows:
+        return None
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    strategies = ("bsp", "bvh", "coupled")
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.0 * len(scenes), 4.0), squeeze=False)
+    for ax, scene in zip(axes[0], scenes, strict=True):
+        types = list(dict.fromkeys(r["ray_type"] for r in rows if r["scene"] == scene))
+        width = 0.8 / len(strategies)
+        for k, strategy in enumerate(strategies):
+            values = [
+                next(
+                    (
+                        r["mrays_per_s"]
+                        for r in rows
+                        if (r["scene"], r["ray_type"], r["strategy"]) == (scene, t, strategy)
+                    ),
+                    0,
+                )
+                for t in types
+            ]
+            ax.bar([i + k * width for i in range(len(types))], values, width, label=strategy, color=COLORS[strategy])
+        ax.set_xticks([i + width for i in range(len(types))], types)
+        ax.set_title(f"{scene} walkthrough")
+        ax.set_ylabel("Mrays/s (one thread)")
+        ax.legend(fontsize=7)
+    _footer(fig, machine)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
