@@ -124,10 +124,82 @@ def cmd_bench(args):
     return tool("bench.py", args.rest)
 
 
+def cmd_robustness(args):
+    return tool("robustness.py", args.rest)
+
+
+# Tests that exercise the native code directly; the Blender ones load bpy, whose own
+# native code is not built for the sanitizers.
+SANITIZED_TESTS = (
+    "test_trace_oracle.py",
+    "test_bad_input.py",
+    "test_bvh.py",
+    "test_packet_modes.py",
+    "test_bsp.py",
+    "test_render_job.py",
+    "test_coupled.py",
+    "test_robustness.py",
+)
+
+
+def build_sanitized():
+    """The native module with AddressSanitizer and UBSan, in its own folder (never
+    installed into .venv, so the normal build stays as it is)."""
+    cmd_setup()
+    folder = BUILD_DIR / "sanitize"
+    configure = [
+        "cmake",
+        "-S",
+        NATIVE,
+        "-B",
+        folder,
+        "-DCMAKE_BUILD_TYPE=RelWithDebInfo",
+        "-DTANDEM_SANITIZE=ON",
+        f"-DPython_EXECUTABLE={venv_python()}",
+    ]
+    if run(configure) != 0 or run(["cmake", "--build", folder, "-j", str(os.cpu_count() or 2)]) != 0:
+        sys.exit("build.py: building the sanitized native module failed")
+    return folder
+
+
+def sanitizer_runtime():
+    """The ASan runtime and libstdc++, preloaded: the Python interpreter is neither
+    instrumented nor linked with libstdc++, and ASan must find the C++ exception entry
+    points when it starts."""
+    for compiler in ("gcc", "cc", "clang"):
+        if not shutil.which(compiler):
+            continue
+        paths = []
+        for library in ("libasan.so", "libstdc++.so"):
+            out = subprocess.run([compiler, f"-print-file-name={library}"], capture_output=True, text=True)
+            path = out.stdout.strip()
+            if out.returncode == 0 and os.path.isabs(path) and Path(path).exists():
+                paths.append(path)
+        if len(paths) == 2:
+            return " ".join(paths)
+    sys.exit("build.py: libasan.so not found (install gcc's AddressSanitizer runtime)")
+
+
 def cmd_test(args):
+    rest = list(args.rest)
+    if "--sanitize" in rest:
+        rest.remove("--sanitize")
+        folder = build_sanitized()
+        env = dict(
+            os.environ,
+            PYTHONUNBUFFERED="1",
+            PYTHONPATH=os.pathsep.join([str(folder), str(ROOT)]),
+            LD_PRELOAD=sanitizer_runtime(),
+            # Python's allocator is not leak-clean by design; UB stops the test at once.
+            ASAN_OPTIONS="detect_leaks=0:abort_on_error=1",
+            UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
+            TANDEM_EXPECT_SANITIZED="1",
+        )
+        tests = [ROOT / "tests" / name for name in SANITIZED_TESTS]
+        return run([venv_python(), "-m", "pytest", *tests, *rest], env=env, cwd=ROOT)
     cmd_build()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return run([venv_python(), "-m", "pytest", ROOT / "tests", *args.rest], env=env, cwd=ROOT)
+    return run([venv_python(), "-m", "pytest", ROOT / "tests", *rest], env=env, cwd=ROOT)
 
 
 def main():
@@ -140,7 +212,8 @@ def main():
     for name, help_text in (
         ("render", "render a scene with the Tandem engine (see: build.py render -- --help)"),
         ("bench", "trace benchmark ray sets through Tandem and Embree (see: build.py bench -- --help)"),
-        ("test", "run the test suite (extra arguments go to pytest)"),
+        ("robustness", "stiff and extreme cases over every tree and mode, as a table (see: -- --help)"),
+        ("test", "run the test suite (extra arguments go to pytest; --sanitize: ASan + UBSan build)"),
     ):
         p = sub.add_parser(name, help=help_text, add_help=name == "test" and False)
         p.add_argument("rest", nargs=argparse.REMAINDER)
@@ -149,7 +222,14 @@ def main():
         args.rest = [a for a in (unknown + args.rest) if a != "--"]
     elif unknown:
         parser.error(f"unrecognised arguments: {' '.join(unknown)}")
-    handlers = {"setup": cmd_setup, "build": cmd_build, "render": cmd_render, "bench": cmd_bench, "test": cmd_test}
+    handlers = {
+        "setup": cmd_setup,
+        "build": cmd_build,
+        "render": cmd_render,
+        "bench": cmd_bench,
+        "robustness": cmd_robustness,
+        "test": cmd_test,
+    }
     result = handlers[args.command](args)
     sys.exit(result or 0)
 

@@ -1,5 +1,7 @@
 """The Tandem RenderEngine: a thin class; export and the render loop live elsewhere."""
 
+import traceback
+
 import bpy
 
 from . import session
@@ -17,9 +19,16 @@ class TandemRenderEngine(bpy.types.RenderEngine):
         try:
             session.render_frame(self, depsgraph)
         except ExportError as error:
-            self.report({"ERROR"}, f"Tandem: {error}")
-        except (ValueError, RuntimeError, MemoryError) as error:
-            self.report({"ERROR"}, f"Tandem failed: {error}")
+            session.report(self, "ERROR", f"Tandem: {error}")
+        except MemoryError as error:
+            reason = str(error) or "not enough memory for this scene"
+            session.report(self, "ERROR", f"Tandem ran out of memory: {reason}")
+        except (ValueError, RuntimeError) as error:
+            session.report(self, "ERROR", f"Tandem failed: {error}")
+        except Exception as error:
+            # A bug in Tandem ends in an error report (and its traceback), not a render that just stops.
+            traceback.print_exc()
+            session.report(self, "ERROR", f"Tandem internal error: {type(error).__name__}: {error} (see the console)")
 
 
 def register():

@@ -9,8 +9,19 @@ from .export import export_scene
 # How long one wait for tiles may block: bounds the delay between Esc and cancellation.
 POLL_SECONDS = 0.05
 
-# Statistics of the last finished render, for scripts and `build.py render`.
+# Statistics of the last finished render, for scripts and `build.py render`; empty after
+# a render that failed.
 LAST_STATS = {}
+# (level, message) of every report of the last render, as given to Blender: headless
+# Blender raises only for errors and prints the rest, so tests and scripts read them here.
+# A render Blender refuses before it calls the engine (no camera) leaves both as they were.
+LAST_REPORTS = []
+
+
+def report(engine, level, message):
+    """engine.report, remembered in LAST_REPORTS. level: 'INFO', 'WARNING' or 'ERROR'."""
+    LAST_REPORTS.append((level, message))
+    engine.report({level}, message)
 
 
 def cancel_requested(engine):
@@ -30,6 +41,8 @@ def _threads(scene):
 
 
 def render_frame(engine, depsgraph):
+    LAST_STATS.clear()
+    LAST_REPORTS.clear()
     scene = depsgraph.scene
     settings = scene.tandem
     width, height = resolution(scene)
@@ -38,7 +51,7 @@ def render_frame(engine, depsgraph):
     exported = export_scene(depsgraph, width, height)
     export_seconds = time.perf_counter() - t_export
     for warning in exported.warnings:
-        engine.report({"WARNING"}, f"Tandem: {warning}")
+        report(engine, "WARNING", f"Tandem: {warning}")
 
     native_scene = tandem_core.Scene(exported.mesh.vertices, exported.mesh.indices)
     job = tandem_core.RenderJob(
@@ -66,11 +79,26 @@ def render_frame(engine, depsgraph):
         ao_distance=settings.ao_distance,
         gi_bounces=settings.gi_bounces,
     )
+    scene_stats = {
+        "triangles": exported.mesh.triangle_count,
+        "instances": exported.mesh.instances,
+        "unique_meshes": exported.mesh.unique_meshes,
+        "lights": exported.lights.count,
+        "materials": len(exported.materials.surfaces) - 1,
+        "export_seconds": export_seconds,
+        "export_bytes": exported.mesh.nbytes,
+    }
+    # The native scene and job hold their own copies now: dropping the exported arrays
+    # (about 60 B per triangle) lowers the peak memory of a large scene while its trees build.
+    del exported
     layer_name = depsgraph.view_layer.name
-    engine.update_stats("", f"Tandem | {exported.mesh.triangle_count:,} triangles | building trees")
+    triangles = scene_stats["triangles"]
+    engine.update_stats(
+        "", f"Tandem | {triangles:,} triangles, {scene_stats['export_bytes'] / 2**20:.0f} MiB | building trees"
+    )
     job.start()
     try:
-        _stream_tiles(engine, job, layer_name, exported.mesh.triangle_count)
+        _stream_tiles(engine, job, layer_name, triangles)
     finally:
         job.cancel()
         job.join()
@@ -79,23 +107,18 @@ def render_frame(engine, depsgraph):
     if stats["error"]:
         raise RuntimeError(stats["error"])
     stats.update(
-        triangles=exported.mesh.triangle_count,
-        instances=exported.mesh.instances,
-        unique_meshes=exported.mesh.unique_meshes,
-        lights=exported.lights.count,
-        materials=len(exported.materials.surfaces) - 1,
-        export_seconds=export_seconds,
+        scene_stats,
         width=width,
         height=height,
         samples=stats["samples_done"],
         samples_requested=settings.samples,
     )
-    LAST_STATS.clear()
     LAST_STATS.update(stats)
     state = "cancelled" if stats["cancelled"] else f"done ({stats['stop_reason']})"
     engine.update_stats(
         "",
-        f"Tandem | {state} | {stats['triangles']:,} triangles | {describe_trees(stats)} | "
+        f"Tandem | {state} | {stats['triangles']:,} triangles, {stats['export_bytes'] / 2**20:.0f} MiB | "
+        f"{describe_trees(stats)} | "
         f"render {stats['render_seconds']:.2f} s | {describe_ray_types(stats)} | "
         f"{describe_error(stats['estimated_error'])}",
     )

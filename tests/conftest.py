@@ -1,6 +1,7 @@
 """Shared fixtures: the repository on sys.path, the shared scenes (skipped when absent),
 and an Embree oracle."""
 
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from tools.scenes import DEFAULT_SCENES_DIR, load_scene  # noqa: E402
+
+SANITIZED = bool(os.environ.get("TANDEM_EXPECT_SANITIZED"))
+
+if SANITIZED:
+    import tandem_core
+
+    # `build.py test --sanitize` must test the sanitized build, not the one in .venv.
+    if "sanitize" not in Path(tandem_core.__file__).parts:
+        raise RuntimeError(f"expected the sanitized tandem_core, got {tandem_core.__file__}")
 
 
 @pytest.fixture(scope="session")
@@ -32,3 +42,16 @@ def shared_scene():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "timing: asserts wall-clock bounds (skipped in sanitized builds)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if not SANITIZED:
+        return
+    skip = pytest.mark.skip(reason="sanitized builds run 2-10x slower: wall-clock bounds do not apply")
+    for item in items:
+        if "timing" in item.keywords:
+            item.add_marker(skip)

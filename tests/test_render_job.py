@@ -127,6 +127,7 @@ def test_seed_changes_the_sample_pattern():
     assert not np.array_equal(a, b)
 
 
+@pytest.mark.timing
 def test_cancel_stops_the_render_within_100_ms():
     vertices, indices = sphere(rings=256, segments=512)  # 260K triangles
     job = make_job(vertices, indices, 1024, 1024, samples=256, camera=ortho_down_camera(half_size=2.5))
@@ -145,6 +146,7 @@ def test_cancel_stops_the_render_within_100_ms():
     assert elapsed < 0.1, f"cancellation took {elapsed * 1000:.0f} ms"
 
 
+@pytest.mark.timing
 def test_cancel_during_the_tree_build_is_prompt_too():
     vertices, indices = sphere(rings=512, segments=1024)  # 1M triangles: a build of a second or more
     job = make_job(vertices, indices, 256, 256, samples=4)
@@ -267,6 +269,7 @@ def test_noise_threshold_stops_when_the_estimate_is_below_it():
     assert stats["samples_done"] < 1 << 16 and np.isfinite(image).all()
 
 
+@pytest.mark.timing
 def test_time_limit_stops_the_render_with_every_tile_delivered():
     job = _noisy_job(samples=1 << 20, time_limit=0.4, tile_size=16)
     t0 = time.perf_counter()

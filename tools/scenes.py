@@ -79,6 +79,21 @@ def uv_sphere(center, radius, rings=32, segments=64):
     return vertices.astype(np.float32), np.array(tris, dtype=np.uint32)
 
 
+def grid(n=64, size=10.0, z=0.0, jitter=0.0, rng=None):
+    """An indexed n x n quad grid in the z plane, two triangles per quad."""
+    xs = np.linspace(-size, size, n + 1)
+    x, y = np.meshgrid(xs, xs, indexing="ij")
+    zz = np.full_like(x, z)
+    if jitter and rng is not None:
+        zz = zz + rng.uniform(-jitter, jitter, zz.shape)
+    vertices = np.stack([x, y, zz], axis=-1).reshape(-1, 3).astype(np.float32)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a = (i * (n + 1) + j).reshape(-1)
+    b, c, d = a + 1, a + n + 1, a + n + 2
+    tris = np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)])
+    return vertices, tris.astype(np.uint32)
+
+
 def box(lower, upper):
     """An axis-aligned box as 12 triangles over 8 shared vertices."""
     lo, hi = np.asarray(lower, np.float32), np.asarray(upper, np.float32)

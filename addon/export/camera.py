@@ -67,7 +67,9 @@ def export_camera(scene, width, height):
     axes = matrix[:3, :3]
     lengths = np.linalg.norm(axes, axis=0)
     if np.any(lengths == 0) or not np.all(np.isfinite(matrix)):
-        raise ExportError(f"camera '{camera_object.name}' has a degenerate transform")
+        raise ExportError(
+            f"camera '{camera_object.name}' has a degenerate transform (a zero scale or a NaN or infinite entry)"
+        )
     axes = axes / lengths
     render = scene.render
     window = view_window(cam, width, height, render.pixel_aspect_x, render.pixel_aspect_y)

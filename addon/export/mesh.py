@@ -6,6 +6,10 @@ import numpy as np
 
 # Object types that evaluate to a mesh.
 GEOMETRY_TYPES = frozenset({"MESH", "CURVE", "SURFACE", "META", "FONT"})
+# The native core rejects a scene with a vertex coordinate beyond this (kMaxCoordinate).
+MAX_COORDINATE = 1e30
+# Why an object instance is left out, in reports.
+NON_FINITE_REASON = "a NaN or infinite transform, or vertices beyond 1e30"
 
 
 @dataclass
@@ -26,10 +30,17 @@ class MeshExport:
     corner_normals: np.ndarray  # (3M, 3) float32, world space (Blender's smooth/flat/custom normals)
     instances: int
     unique_meshes: int
+    faceless: tuple = ()  # names of visible mesh objects with no faces (only vertices or edges)
+    non_finite: tuple = ()  # names of objects left out: NaN or infinite transform, or vertices beyond 1e30
 
     @property
     def triangle_count(self):
         return int(self.indices.shape[0])
+
+    @property
+    def nbytes(self):
+        """Memory of the exported arrays handed to the native core."""
+        return sum(a.nbytes for a in (self.vertices, self.indices, self.triangle_material, self.corner_normals))
 
 
 def _read_local_mesh(obj):
@@ -61,11 +72,14 @@ def _mesh_key(obj):
     return data.as_pointer() if data is not None else obj.as_pointer()
 
 
-def export_meshes(depsgraph, materials):
+def export_meshes(depsgraph, materials, warnings):
     cache = {}
     parts_vertices, parts_indices, parts_material, parts_normals = [], [], [], []
     vertex_offset = 0
     instances = 0
+    faceless = {}  # dicts as ordered sets of object names
+    non_finite = {}
+    non_finite_instances = 0
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES or not inst.show_self:
@@ -75,9 +89,21 @@ def export_meshes(depsgraph, materials):
         if local is None:
             local = cache[key] = _read_local_mesh(obj)
         if local.triangles.shape[0] == 0:
+            # Point clouds and wire meshes have nothing to hit; named only if nothing else renders.
+            faceless[obj.name] = None
             continue
         matrix = np.array(inst.matrix_world, dtype=np.float64)
-        world = (local.vertices @ matrix[:3, :3].T + matrix[:3, 3]).astype(np.float32)
+        # A NaN or infinite transform (or vertex, or a huge scale) makes vertices the native
+        # core rejects with the whole render: leave that one instance out, keep the scene.
+        world = None
+        if np.isfinite(matrix).all():
+            with np.errstate(over="ignore", invalid="ignore"):
+                world = (local.vertices @ matrix[:3, :3].T + matrix[:3, 3]).astype(np.float32)
+        # One pass: the comparison is False for NaN and for infinity alike.
+        if world is None or not np.abs(world).max() <= MAX_COORDINATE:
+            non_finite[obj.name] = None
+            non_finite_instances += 1
+            continue
         parts_normals.append(_world_normals(local.corner_normals, matrix[:3, :3]))
         slot_to_material = materials.slots_of(obj)
         slot = np.clip(local.slot_index, 0, len(slot_to_material) - 1)
@@ -86,9 +112,15 @@ def export_meshes(depsgraph, materials):
         parts_material.append(slot_to_material[slot])
         vertex_offset += world.shape[0]
         instances += 1
+    if non_finite:
+        warnings.append(
+            f"left out {non_finite_instances} {'object' if non_finite_instances == 1 else 'objects'} with "
+            f"{NON_FINITE_REASON}: {name_list(non_finite)}"
+        )
+    left_out = {"faceless": tuple(faceless), "non_finite": tuple(non_finite)}
     if not parts_indices:
         empty = np.zeros((0, 3), dtype=np.float32)
-        return MeshExport(empty, np.zeros((0, 3), np.uint32), np.zeros(0, np.uint32), empty, 0, 0)
+        return MeshExport(empty, np.zeros((0, 3), np.uint32), np.zeros(0, np.uint32), empty, 0, 0, **left_out)
     return MeshExport(
         np.concatenate(parts_vertices),
         np.concatenate(parts_indices),
@@ -96,7 +128,15 @@ def export_meshes(depsgraph, materials):
         np.concatenate(parts_normals),
         instances,
         len(cache),
+        **left_out,
     )
+
+
+def name_list(names, shown=5):
+    """'A', 'B', 'C' and 4 more: object names for a report line that stays one line."""
+    names = list(names)
+    quoted = ", ".join(f"'{name}'" for name in names[:shown])
+    return quoted + (f" and {len(names) - shown} more" if len(names) > shown else "")
 
 
 def _world_normals(normals, linear):
@@ -105,6 +145,11 @@ def _world_normals(normals, linear):
         to_world = np.linalg.inv(linear)  # rows: n_world = n @ inv(M) is (inv(M)^T n)^T
     except np.linalg.LinAlgError:
         to_world = np.eye(3)  # a degenerate (zero-scale) object: its normals cannot be transformed
-    world = normals.astype(np.float64) @ to_world
-    length = np.linalg.norm(world, axis=1, keepdims=True)
-    return (world / np.where(length > 0, length, 1.0)).astype(np.float32)
+    # The normals are normalised below, so the scale of inv(M) is free: making its largest
+    # entry 1 keeps a near-singular object's normals finite in float32, which halves the
+    # time and memory of this step against float64 (6M corner normals per 2M triangles).
+    to_world = (to_world / np.abs(to_world).max()).astype(np.float32)
+    world = normals @ to_world
+    length = np.sqrt(np.einsum("ij,ij->i", world, world))[:, None]
+    world /= np.where(length > 0, length, np.float32(1.0))
+    return world
