@@ -8,6 +8,7 @@ the steps it needs first and skips the ones that are already up to date.
 import argparse
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -39,14 +40,14 @@ def find_base_python():
     """A Python 3.11 to create the virtual environment with."""
     if sys.version_info[:2] == PYTHON_VERSION:
         return sys.executable
-    wanted = "python{}.{}".format(*PYTHON_VERSION)
-    found = shutil.which(wanted)
-    if found:
-        return found
-    pyenv_root = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv"))
-    for candidate in sorted(pyenv_root.glob("versions/{}.{}.*/bin/python".format(*PYTHON_VERSION)), reverse=True):
-        return str(candidate)
-    sys.exit(f"build.py: Python {wanted[6:]} is needed for bpy 5.0 (Blender's Python); install it and retry")
+    found = find_python(PYTHON_VERSION)
+    if found is None:
+        sys.exit(
+            "build.py: Python {}.{} is needed for bpy 5.0 (Blender's Python); install it and retry".format(
+                *PYTHON_VERSION
+            )
+        )
+    return found
 
 
 def digest(paths):
@@ -122,6 +123,133 @@ def cmd_render(args):
 
 def cmd_bench(args):
     return tool("bench.py", args.rest)
+
+
+# Blender 5.1+ embeds Python 3.13: a second wheel makes the extension work there too.
+EXTRA_WHEEL_PYTHONS = ((3, 13),)
+# What building a wheel needs, pinned as in requirements.txt.
+WHEEL_BUILD_REQUIREMENTS = ("nanobind==3.1.0", "scikit-build-core==1.2.0")
+
+
+def find_python(version):
+    """A working Python of `version` (on PATH or under pyenv), or None. Each candidate is
+    run once: a pyenv shim on PATH may exist without its version being active."""
+    wanted = "python{}.{}".format(*version)
+    pyenv_root = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv"))
+    candidates = [shutil.which(wanted)]
+    candidates += [
+        str(c) for c in sorted(pyenv_root.glob("versions/{}.{}.*/bin/python".format(*version)), reverse=True)
+    ]
+    check = "import sys; print('%d.%d' % sys.version_info[:2])"
+    for candidate in filter(None, candidates):
+        out = subprocess.run([candidate, "-c", check], capture_output=True, text=True, check=False)
+        if out.returncode == 0 and out.stdout.strip() == "{}.{}".format(*version):
+            return candidate
+    return None
+
+
+def wheel_builder(version):
+    """A small virtual environment of Python `version` that can build the native wheel."""
+    base = find_python(version)
+    if base is None:
+        return None
+    folder = ROOT / ".venv-py{}{}".format(*version)
+    python = folder / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    if not python.exists() and run([base, "-m", "venv", folder]) != 0:
+        sys.exit(f"build.py: could not create {folder}")
+    wanted = ",".join(WHEEL_BUILD_REQUIREMENTS)
+    stamp = folder / ".tandem-wheel-requirements"
+    if not (stamp.exists() and stamp.read_text() == wanted):
+        if run([python, "-m", "pip", "install", "--quiet", *WHEEL_BUILD_REQUIREMENTS]) != 0:
+            sys.exit(f"build.py: installing the wheel build requirements into {folder} failed")
+        stamp.write_text(wanted)
+    return python
+
+
+def build_wheel(python, build_dir, out_dir):
+    before = set(out_dir.glob("*.whl"))
+    command = [
+        python,
+        "-m",
+        "pip",
+        "wheel",
+        "--no-build-isolation",
+        "--no-deps",
+        "--quiet",
+        NATIVE,
+        "-w",
+        out_dir,
+        f"-Cbuild-dir={build_dir}",
+    ]
+    if run(command) != 0:
+        sys.exit("build.py: building the tandem_core wheel failed")
+    made = sorted(set(out_dir.glob("*.whl")) - before) or sorted(out_dir.glob("*.whl"))
+    return made[-1]
+
+
+def blender_platform():
+    machine = platform.machine().lower()
+    arch = {"x86_64": "x64", "amd64": "x64", "arm64": "arm64", "aarch64": "arm64"}.get(machine, machine)
+    system = {"linux": "linux", "darwin": "macos", "win32": "windows"}.get(sys.platform, sys.platform)
+    return f"{system}-{arch}"
+
+
+def blender_extension_tool():
+    """Blender's own extension builder and validator, shipped inside bpy."""
+    found = sorted((VENV / "lib").glob("python3*/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+    if not found:
+        sys.exit("build.py: bpy's extension tool (bl_pkg/cli/blender_ext.py) was not found in .venv")
+    return found[-1]
+
+
+def manifest_with_wheels(wheels, platform_name):
+    text = (ROOT / "blender_manifest.toml").read_text()
+    lines = [line for line in text.splitlines() if not line.startswith(("platforms", "wheels"))]
+    lines.append(f'platforms = ["{platform_name}"]')
+    lines.append("wheels = [" + ", ".join(f'"./wheels/{w.name}"' for w in wheels) + "]")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_package(_args=None):
+    """dist/tandem-<version>-<platform>.zip: the add-on with tandem_core wheels for Python
+    3.11 (Blender 4.2-5.0) and, where a Python 3.13 exists here, 3.13 (Blender 5.1+)."""
+    cmd_build()
+    dist = ROOT / "dist"
+    wheel_dir = dist / "wheels"
+    if wheel_dir.exists():
+        shutil.rmtree(wheel_dir)
+    wheel_dir.mkdir(parents=True)
+    # The release build folder is reused: the 3.11 wheel costs no recompilation.
+    wheels = [build_wheel(venv_python(), BUILD_DIR / "release", wheel_dir)]
+    for version in EXTRA_WHEEL_PYTHONS:
+        python = wheel_builder(version)
+        if python is None:
+            log("no Python {}.{} here: the package has no wheel for it".format(*version))
+            continue
+        wheels.append(build_wheel(python, BUILD_DIR / "release-py{}{}".format(*version), wheel_dir))
+    stage = dist / "stage" / "tandem"
+    if stage.exists():
+        shutil.rmtree(stage)
+    shutil.copytree(ROOT / "addon", stage, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    (stage / "wheels").mkdir()
+    for wheel in wheels:
+        shutil.copy2(wheel, stage / "wheels" / wheel.name)
+    platform_name = blender_platform()
+    (stage / "blender_manifest.toml").write_text(manifest_with_wheels(wheels, platform_name))
+    version = next(
+        line.split("=", 1)[1].strip().strip('"')
+        for line in (ROOT / "blender_manifest.toml").read_text().splitlines()
+        if line.startswith("version")
+    )
+    archive = dist / f"tandem-{version}-{platform_name}.zip"
+    if archive.exists():
+        archive.unlink()
+    tool = blender_extension_tool()
+    command = [venv_python(), tool, "build", "--source-dir", stage, "--output-filepath", archive]
+    if run(command) != 0 or run([venv_python(), tool, "validate", archive]) != 0:
+        sys.exit("build.py: Blender's extension tool rejected the package")
+    log(f"wrote {archive} ({', '.join(w.name for w in wheels)})")
+    return 0
 
 
 def cmd_robustness(args):
@@ -212,6 +340,7 @@ def main():
     for name, help_text in (
         ("render", "render a scene with the Tandem engine (see: build.py render -- --help)"),
         ("bench", "trace benchmark ray sets through Tandem and Embree (see: build.py bench -- --help)"),
+        ("package", "write the Blender extension zip with its native wheels into dist/"),
         ("robustness", "stiff and extreme cases over every tree and mode, as a table (see: -- --help)"),
         ("test", "run the test suite (extra arguments go to pytest; --sanitize: ASan + UBSan build)"),
     ):
@@ -227,6 +356,7 @@ def main():
         "build": cmd_build,
         "render": cmd_render,
         "bench": cmd_bench,
+        "package": cmd_package,
         "robustness": cmd_robustness,
         "test": cmd_test,
     }
