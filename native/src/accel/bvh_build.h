@@ -11,6 +11,7 @@
 
 #include "../core/bbox.h"
 #include "../core/vec.h"
+#include "build_cancel.h"
 #include "bvh_node.h"
 
 namespace tandem {
@@ -30,11 +31,6 @@ struct BvhBuildConfig {
     std::uint32_t sah_depth_limit = 48;
     // Polled during the build; when it becomes true the build throws BuildCancelled.
     const std::atomic<bool>* cancel = nullptr;
-};
-
-// Thrown by a build whose cancel flag was raised; nothing is kept of it.
-struct BuildCancelled : std::runtime_error {
-    BuildCancelled() : std::runtime_error("the tree build was cancelled") {}
 };
 
 struct BvhTopology {

@@ -422,8 +422,14 @@ inline std::size_t total(const AxisCounts& c) { return std::size_t{c[0]} + c[1] 
 
 class KdBuilder {
 public:
-    KdBuilder(std::vector<LeafTriangle>& tris, const KdBuildParams& params, KdBuildReport& report)
-        : tris_(tris), params_(params), report_(report), side_(tris.size(), kBoth), straddler_slot_(tris.size()) {}
+    KdBuilder(std::vector<LeafTriangle>& tris, const KdBuildParams& params, KdBuildReport& report,
+              const std::atomic<bool>* cancel)
+        : tris_(tris),
+          params_(params),
+          report_(report),
+          cancel_(cancel),
+          side_(tris.size(), kBoth),
+          straddler_slot_(tris.size()) {}
 
     void build(KdTree& tree);
 
@@ -449,6 +455,7 @@ private:
     std::vector<LeafTriangle>& tris_;
     const KdBuildParams& params_;
     KdBuildReport& report_;
+    const std::atomic<bool>* cancel_;     // polled once per node
     std::vector<Side> side_;              // valid for the triangles of the node being split
     std::vector<Event> arena_;            // event lists of pending tasks, a stack
     std::vector<BuildTask> stack_;
@@ -501,8 +508,10 @@ BuildTask KdBuilder::make_root(KdTree& tree) {
 
 void KdBuilder::build(KdTree& tree) {
     nodes_.push_back(KdNode::leaf(0, 0));
+    throw_if_cancelled(cancel_);
     stack_.push_back(make_root(tree));
     while (!stack_.empty()) {
+        throw_if_cancelled(cancel_);
         const BuildTask task = stack_.back();
         stack_.pop_back();
         process(task);
@@ -822,7 +831,7 @@ KdBuildParams resolve_kd_build_params(std::uint64_t triangle_count, const KdBuil
 }
 
 KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices,
-                     const KdBuildConfig& config, KdBuildReport& report) {
+                     const KdBuildConfig& config, KdBuildReport& report, const std::atomic<bool>* cancel) {
     const auto start = std::chrono::steady_clock::now();
     const std::size_t tri_count = indices.size() / 3;
     if (tri_count > kKdMaxIndex) throw std::length_error("build_kd_tree: more than 2^30 - 1 triangles");
@@ -837,7 +846,7 @@ KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint3
     }
     report = {};
     report.params = resolve_kd_build_params(tri_count, config);
-    KdBuilder(tree.tris, report.params, report).build(tree);
+    KdBuilder(tree.tris, report.params, report, cancel).build(tree);
 
     TreeStats& s = tree.stats;
     s.tree = "bsp";
@@ -848,9 +857,9 @@ KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint3
 }
 
 KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices,
-                     const KdBuildConfig& config) {
+                     const KdBuildConfig& config, const std::atomic<bool>* cancel) {
     KdBuildReport report;
-    return build_kd_tree(vertices, indices, config, report);
+    return build_kd_tree(vertices, indices, config, report, cancel);
 }
 
 }  // namespace tandem

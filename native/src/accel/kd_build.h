@@ -16,10 +16,12 @@
 // left only, the plane just below on its right only.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <span>
 
 #include "../core/vec.h"
+#include "build_cancel.h"
 #include "kd_node.h"
 
 namespace tandem {
@@ -75,10 +77,12 @@ struct KdBuildReport {
 // leaf. stats.leaves counts every leaf (nodes = 2 * leaves - 1); mean_leaf_depth and
 // mean_tris_per_leaf average over the non-empty leaves only. Single-threaded. Throws
 // std::out_of_range for an index past `vertices`, std::length_error for more than
-// kKdMaxIndex triangles.
+// kKdMaxIndex triangles. `cancel`, if given, is polled once per node: when it becomes
+// true the build throws BuildCancelled (build_cancel.h) and nothing is kept of it.
 KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices,
-                     const KdBuildConfig& config = {});
+                     const KdBuildConfig& config = {}, const std::atomic<bool>* cancel = nullptr);
 KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices,
-                     const KdBuildConfig& config, KdBuildReport& report);
+                     const KdBuildConfig& config, KdBuildReport& report,
+                     const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace tandem
