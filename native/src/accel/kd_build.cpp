@@ -315,8 +315,9 @@ struct SplitPlane {
     int axis = -1;
     float pos = 0.0f;
     double cost = std::numeric_limits<double>::infinity();
-    std::uint32_t left_count = 0;   // triangles touching the closed below box
-    std::uint32_t right_count = 0;  // triangles touching the closed above box
+    std::uint32_t left_count = 0;   // triangles referenced by the below child
+    std::uint32_t right_count = 0;  // triangles referenced by the above child
+    bool planar_left = true;        // where triangles lying in the plane go
 };
 
 // SAH cost of the planes of one axis of one node, up to the terms every plane of the node
@@ -357,47 +358,40 @@ struct BestPlane {
     double weight = kInfinity;
     float pos = 0.0f;
     std::uint32_t n_left = 0, n_right = 0;
+    bool planar_left = true;
 
-    void consider(const AxisCost& sah, float x, std::uint32_t n_left_at_x, std::uint32_t n_right_at_x) {
+    void consider(const AxisCost& sah, float x, std::uint32_t n_left_at_x, std::uint32_t n_right_at_x,
+                  bool planar_to_left) {
         const double w = sah.weight(x, n_left_at_x, n_right_at_x);
-        if (w < weight) *this = {w, x, n_left_at_x, n_right_at_x};
+        if (w < weight) *this = {w, x, n_left_at_x, n_right_at_x, planar_to_left};
     }
 };
 
-// One pass over the sorted events of an axis. A plane x takes on the left every triangle
-// with bounds [s, e] where s <= x, on the right every one with e >= x. Between two event
-// positions ("a gap") these counts are constant and the cost is linear in x with slope
-// proportional to N_L - N_R, so the best plane of a gap is one float step inside it at
-// the end the slope points to. Those planes also dominate the plane at an event position
-// (same counts on one side, fewer on the other), which is offered only where no gap
-// touches the position (its neighbouring floats are event positions too).
+// One pass over the sorted events of an axis (Wald & Havran's sweep). A plane x takes on
+// the left every triangle with bounds [s, e] where s < x, on the right every one with
+// e > x; one lying in the plane (s = e = x) goes to the cheaper side. Between two event
+// positions the counts are constant and the cost is linear in x, so only the event
+// positions themselves are candidates (a plane just inside a gap has the same counts on
+// one side and at least as many on the other).
 BestPlane sweep_axis(const Event* events, std::uint32_t count, std::uint32_t tri_count, const AxisCost& sah) {
     BestPlane best;  // a local, so the compiler keeps it in registers
-    if (count == 0) return best;
-    // Running counts: a start or planar event starts a triangle, an end or planar ends it.
+    // Triangles started (start or planar event) and ended (end or planar) before the group.
     std::uint32_t started = 0, ended = 0;
-    std::uint32_t ended_before = 0;  // `ended` before the current group
-    float p = events[0].pos;
-    best.consider(sah, next_down(p), 0, tri_count);  // the gap below all events
-    bool gap_below = true;
+    std::uint32_t n_end = 0, n_planar = 0, n_start = 0;  // of the current group
     for (std::uint32_t i = 0; i < count; ++i) {
+        const float p = events[i].pos;
         const EventType type = events[i].type();
-        started += type != kEnd;
-        ended += type != kStart;
-        const float next = i + 1 < count ? events[i + 1].pos : kInfinity;
-        if (next == p) continue;  // the group at p goes on
+        n_end += type == kEnd;
+        n_planar += type == kPlanar;
+        n_start += type == kStart;
+        if (i + 1 < count && events[i + 1].pos == p) continue;  // the group at p goes on
 
-        const float above = next_up(p);
-        const bool gap_above = above < next;
-        if (gap_above) {
-            const std::uint32_t n_left = started, n_right = tri_count - ended;
-            best.consider(sah, n_left > n_right || next == kInfinity ? above : next_down(next), n_left, n_right);
-        } else if (!gap_below) {
-            best.consider(sah, p, started, tri_count - ended_before);
-        }
-        gap_below = gap_above;
-        ended_before = ended;
-        p = next;
+        const std::uint32_t n_right = tri_count - ended - n_end - n_planar;
+        best.consider(sah, p, started + n_planar, n_right, true);
+        if (n_planar > 0) best.consider(sah, p, started, n_right + n_planar, false);
+        started += n_planar + n_start;
+        ended += n_end + n_planar;
+        n_end = n_planar = n_start = 0;
     }
     return best;
 }
@@ -442,7 +436,7 @@ private:
     void split(const BuildTask& task, const SplitPlane& plane);
     void split_off_empty(const BuildTask& task, const SplitPlane& plane, const std::array<BBox, 2>& children,
                          std::uint32_t child);
-    void classify(const Event* axis_events, std::uint32_t count, float plane);
+    void classify(const Event* axis_events, std::uint32_t count, const SplitPlane& split);
     std::array<std::uint32_t, 2> clip_straddlers(const BuildTask& task, const SplitPlane& plane,
                                                  const std::array<BBox, 2>& children);
     void distribute_events(const BuildTask& task, Event* below_out, Event* above_out, AxisCounts& below_counts,
@@ -552,7 +546,7 @@ SplitPlane KdBuilder::best_split(const BuildTask& task) const {
         if (sah.splittable()) {
             const BestPlane b = sweep_axis(events(at), task.axis_count[axis], task.tri_count, sah);
             const double cost = params_.traversal_cost + params_.intersection_cost * b.weight / area;
-            if (cost < best.cost) best = {axis, b.pos, cost, b.n_left, b.n_right};
+            if (cost < best.cost) best = {axis, b.pos, cost, b.n_left, b.n_right, b.planar_left};
         }
         at += task.axis_count[axis];
     }
@@ -581,6 +575,11 @@ void KdBuilder::make_leaf(const BuildTask& task) {
     std::sort(refs_.begin() + first, refs_.end());
     nodes_[task.node] = KdNode::leaf(first, static_cast<std::uint32_t>(refs_.size()) - first);
     max_depth_ = std::max(max_depth_, task.depth);
+    // The budget this subtree leaves unused goes to the next pending task (the nearest
+    // unbuilt subtree, built next): the sum of pending budgets and emitted references
+    // never exceeds the root's budget, yet no share is wasted on a subtree that
+    // terminated early.
+    if (!stack_.empty()) stack_.back().budget += task.budget - task.tri_count;
     if (task.tri_count == 0) {
         ++report_.empty_leaves;
         return;
@@ -590,28 +589,29 @@ void KdBuilder::make_leaf(const BuildTask& task) {
 }
 
 // Marks each triangle left-only, right-only or both from its bounds [s, e] on the split
-// axis: e < plane is left-only, s > plane right-only, anything touching the plane both.
-// A triangle's start event precedes its end event, so one pass decides. Triangles that
-// stay `both` are collected for clipping.
-void KdBuilder::classify(const Event* axis_events, std::uint32_t count, float plane) {
+// axis: e <= plane is left-only, s >= plane right-only (a triangle lying in the plane goes
+// to the side the sweep chose), s < plane < e both. A triangle's start event precedes its
+// end event, so one pass decides. Triangles that stay `both` are collected for clipping.
+void KdBuilder::classify(const Event* axis_events, std::uint32_t count, const SplitPlane& split) {
     straddlers_.clear();
+    const float plane = split.pos;
+    const Side in_plane = split.planar_left ? kLeftOnly : kRightOnly;
     for (std::uint32_t i = 0; i < count; ++i) {
         const Event e = axis_events[i];
         const std::uint32_t tri = e.tri();
         switch (e.type()) {
             case kStart:
-                side_[tri] = e.pos > plane ? kRightOnly : kBoth;
+                side_[tri] = e.pos >= plane ? kRightOnly : kBoth;
                 break;
             case kEnd:
-                if (e.pos < plane) {
+                if (e.pos <= plane) {
                     side_[tri] = kLeftOnly;
                 } else if (side_[tri] == kBoth) {
                     straddlers_.push_back(tri);
                 }
                 break;
             case kPlanar:
-                side_[tri] = e.pos < plane ? kLeftOnly : (e.pos > plane ? kRightOnly : kBoth);
-                if (side_[tri] == kBoth) straddlers_.push_back(tri);
+                side_[tri] = e.pos < plane ? kLeftOnly : (e.pos > plane ? kRightOnly : in_plane);
                 break;
         }
     }
@@ -790,7 +790,7 @@ void KdBuilder::split(const BuildTask& task, const SplitPlane& plane) {
 
     std::size_t axis_begin = task.events_begin;
     for (int axis = 0; axis < plane.axis; ++axis) axis_begin += task.axis_count[axis];
-    classify(events(axis_begin), task.axis_count[plane.axis], plane.pos);
+    classify(events(axis_begin), task.axis_count[plane.axis], plane);
     const std::array<std::uint32_t, 2> missed = clip_straddlers(task, plane, children);
     AxisCounts below_counts{}, above_counts{};
     assemble_children(task, below_counts, above_counts);

@@ -4,16 +4,16 @@
 // to the children, so every node costs time linear in its size. Straddling triangles are
 // clipped to each child box ("perfect splits").
 //
-// Membership rule: a triangle is referenced by every leaf whose CLOSED box it touches (as
-// far as float clipping can tell, always erring on the side of "touches"). A triangle
-// that only touches a split plane, or lies in it, therefore goes to both children, so a
-// ray running inside a split plane, or hitting a vertex or edge that lies in one, finds
-// every triangle there whichever child it visits first. The SAH counts are those of this
-// rule: a plane x has on its left every triangle with bounds [s, e], s <= x, and on its
-// right every one with e >= x. The paper's choice of putting planar triangles on the
-// cheaper side survives as the candidate planes one float step below and above each event
-// position: the plane just above a group holds everything that ends or lies there on its
-// left only, the plane just below on its right only.
+// Membership rule (Wald & Havran's): the leaves referencing a triangle cover it, that is
+// every point of the triangle lies in the CLOSED box of a leaf that references it (as far
+// as float clipping can tell, always erring on the side of "touches"). A plane x has on
+// its left every triangle with bounds [s, e], s < x, on its right every one with e > x;
+// one that only touches the plane goes to the side it lies on, and one lying in the plane
+// goes to the cheaper side. A ray that meets a triangle in a split plane finds it from
+// either child: the traversal enters each child with the ray interval widened by a slack
+// around the split distance, and a ray running inside the plane visits both children
+// (kd_single.h). Putting touching triangles in both children instead would keep vertex
+// fans from ever being separated (each side would hold the whole fan).
 #pragma once
 
 #include <atomic>
@@ -27,14 +27,17 @@
 namespace tandem {
 
 struct KdBuildConfig {
-    // SAH costs. Only the ratio matters: a kd traversal step (one plane test, perhaps a
-    // stack push) costs about 3/4 of a watertight triangle test; 15 : 20 are the values
-    // usually quoted for Wald & Havran's experiments.
-    float traversal_cost = 15.0f;     // K_T
+    // SAH costs. Only the ratio matters. Wald & Havran's experiments use 15 : 20; here the
+    // depth limit binds long before the SAH stops on dense scenes, so a cheaper step
+    // (8 : 20) spends the levels on splits that shrink the leaves, not on cutting off empty
+    // space: conference averages under 3 triangles per leaf and traces faster.
+    float traversal_cost = 8.0f;      // K_T
     float intersection_cost = 20.0f;  // K_I
-    // Factor on the cost of a split that leaves one side empty (Wald & Havran's lambda):
-    // rewards cutting off empty space, which lets rays skip it with a single step.
-    float empty_bonus = 0.8f;
+    // Factor on the cost of a split that leaves one side empty (Wald & Havran's lambda;
+    // 1 = no bonus). A bonus rewards cutting off empty space, but each cut costs a level of
+    // the limited depth; measured on the shared scenes, no bonus gives smaller leaves and
+    // equally fast traversal.
+    float empty_bonus = 1.0f;
     // Deepest leaf. < 0: automatic, round(8 + 1.3 * log2(N)) (Havran's rule). Always
     // clamped to kKdMaxDepth, which sizes traversal stacks.
     int max_depth = -1;
