@@ -1,7 +1,11 @@
 // kd-tree traversal of a 2x2 SIMD packet (Wald, Benthin, Wagner, Slusallek 2001): all
-// lanes step through the split planes together with per-lane intervals. Front-to-back
-// order needs one direction sign per axis, so a packet whose lanes differ in sign is
-// split into sub-packets of equal signs (inactive lanes are masked, not moved). Each
+// lanes step through the split planes together with per-lane intervals. The packet takes
+// the children of a node in the order of most of its lanes; a lane whose direction sign
+// differs on that axis gets its near and far intervals swapped, so every lane still
+// visits exactly the children its own interval overlaps, only in the packet's order (its
+// early exit then comes later, its answer stays the same: hits are accepted anywhere up
+// to the lane's culling distance). So mixed-sign packets (shading and AO rays at
+// creases) stay one packet instead of splitting into sub-packets and lone lanes. Each
 // lane performs the single-ray kernel's arithmetic (kd_single.h) and so gets its answer.
 #pragma once
 
@@ -46,7 +50,7 @@ struct PacketMailbox {
     }
 };
 
-// Traverses the lanes in `subset`, which share their direction signs.
+// Traverses the lanes in `subset`, whatever their direction signs.
 template <Query kQuery>
 void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, PacketHits& best, vbool4& occluded,
                      vbool4& active, TraceStats& stats) {
@@ -54,13 +58,23 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
     ++stats.box_tests;
     vbool4 lanes = subset & clip_packet_to_box(kd.bounds, p, t0, t1);
     if (lanes.none()) return;
-    const int lead = first_lane(lanes.bits());
-    bool positive[3];
+    // Per axis: the child order (that of most lanes; the others get their own intervals
+    // right, only their early exit suffers), and whether any lane is parallel to the planes.
+    const int lane_count = __builtin_popcount(static_cast<unsigned>(lanes.bits()));
+    bool positive[3], any_parallel[3], any_swapped[3];
+    vbool4 swapped[3];  // non-parallel lanes whose near child is the packet's second one
     vfloat4 axis_reach[3];
+    const vfloat4 zero(0.0f);
     for (int a = 0; a < 3; ++a) {
-        positive[a] = p.dir[a][lead] > 0.0f || (p.dir[a][lead] == 0.0f && !p.negative[a][lead]);
+        const int negative = __builtin_popcount(static_cast<unsigned>((lanes & p.negative[a]).bits()));
+        positive[a] = 2 * negative <= lane_count;
+        const vbool4 parallel = lanes & (p.dir[a] == zero);
+        any_parallel[a] = parallel.any();
+        swapped[a] = andnot(positive[a] ? lanes & p.negative[a] : andnot(lanes, p.negative[a]), parallel);
+        any_swapped[a] = swapped[a].any();
         axis_reach[a] = vabs(p.org[a] * p.inv_dir[a]);
     }
+    std::uint64_t steps = 0, tri_tests = 0;  // counted locally, added to stats once
 
     struct Entry {
         std::uint32_t node;
@@ -70,7 +84,6 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
     std::array<Entry, kKdMaxDepth + 1> stack;
     int top = 0;
     std::uint32_t current = 0;
-    const vfloat4 zero(0.0f);
     PacketMailbox mailbox;
 
     while (true) {
@@ -78,40 +91,52 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
         t1 = vmin(t1, best.cull);
         lanes = lanes & active & (t0 <= t1);
         if (lanes.any() && !node.is_leaf()) {
-            ++stats.box_tests;
+            ++steps;
             const int a = node.axis();
             const vfloat4 split(node.split());
             const std::uint32_t below = node.below_child();
-            const std::uint32_t first = positive[a] ? below : below + 1;
-            const std::uint32_t second = first == below ? below + 1 : below;
             const vfloat4 t_split = (split - p.org[a]) * p.inv_dir[a];
             const vfloat4 slack = vfloat4(kTieSlack) * (vabs(t_split) + axis_reach[a]);
-            vfloat4 first_end = vmin(t1, t_split + slack);
-            vfloat4 second_start = vmax(t0, t_split - slack);
-            vbool4 need_first = lanes & (t0 <= first_end);
-            vbool4 need_second = lanes & (second_start <= t1);
+            // The packet takes the children in the order of most of its lanes; a lane of the
+            // other direction sign (`swapped`) enters the second child first, so its near and
+            // far intervals trade places.
+            const std::uint32_t first = positive[a] ? below : below + 1;
+            const std::uint32_t second = first == below ? below + 1 : below;
+            vfloat4 first_t0 = t0, first_t1 = vmin(t1, t_split + slack);
+            vfloat4 second_t0 = vmax(t0, t_split - slack), second_t1 = t1;
+            if (any_swapped[a]) {
+                const vfloat4 near_end = first_t1, far_start = second_t0;
+                first_t0 = select(swapped[a], far_start, t0);
+                first_t1 = select(swapped[a], t1, near_end);
+                second_t0 = select(swapped[a], t0, far_start);
+                second_t1 = select(swapped[a], near_end, t1);
+            }
+            vbool4 need_first = lanes & (first_t0 <= first_t1);
+            vbool4 need_second = lanes & (second_t0 <= second_t1);
             // Lanes parallel to the plane: the side of their origin, or both when in the plane.
-            const vbool4 parallel = lanes & (p.dir[a] == zero);
-            if (parallel.any()) {
+            if (any_parallel[a]) {
+                const vbool4 parallel = lanes & (p.dir[a] == zero);
                 const vbool4 on_below = parallel & (p.org[a] <= split);
                 const vbool4 on_above = parallel & (p.org[a] >= split);
-                const vbool4 in_first = first == below ? on_below : on_above;
-                const vbool4 in_second = first == below ? on_above : on_below;
-                need_first = select(parallel, in_first, need_first);
-                need_second = select(parallel, in_second, need_second);
-                first_end = select(parallel, t1, first_end);
-                second_start = select(parallel, t0, second_start);
+                need_first = select(parallel, first == below ? on_below : on_above, need_first);
+                need_second = select(parallel, first == below ? on_above : on_below, need_second);
+                first_t0 = select(parallel, t0, first_t0);
+                first_t1 = select(parallel, t1, first_t1);
+                second_t0 = select(parallel, t0, second_t0);
+                second_t1 = select(parallel, t1, second_t1);
             }
             if (need_first.any()) {
-                if (need_second.any()) stack[top++] = {second, second_start, t1, need_second};
+                if (need_second.any()) stack[top++] = {second, second_t0, second_t1, need_second};
                 current = first;
-                t1 = first_end;
+                t0 = first_t0;
+                t1 = first_t1;
                 lanes = need_first;
                 continue;
             }
             if (need_second.any()) {
                 current = second;
-                t0 = second_start;
+                t0 = second_t0;
+                t1 = second_t1;
                 lanes = need_second;
                 continue;
             }
@@ -119,7 +144,7 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
                 if (mailbox.seen(kd.refs[i], (lanes & active).bits())) continue;
                 const LeafTriangle& tri = kd.tris[kd.refs[i]];
-                stats.tri_tests += kPacketWidth;
+                tri_tests += kPacketWidth;
                 PacketTriangleHit th;
                 const vbool4 hit = intersect_triangle_packet(p, tri, lanes & active, best.cull, th);
                 if (hit.none()) continue;
@@ -135,13 +160,15 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
         }
         // Pop the nearest pending subtree that some lane can still reach before its culling distance.
         while (top > 0 && (stack[top - 1].lanes & active & (stack[top - 1].t0 <= best.cull)).none()) --top;
-        if (top == 0) return;
+        if (top == 0) break;
         --top;
         current = stack[top].node;
         t0 = stack[top].t0;
         t1 = stack[top].t1;
         lanes = stack[top].lanes;
     }
+    stats.box_tests += steps;
+    stats.tri_tests += tri_tests;
 }
 
 // Traces one lane with the single-ray kernel and stores its answer in the packet result.
@@ -174,27 +201,13 @@ void trace_kd_packet(const KdTree& kd, const RayPacket4& packet, PacketHits& bes
                      TraceStats& stats) {
     if (kd.tris.empty() || packet.valid.none()) return;
     stats.rays += static_cast<std::uint64_t>(__builtin_popcount(static_cast<unsigned>(packet.valid.bits())));
-    vbool4 active = packet.valid;
-    // Direction-sign code per lane; lanes of one code form a sub-packet.
-    int codes[4];
-    for (int i = 0; i < 4; ++i) {
-        codes[i] = (packet.negative[0][i] ? 1 : 0) | (packet.negative[1][i] ? 2 : 0) | (packet.negative[2][i] ? 4 : 0);
-    }
-    int pending = packet.valid.bits();
-    while (pending) {
-        const int code = codes[first_lane(pending)];
-        int subset = 0;
-        for (int bits = pending; bits; bits &= bits - 1) {
-            const int i = first_lane(bits);
-            if (codes[i] == code) subset |= 1 << i;
-        }
-        pending &= ~subset;
-        if (subset & (subset - 1)) {
-            detail::trace_kd_subset<kQuery>(kd, packet, vbool4::from_bits(subset), best, occluded, active, stats);
-        } else {
-            // A lane alone in its sign class: the scalar kernel does the same work cheaper.
-            detail::trace_kd_lane<kQuery>(kd, packet, first_lane(subset), best, occluded, stats);
-        }
+    const int valid = packet.valid.bits();
+    if (valid & (valid - 1)) {
+        vbool4 active = packet.valid;
+        detail::trace_kd_subset<kQuery>(kd, packet, packet.valid, best, occluded, active, stats);
+    } else {
+        // A lone valid lane: the scalar kernel does the same work cheaper.
+        detail::trace_kd_lane<kQuery>(kd, packet, first_lane(valid), best, occluded, stats);
     }
 }
 
