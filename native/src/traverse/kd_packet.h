@@ -50,6 +50,37 @@ struct PacketMailbox {
     }
 };
 
+// Lane `lane` of the packet against one triangle with the scalar watertight test: the
+// packet's shear constants are those RayShear computes for the lane's ray, so the test,
+// and the closest-hit merge below (merge_packet_hits' rule), give that lane of the packet
+// test exactly. Returns whether the lane hit (a closest hit is merged into `best`).
+template <Query kQuery>
+bool lane_hits_triangle(const RayPacket4& p, int lane, const LeafTriangle& tri, PacketHits& best) {
+    RayShear shear(Vec3f{0.0f, 0.0f, 1.0f});
+    shear.kx = p.kx[lane];
+    shear.ky = p.ky[lane];
+    shear.kz = p.kz[lane];
+    shear.sx = p.sx[lane];
+    shear.sy = p.sy[lane];
+    shear.sz = p.sz[lane];
+    const Vec3f origin{p.org[0][lane], p.org[1][lane], p.org[2][lane]};
+    TriangleHit th;
+    if (!intersect_triangle(origin, shear, tri.p0, tri.p1, tri.p2, p.tmin[lane], best.cull[lane], th)) return false;
+    if constexpr (kQuery == Query::Any) return true;
+    const float best_t = best.t[lane];
+    if (th.t < best_t || (th.t == best_t && tri.prim < static_cast<std::uint32_t>(best.prim[lane]))) {
+        const vbool4 mask = vbool4::from_bits(1 << lane);
+        const float slack_end = th.t + kTieSlack * (th.t + p.reach[lane]);
+        const float tmax = p.tmax[lane];
+        best.t = select(mask, vfloat4(th.t), best.t);
+        best.cull = select(mask, vfloat4(slack_end < tmax ? slack_end : tmax), best.cull);
+        best.u = select(mask, vfloat4(th.u), best.u);
+        best.v = select(mask, vfloat4(th.v), best.v);
+        best.prim[lane] = static_cast<std::int32_t>(tri.prim);
+    }
+    return true;
+}
+
 // Traverses the lanes in `subset`, whatever their direction signs.
 template <Query kQuery>
 void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, PacketHits& best, vbool4& occluded,
@@ -142,8 +173,24 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
             }
         } else if (lanes.any()) {
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
-                if (mailbox.seen(kd.refs[i], (lanes & active).bits())) continue;
+                const int testing = (lanes & active).bits();
+                if (mailbox.seen(kd.refs[i], testing)) continue;
                 const LeafTriangle& tri = kd.tris[kd.refs[i]];
+                if (!(testing & (testing - 1))) {
+                    // One lane left here: the scalar test does its lane's arithmetic cheaper
+                    // (two scalar tests already cost more than one packet test).
+                    ++tri_tests;
+                    const int lane = first_lane(testing);
+                    if (!lane_hits_triangle<kQuery>(p, lane, tri, best)) continue;
+                    if constexpr (kQuery == Query::Any) {
+                        const vbool4 hit = vbool4::from_bits(testing);
+                        occluded = occluded | hit;
+                        active = andnot(active, hit);
+                        lanes = lanes & active;
+                        if (lanes.none()) break;
+                    }
+                    continue;
+                }
                 tri_tests += kPacketWidth;
                 PacketTriangleHit th;
                 const vbool4 hit = intersect_triangle_packet(p, tri, lanes & active, best.cull, th);
