@@ -52,8 +52,18 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
     if (kd.tris.empty() || !ray_is_valid(ray)) return false;
     ++stats.rays;
     const SlabRay slab(ray);
-    Vec3f axis_reach;
-    for (int a = 0; a < 3; ++a) axis_reach[a] = std::fabs(ray.origin[a] * slab.inv_dir[a]);
+    // Per-axis ray data in arrays: indexing a Vec3f by the node's axis is a chain of
+    // comparisons, which the branch predictor cannot follow from node to node.
+    float org[3], inv_dir[3], axis_reach[3];
+    bool parallel[3];
+    std::uint32_t near_offset[3];  // 0: the below child is entered first, 1: the above one
+    for (int a = 0; a < 3; ++a) {
+        org[a] = ray.origin[a];
+        inv_dir[a] = slab.inv_dir[a];
+        axis_reach[a] = std::fabs(ray.origin[a] * slab.inv_dir[a]);
+        parallel[a] = ray.dir[a] == 0.0f;
+        near_offset[a] = ray.dir[a] > 0.0f ? 0u : 1u;
+    }
     const RayShear shear(ray.dir);
     const Vec3f abs_dir = vabs(ray.dir);
     const Vec3f abs_org = vabs(ray.origin);
@@ -85,30 +95,33 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
             const int a = node.axis();
             const float split = node.split();
             const std::uint32_t below = node.below_child();
-            if (ray.dir[a] == 0.0f) {
+            if (parallel[a]) {
                 // Parallel to the plane: on one side, or in it (then both children).
-                if (ray.origin[a] == split) stack[top++] = {below + 1, t0, t1};
-                current = ray.origin[a] <= split ? below : below + 1;
+                if (org[a] == split) stack[top++] = {below + 1, t0, t1};
+                current = org[a] <= split ? below : below + 1;
                 continue;
             }
-            const float t_split = (split - ray.origin[a]) * slab.inv_dir[a];
+            const float t_split = (split - org[a]) * inv_dir[a];
             const float slack = kTieSlack * (std::fabs(t_split) + axis_reach[a]);
             // The child the ray enters first is the one on the origin's side.
-            const std::uint32_t first = ray.dir[a] > 0.0f ? below : below + 1;
-            const std::uint32_t second = first == below ? below + 1 : below;
-            const float first_end = std::min(t1, t_split + slack);
-            const float second_start = std::max(t0, t_split - slack);
-            const bool need_first = t0 <= first_end;
-            const bool need_second = second_start <= t1;
+            const std::uint32_t first = below + near_offset[a];
+            const std::uint32_t second = below + (near_offset[a] ^ 1u);
+            // With t0 <= t1 (checked above), t0 <= min(t1, near_limit) is !(near_limit < t0)
+            // and max(t0, far_limit) <= t1 is !(far_limit > t1); written so, no branch waits
+            // on a min or max, and a NaN limit still visits the child, as min/max would.
+            const float near_limit = t_split + slack;
+            const float far_limit = t_split - slack;
+            const bool need_first = !(near_limit < t0);
+            const bool need_second = !(far_limit > t1);
             if (need_first) {
-                if (need_second) stack[top++] = {second, second_start, t1};
+                if (need_second) stack[top++] = {second, std::max(t0, far_limit), t1};
                 current = first;
-                t1 = first_end;
+                t1 = std::min(t1, near_limit);
                 continue;
             }
             if (need_second) {
                 current = second;
-                t0 = second_start;
+                t0 = std::max(t0, far_limit);
                 continue;
             }
         } else if (t0 <= t1) {
