@@ -129,9 +129,8 @@ def test_tree_stats_describe_the_bsp():
     assert scene.is_built("bsp") and stats["tree"] == "bsp"
     assert stats["tri_refs"] >= len(indices) and stats["nodes"] == 2 * stats["leaves"] - 1
     assert stats["bytes"] >= 8 * stats["nodes"] + 4 * stats["tri_refs"]
-    # Over non-empty leaves. The paper's trees average under 3; this builder references a
-    # triangle in every leaf whose closed box it touches, which costs more (README, Table 2).
-    assert 1 <= stats["mean_tris_per_leaf"] < 8
+    # Over non-empty leaves; the paper's trees average under 3, and so does this one.
+    assert 1 <= stats["mean_tris_per_leaf"] < 3
 
 
 def test_building_the_bsp_does_not_build_the_bvh():
@@ -147,6 +146,12 @@ def test_shared_scenes_bsp_matches_bvh_and_embree(name, shared_scene):
 
     spec, mesh = shared_scene(name)
     scene = tandem_core.Scene(mesh.vertices, mesh.indices)
+    # Leaves as small as the paper's, within the reference and depth bounds.
+    stats = scene.tree_stats("bsp")
+    n = len(mesh.indices)
+    assert stats["mean_tris_per_leaf"] < 3
+    assert stats["tri_refs"] <= 8 * n + 64
+    assert stats["max_depth"] <= math.ceil(8 + 1.3 * math.log2(n))
     primary = camera_rays(spec.view, 192, 192)
     hits = assert_bsp_matches_bvh(scene, primary.origins, primary.directions)
     oracle = Embree(mesh.vertices, mesh.indices)
