@@ -621,7 +621,9 @@ void KdBuilder::classify(const Event* axis_events, std::uint32_t count, const Sp
 // box. Returns how many of them turned out to miss the below and the above child.
 std::array<std::uint32_t, 2> KdBuilder::clip_straddlers(const BuildTask& task, const SplitPlane& plane,
                                                         const std::array<BBox, 2>& children) {
-    straddler_boxes_.resize(straddlers_.size());
+    // Grows only: every slot in use is written below, and shrinking then growing again
+    // would construct the boxes anew at every split.
+    if (straddler_boxes_.size() < straddlers_.size()) straddler_boxes_.resize(straddlers_.size());
     std::array<std::uint32_t, 2> missed{0, 0};
     const ClipBox node_box(task.box);
     ClipPolygon work[2];
