@@ -55,14 +55,13 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
     // Per-axis ray data in arrays: indexing a Vec3f by the node's axis is a chain of
     // comparisons, which the branch predictor cannot follow from node to node.
     float org[3], inv_dir[3], axis_reach[3];
-    bool parallel[3];
-    std::uint32_t near_offset[3];  // 0: the below child is entered first, 1: the above one
+    bool parallel[3], positive[3];
     for (int a = 0; a < 3; ++a) {
         org[a] = ray.origin[a];
         inv_dir[a] = slab.inv_dir[a];
         axis_reach[a] = std::fabs(ray.origin[a] * slab.inv_dir[a]);
         parallel[a] = ray.dir[a] == 0.0f;
-        near_offset[a] = ray.dir[a] > 0.0f ? 0u : 1u;
+        positive[a] = ray.dir[a] > 0.0f;
     }
     const RayShear shear(ray.dir);
     const Vec3f abs_dir = vabs(ray.dir);
@@ -104,8 +103,8 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
             const float t_split = (split - org[a]) * inv_dir[a];
             const float slack = kTieSlack * (std::fabs(t_split) + axis_reach[a]);
             // The child the ray enters first is the one on the origin's side.
-            const std::uint32_t first = below + near_offset[a];
-            const std::uint32_t second = below + (near_offset[a] ^ 1u);
+            const std::uint32_t first = positive[a] ? below : below + 1;
+            const std::uint32_t second = positive[a] ? below + 1 : below;
             // With t0 <= t1 (checked above), t0 <= min(t1, near_limit) is !(near_limit < t0)
             // and max(t0, far_limit) <= t1 is !(far_limit > t1); written so, no branch waits
             // on a min or max, and a NaN limit still visits the child, as min/max would.
