@@ -228,8 +228,7 @@ const Bvh& Scene::bvh(const std::atomic<bool>* cancel) const {
 const KdTree& Scene::kd_tree(const std::atomic<bool>* cancel) const {
     const std::lock_guard<std::mutex> lock(build_mutex_);
     if (!kd_) {
-        if (cancel && cancel->load()) throw BuildCancelled();
-        kd_ = std::make_unique<KdTree>(build_kd_tree(vertices_, indices_));
+        kd_ = std::make_unique<KdTree>(build_kd_tree(vertices_, indices_, KdBuildConfig{}, cancel));
         order_kd_triangles_by_leaves(*kd_);
     }
     return *kd_;

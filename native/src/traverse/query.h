@@ -17,9 +17,12 @@ enum class Query {
 // triangle's t are rounded differently, so without this slack a triangle hit at (nearly)
 // the same distance in another subtree — a shared edge, a coincident duplicate — would be
 // found or culled depending on traversal order. With it every mode tests the same
-// candidates and the exact (t, primitive id) rule picks the same one. 2^-16 is far above
-// the few ulps of disagreement and costs no measurable extra work.
-constexpr float kTieSlack = 1.0f / 65536.0f;
+// candidates and the exact (t, primitive id) rule picks the same one. 2^-19 is 16 float
+// ulps of max(t, reach): above the few ulps of disagreement, and small enough that a
+// scene far from the origin (reach large against its size) is not traversed as if its
+// split planes were all ties. 2^-16 made the BSP 50x slower on a sphere of radius 2 at
+// 1e5 (tools/robustness.py, watertight case).
+constexpr float kTieSlack = 1.0f / 524288.0f;
 
 // The closest-hit rule of every single-ray kernel: a hit at t on triangle `prim` replaces
 // the best so far if it is nearer, or equally near on a lower primitive id.
