@@ -325,9 +325,9 @@ def main(argv=None):
     parser.add_argument("--error-vs-time", action="store_true", help="also measure error against run time per strategy")
     parser.add_argument("--error-scene", default=None, help="scene of --error-vs-time (default: cornell, else demo)")
     args = parser.parse_args(argv)
-    args.error_resolution = (64, 64) if args.quick else (256, 256)
+    args.error_resolution = (64, 64) if args.quick else (128, 128)
     args.error_samples = 16 if args.quick else 256
-    args.reference_samples = 128 if args.quick else 4096
+    args.reference_samples = 128 if args.quick else 2048
     args.walkthrough_resolution = args.walkthrough_resolution or ((128, 128) if args.quick else (512, 512))
     args.resolution = args.resolution or ((256, 256) if args.quick else (1024, 1024))
     args.repeat = args.repeat or (1 if args.quick else 3)

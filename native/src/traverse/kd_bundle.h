@@ -97,8 +97,10 @@ void trace_kd_bundle(const KdTree& kd, const RayPacket4* packets, int count, Bun
             PacketHits& best = result.hits[p];
             vfloat4 t_entry, t_exit;
             ++stats.box_tests;
-            const vbool4 inside = searching[p] & detail::clip_packet_to_box(entry.box, packet, t_entry, t_exit) &
-                                  (t_entry <= best.cull);
+            // Clip first: the operands of & are unsequenced, so reading t_entry in the same
+            // expression could see the previous leaf's value (it did at -O0 and under ASan).
+            const vbool4 overlaps = detail::clip_packet_to_box(entry.box, packet, t_entry, t_exit);
+            const vbool4 inside = searching[p] & overlaps & (t_entry <= best.cull);
             if (inside.none()) continue;
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
                 const vbool4 lanes = inside & searching[p];
