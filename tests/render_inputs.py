@@ -4,7 +4,7 @@ import numpy as np
 from meshes import grid
 
 import tandem_core
-from tools.scenes import box, merge
+from tools.scenes import box, merge, point_lights
 
 
 def ortho_down_camera(center=(0.0, 0.0, 10.0), half_size=2.0):
@@ -43,12 +43,13 @@ def make_job(
     **kwargs,
 ):
     """A RenderJob over (vertices, indices); one grey material unless `base_colors` and
-    `triangle_material` say otherwise; extra keywords go to RenderJob."""
+    `triangle_material` say otherwise; `lights` is a list of (position, intensity) point
+    lights or RenderJob's lights dict; extra keywords go to RenderJob."""
     scene = tandem_core.Scene(vertices, indices)
     if lights is None:
         lights = [((0.0, 0.0, 2.0), (10.0, 10.0, 10.0))]
-    positions = np.array([p for p, _ in lights], np.float32).reshape(-1, 3)
-    intensities = np.array([i for _, i in lights], np.float32).reshape(-1, 3)
+    if not isinstance(lights, dict):  # [(position, intensity in W/sr), ...] of point lights
+        lights = point_lights([p for p, _ in lights], [i for _, i in lights])
     job = tandem_core.RenderJob(
         scene,
         width=width,
@@ -56,9 +57,7 @@ def make_job(
         camera=camera or ortho_down_camera(),
         base_colors=np.array([albedo] if base_colors is None else base_colors, np.float32).reshape(-1, 3),
         triangle_material=np.zeros(len(indices), np.uint32) if triangle_material is None else triangle_material,
-        light_positions=positions,
-        light_intensities=intensities,
-        light_cast_shadow=np.ones(len(positions), bool),
+        lights=lights,
         world_color=np.array(world_color, np.float32),
         **kwargs,
     )

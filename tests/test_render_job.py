@@ -196,7 +196,17 @@ def test_dropping_a_running_job_cancels_it():
         ({"samples": 0}, "samples"),
         ({"triangle_material": np.zeros(3, np.uint32)}, "one entry per triangle"),
         ({"base_colors": np.zeros((0, 3), np.float32)}, "at least one material"),
-        ({"light_cast_shadow": np.ones(2, bool)}, "light_cast_shadow"),
+        (
+            {
+                "lights": {
+                    "type": ["point"],
+                    "position": np.zeros((1, 3)),
+                    "color": np.ones((1, 3)),
+                    "cast_shadow": np.ones(2, bool),
+                }
+            },
+            "cast_shadow",
+        ),
         ({"world_color": [np.nan, 0, 0]}, "world_color"),
     ],
 )
@@ -215,9 +225,7 @@ def _make_with(vertices, indices, **overrides):
         "camera": ortho_down_camera(),
         "base_colors": np.array([[0.5, 0.5, 0.5]], np.float32),
         "triangle_material": np.zeros(len(indices), np.uint32),
-        "light_positions": np.zeros((1, 3), np.float32),
-        "light_intensities": np.ones((1, 3), np.float32),
-        "light_cast_shadow": np.ones(1, bool),
+        "lights": {"type": ["point"], "position": np.zeros((1, 3), np.float32), "color": np.ones((1, 3), np.float32)},
         "world_color": np.zeros(3, np.float32),
     }
     args.update(overrides)
@@ -286,3 +294,174 @@ def test_bad_stopping_rules_raise_value_error(option, value):
     vertices, indices = plane_scene()
     with pytest.raises(ValueError, match=option):
         make_job(vertices, indices, 8, 8, **{option: value})
+
+
+# --- Light types (point with radius, spot, sun, area) against closed forms -------------
+
+ALBEDO = 0.5
+
+
+def _centre_radiance(lights, samples=256, half_size=0.02, **kwargs):
+    """Mean red radiance of a tiny patch at the plane's centre (so every pixel sees the same
+    point), lit by `lights` (RenderJob's lights dict), with a black world."""
+    vertices, indices = plane_scene()
+    job = make_job(
+        vertices,
+        indices,
+        8,
+        8,
+        camera=ortho_down_camera(half_size=half_size),
+        lights=lights,
+        albedo=(ALBEDO,) * 3,
+        world_color=(0.0, 0.0, 0.0),
+        samples=samples,
+        **kwargs,
+    )
+    image, _ = render_image(job, 8, 8)
+    return float(image[..., 0].mean()), image
+
+
+def _light(kind, **fields):
+    arrays = {"type": [kind], "position": np.array([fields.pop("position", (0.0, 0.0, 2.0))], np.float32)}
+    arrays["color"] = np.array([fields.pop("color", (10.0, 10.0, 10.0))], np.float32)
+    for key, value in fields.items():
+        arrays[key] = np.array([value], np.float32 if not isinstance(value, bool) else bool)
+    return arrays
+
+
+@pytest.mark.parametrize("sphere", [False, True])
+def test_point_light_with_radius_matches_its_closed_form(sphere):
+    intensity, height, radius = 10.0, 2.0, 0.8
+    value, _ = _centre_radiance(_light("point", color=(intensity,) * 3, radius=radius, sphere=sphere))
+    # Radiance I / (pi r^2) over the solid angle it subtends: a sphere straight above lights
+    # a facing plane exactly as a point does (sin^2 = r^2 / d^2); a disk facing the point
+    # has sin^2 = r^2 / (r^2 + d^2).
+    sin2 = radius**2 / (height**2 if sphere else height**2 + radius**2)
+    expected = ALBEDO * intensity / (math.pi * radius**2) * sin2
+    assert value == pytest.approx(expected, rel=0.01)
+
+
+def test_radius_zero_point_light_and_angle_zero_sun_are_exact():
+    point, _ = _centre_radiance(_light("point", radius=0.0), samples=1)
+    assert point == pytest.approx(ALBEDO / math.pi * 10.0 / 4.0, rel=3e-4)  # the patch spans 0.04
+    # A sun of 3 W/m^2 from 60 degrees off the normal: albedo / pi * E * cos.
+    direction = (-math.sin(math.pi / 3), 0.0, -math.cos(math.pi / 3))
+    sun, _ = _centre_radiance(_light("sun", color=(3.0,) * 3, direction=direction), samples=1)
+    assert sun == pytest.approx(ALBEDO / math.pi * 3.0 * 0.5, rel=1e-6)
+
+
+def test_sun_with_an_angle_keeps_its_irradiance():
+    # Radiance E / (pi sin^2 a) over a cone of half-angle a around the normal: exactly E.
+    value, _ = _centre_radiance(_light("sun", color=(3.0,) * 3, direction=(0.0, 0.0, -1.0), angle=math.radians(40)))
+    assert value == pytest.approx(ALBEDO / math.pi * 3.0, rel=0.01)
+
+
+@pytest.mark.parametrize("ellipse", [False, True])
+def test_area_light_matches_the_form_factor(ellipse):
+    radiance, height, side = 2.0, 1.0, 1.5
+    value, _ = _centre_radiance(
+        _light(
+            "area",
+            position=(0.0, 0.0, height),
+            color=(radiance,) * 3,
+            direction=(0.0, 0.0, -1.0),
+            size=(side, side),
+            ellipse=ellipse,
+        ),
+        samples=512,
+    )
+    if ellipse:  # a disk of radius R straight above: E = pi L R^2 / (R^2 + h^2)
+        irradiance = math.pi * radiance * (side / 2) ** 2 / ((side / 2) ** 2 + height**2)
+    else:  # four corner rectangles of (side/2)^2, each with the classic corner form factor
+        x = y = side / 2 / height
+        corner = (
+            x / math.sqrt(1 + x**2) * math.atan(y / math.sqrt(1 + x**2))
+            + y / math.sqrt(1 + y**2) * math.atan(x / math.sqrt(1 + y**2))
+        ) / (2 * math.pi)
+        irradiance = math.pi * radiance * 4 * corner
+    assert value == pytest.approx(ALBEDO / math.pi * irradiance, rel=0.01)
+    # One-sided: turned away from the plane it lights nothing.
+    away, _ = _centre_radiance(_light("area", color=(radiance,) * 3, direction=(0.0, 0.0, 1.0), size=(side, side)))
+    assert away == 0.0
+
+
+def test_spot_cone_masks_a_point_light_without_concentrating_it():
+    point, _ = _centre_radiance(_light("point"), samples=1)
+    # Straight below a spot pointing down: the full intensity, as from a point light.
+    spot = _light("spot", direction=(0.0, 0.0, -1.0), spot_size=math.radians(60), spot_blend=0.5)
+    assert _centre_radiance(spot, samples=1)[0] == pytest.approx(point, rel=1e-6)
+    # Tilted so that the plane's centre is 27 degrees off the axis (inside the 30 degree
+    # half-angle, in the blend): Cycles' smoothstep((cos - cos_half) / ((1 - cos_half) blend)).
+    tilt = math.radians(27)
+    spot["direction"] = np.array([[math.sin(tilt), 0.0, -math.cos(tilt)]], np.float32)
+    f = (math.cos(tilt) - math.cos(math.radians(30))) / ((1 - math.cos(math.radians(30))) * 0.5)
+    f = min(max(f, 0.0), 1.0)
+    blended = _centre_radiance(spot, samples=1, half_size=1e-4)[0]
+    assert blended == pytest.approx(point * f * f * (3 - 2 * f), rel=1e-3)
+    spot["direction"] = np.array([[1.0, 0.0, -0.2]], np.float32)  # far outside the cone
+    assert _centre_radiance(spot, samples=1)[0] == 0.0
+
+
+def test_soft_lights_give_the_same_image_for_any_threads_tiles_and_strategy():
+    vertices, indices = plane_scene(with_blocker=True)
+    lights = {
+        "type": ["point", "area", "sun", "spot"],
+        "position": np.array([[0.5, 0.2, 3.0], [-1.0, 0.0, 2.5], [0, 0, 0], [1.0, 1.0, 3.0]], np.float32),
+        "color": np.array([[10, 9, 8], [3, 3, 4], [1, 1, 1], [20, 20, 20]], np.float32),
+        "direction": np.array([[0, 0, -1], [0.3, 0, -1], [0.2, 0.1, -1], [-0.3, -0.3, -1]], np.float32),
+        "radius": np.array([0.3, 0, 0, 0.2], np.float32),
+        "angle": np.array([0, 0, 0.2, 0], np.float32),
+        "size": np.array([[1, 1], [1.0, 0.5], [1, 1], [1, 1]], np.float32),
+    }
+    images = []
+    for threads, tile, strategy in ((1, 32, "coupled"), (2, 16, "coupled"), (2, 24, "bvh"), (1, 8, "bsp")):
+        job = make_job(
+            vertices, indices, 32, 32, lights=lights, samples=4, threads=threads, tile_size=tile, strategy=strategy
+        )
+        images.append(render_image(job, 32, 32)[0])
+    assert images[0][..., :3].max() > 0.0
+    for image in images[1:]:
+        assert np.array_equal(image, images[0])
+
+
+def test_soft_shadows_converge_over_samples():
+    """The penumbra of an area light: a sample gives each point all or nothing of each
+    shadow ray, many samples give the partial shadow."""
+    vertices, indices = plane_scene(with_blocker=True)
+    lights = _light("area", position=(0.0, 0.0, 3.0), color=(5.0,) * 3, direction=(0, 0, -1), size=(1.0, 1.0))
+    one = render_image(make_job(vertices, indices, 32, 32, lights=lights, samples=1, world_color=(0, 0, 0)), 32, 32)[0]
+    many = render_image(make_job(vertices, indices, 32, 32, lights=lights, samples=256, world_color=(0, 0, 0)), 32, 32)[
+        0
+    ]
+    assert np.isfinite(many).all()
+    # Same mean (unbiased), far less pixel noise.
+    assert one[..., 0].mean() == pytest.approx(many[..., 0].mean(), rel=0.1)
+    rough = np.abs(np.diff(one[..., 0], axis=1)).mean()
+    smooth = np.abs(np.diff(many[..., 0], axis=1)).mean()
+    assert smooth < rough
+
+
+@pytest.mark.parametrize(
+    ("lights", "message"),
+    [
+        ({"type": ["point"], "position": np.zeros((1, 3))}, "missing 'color'"),
+        ({"type": ["lamp"], "position": np.zeros((1, 3)), "color": np.ones((1, 3))}, "'point', 'spot'"),
+        ({"type": ["point"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "colour": 1}, "unknown key"),
+        ({"type": ["point"], "position": np.zeros((2, 3)), "color": np.ones((1, 3))}, "position"),
+        ({"type": ["point"], "position": np.zeros((1, 3)), "color": -np.ones((1, 3))}, "color"),
+        ({"type": ["point"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "radius": [-1.0]}, "radius"),
+        ({"type": ["spot"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "spot_size": [0.0]}, "spot_size"),
+        ({"type": ["sun"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "angle": [4.0]}, "angle"),
+        (
+            {"type": ["sun"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "direction": np.zeros((1, 3))},
+            "direction",
+        ),
+        ({"type": ["area"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "axis_u": [[0, 0, 1.0]]}, "axis_u"),
+        ({"type": ["area"], "position": np.zeros((1, 3)), "color": np.ones((1, 3)), "size": [[1.0, np.nan]]}, "size"),
+        ([1, 2, 3], "dict"),
+    ],
+)
+def test_bad_lights_raise_value_error_naming_the_key(lights, message):
+    vertices, indices = plane_scene()
+    with pytest.raises(ValueError, match=message):
+        _make_with(vertices, indices, lights=lights)

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 import tandem_core
-from tools.scenes import load_scene
+from tools.scenes import load_scene, point_lights
 from tools.walkthrough import STRATEGIES, camera_dict
 
 # relMSE's guard against division by ~0 in dark pixels (the usual 0.01, in radiance^2).
@@ -33,9 +33,7 @@ def _job(native, view, width, height, light, diagonal, samples, seed, strategy, 
         camera=camera_dict(view, width, height),
         base_colors=np.array([[0.7, 0.7, 0.7]], np.float32),
         triangle_material=np.zeros(native.triangle_count, np.uint32),
-        light_positions=np.array([light], np.float32),
-        light_intensities=np.full((1, 3), watts / (4 * math.pi), np.float32),
-        light_cast_shadow=np.ones(1, bool),
+        lights=point_lights([light], np.full((1, 3), watts / (4 * math.pi), np.float32)),
         world_color=np.array([0.4, 0.45, 0.5], np.float32),
         samples=samples,
         seed=seed,

@@ -21,7 +21,7 @@ if str(ROOT) not in sys.path:
 
 import tandem_core  # noqa: E402
 from tools.rays import offset_ray_origin  # noqa: E402
-from tools.scenes import box, merge, uv_sphere  # noqa: E402
+from tools.scenes import box, merge, point_lights, uv_sphere  # noqa: E402
 
 TREES_MODES = [(tree, mode) for tree in ("bvh", "bsp") for mode in ("single", "simd", "bundle")]
 # Relative t error allowed against the float64 oracle, in float32 ulps (2^-23 each) of
@@ -437,7 +437,6 @@ def _render(vertices, indices, camera, **kwargs):
         height=kwargs.pop("height", 32),
         camera=camera,
         triangle_material=np.zeros(len(indices), np.uint32),
-        light_cast_shadow=np.ones(len(kwargs["light_positions"]), bool),
         **kwargs,
     )
     job.start()
@@ -478,10 +477,7 @@ def case_shading_extremes(rng, size):
     floor_v, floor_i = box((-5, -5, -0.1), (5, 5, 0))
     vertices, indices = merge([(sphere_v, sphere_i), (floor_v, floor_i)])
     outside = _camera((0.0, -4.0, 2.0), (0.0, 0.0, 1.0))
-    light = {
-        "light_positions": np.array([[2.0, -2.0, 4.0]], np.float32),
-        "light_intensities": np.full((1, 3), 50.0, np.float32),
-    }
+    light = {"lights": point_lights([[2.0, -2.0, 4.0]], np.full((1, 3), 50.0, np.float32))}
     world = {"world_color": np.array([0.3, 0.3, 0.3], np.float32)}
     paths = {"max_depth": 8, "ao_samples": 2, "ao_distance": 2.0, "gi_bounces": 2, "samples": 2}
 
@@ -502,11 +498,15 @@ def case_shading_extremes(rng, size):
         "light inside an object": (
             outside,
             material(),
-            {**light, "light_positions": np.array([[0, 0, 1]], np.float32)},
+            {"lights": point_lights([[0, 0, 1]], np.full((1, 3), 50.0, np.float32))},
         ),
         "camera inside an object": (_camera((0.0, 0.0, 1.0), (1.0, 0.0, 1.0)), material(), light),
         "clip start 1e-6, clip end 1e9": (_camera((0.0, -4.0, 2.0), (0.0, 0.0, 1.0), 1e-6, 1e9), material(), light),
-        "light of 1e9 W/sr": (outside, material(), {**light, "light_intensities": np.full((1, 3), 1e9, np.float32)}),
+        "light of 1e9 W/sr": (
+            outside,
+            material(),
+            {"lights": point_lights([[2.0, -2.0, 4.0]], np.full((1, 3), 1e9, np.float32))},
+        ),
     }
     rows = []
     for name, (camera, mat, lights) in cases.items():

@@ -13,6 +13,19 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENES_DIR = ROOT.parent / "shared" / "scenes"
 
 
+def point_lights(positions, intensities, cast_shadow=None):
+    """RenderJob's `lights` dict for point lights of size 0: positions (L, 3), intensities
+    (L, 3) in W/sr, cast_shadow (L,) (default: all cast shadows)."""
+    positions = np.asarray(positions, np.float32).reshape(-1, 3)
+    count = len(positions)
+    return {
+        "type": ["point"] * count,
+        "position": positions,
+        "color": np.asarray(intensities, np.float32).reshape(-1, 3),
+        "cast_shadow": np.ones(count, bool) if cast_shadow is None else np.asarray(cast_shadow, bool),
+    }
+
+
 @dataclass
 class SceneSpec:
     name: str

@@ -17,7 +17,7 @@ import numpy as np
 
 import tandem_core
 from tools.rays import View, _basis
-from tools.scenes import load_scene
+from tools.scenes import load_scene, point_lights
 
 STRATEGIES = ("bsp", "bvh", "coupled")
 RAY_TYPES = ("primary", "shadow", "secondary", "ao", "gi")
@@ -164,9 +164,7 @@ def run_walkthrough(name, args, records):
                 height=height,
                 camera=camera_dict(view, width, height),
                 triangle_material=scene.material_of_triangle.astype(np.uint32),
-                light_positions=positions,
-                light_intensities=intensities,
-                light_cast_shadow=np.ones(2, bool),
+                lights=point_lights(positions, intensities),
                 world_color=np.array([0.05, 0.05, 0.06], np.float32),
                 samples=1,
                 seed=k,

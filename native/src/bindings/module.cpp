@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numbers>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -291,10 +292,154 @@ void apply_trace_options(const TraceOptions& o, RenderSettings& settings) {
     settings.gi_bounces = o.gi_bounces;
 }
 
+// The keys of RenderJob's `lights` dict: required first, then optional ones with their defaults.
+constexpr const char* kLightKeys[] = {"type",      "position",   "color", "direction", "axis_u",  "radius", "sphere",
+                                      "spot_size", "spot_blend", "angle", "size",      "ellipse", "cast_shadow"};
+
+LightType parse_light_type(const std::string& name, std::size_t l) {
+    if (name == "point") return LightType::Point;
+    if (name == "spot") return LightType::Spot;
+    if (name == "sun") return LightType::Sun;
+    if (name == "area") return LightType::Area;
+    fail("lights['type'][" + std::to_string(l) + "] must be 'point', 'spot', 'sun' or 'area', got '" + name + "'");
+}
+
+// Lights from a dict of per-light arrays (None: no lights). Every value is checked and a
+// bad one raises ValueError naming the key and the light.
+std::vector<Light> read_lights(nb::handle obj) {
+    std::vector<Light> lights;
+    if (obj.is_none()) return lights;
+    if (!nb::isinstance<nb::dict>(obj)) fail("lights must be None or a dict of per-light arrays");
+    const nb::dict d = nb::borrow<nb::dict>(obj);
+    for (auto item : d) {
+        const std::string key = nb::cast<std::string>(nb::str(item.first));
+        if (std::find_if(std::begin(kLightKeys), std::end(kLightKeys), [&](const char* k) { return key == k; }) ==
+            std::end(kLightKeys)) {
+            fail("lights has an unknown key '" + key + "'");
+        }
+    }
+    for (const char* key : {"type", "position", "color"}) {
+        if (!d.contains(key)) fail(std::string("lights is missing '") + key + "'");
+    }
+    std::vector<std::string> types;
+    for (nb::handle t : nb::iter(d["type"])) {
+        if (!nb::isinstance<nb::str>(t)) fail("lights['type'] must be a sequence of strings");
+        types.push_back(nb::cast<std::string>(t));
+    }
+    const std::size_t count = types.size();
+    auto name_of = [](const char* key) { return std::string("lights['") + key + "']"; };
+    auto rows3 = [&](const char* key, const Vec3f& fallback) {
+        std::vector<Vec3f> out(count, fallback);
+        if (!d.contains(key)) return out;
+        std::size_t rows = 0;
+        const std::string name = name_of(key);
+        const std::vector<float> v = float_rows(d[key], name.c_str(), 3, rows);
+        if (rows != count) fail(name + " must have one row per light (" + std::to_string(count) + ")");
+        for (std::size_t l = 0; l < count; ++l) {
+            out[l] = {v[3 * l], v[3 * l + 1], v[3 * l + 2]};
+            if (!all_finite(out[l])) fail(name + " row " + std::to_string(l) + " is not finite");
+        }
+        return out;
+    };
+    auto per_light = [&](const char* key, float fallback) {
+        if (!d.contains(key)) return std::vector<float>(count, fallback);
+        const std::string name = name_of(key);
+        std::vector<float> v = float_per_row(d[key], name.c_str(), count);
+        for (std::size_t l = 0; l < count; ++l) {
+            if (!std::isfinite(v[l])) fail(name + "[" + std::to_string(l) + "] is not finite");
+        }
+        return v;
+    };
+    auto flags = [&](const char* key, bool fallback) {
+        if (!d.contains(key)) return std::vector<std::uint8_t>(count, fallback ? 1 : 0);
+        return bool_per_row(d[key], name_of(key).c_str(), count);
+    };
+    const std::vector<Vec3f> position = rows3("position", Vec3f(0.0f));
+    const std::vector<Vec3f> color = rows3("color", Vec3f(0.0f));
+    const std::vector<Vec3f> direction = rows3("direction", Vec3f(0.0f, 0.0f, -1.0f));
+    const std::vector<Vec3f> axis_u = rows3("axis_u", Vec3f(1.0f, 0.0f, 0.0f));
+    const std::vector<float> radius = per_light("radius", 0.0f);
+    const std::vector<float> spot_size = per_light("spot_size", std::numbers::pi_v<float> / 4.0f);
+    const std::vector<float> spot_blend = per_light("spot_blend", 0.15f);
+    const std::vector<float> angle = per_light("angle", 0.0f);
+    const std::vector<std::uint8_t> sphere = flags("sphere", false);
+    const std::vector<std::uint8_t> ellipse = flags("ellipse", false);
+    const std::vector<std::uint8_t> shadow = flags("cast_shadow", true);
+    std::vector<float> size(2 * count, 1.0f);
+    if (d.contains("size")) {
+        std::size_t rows = 0;
+        size = float_rows(d["size"], "lights['size']", 2, rows);
+        if (rows != count) fail("lights['size'] must have one row per light (" + std::to_string(count) + ")");
+    }
+    constexpr float kPi = std::numbers::pi_v<float>;
+    for (std::size_t l = 0; l < count; ++l) {
+        const std::string at = "[" + std::to_string(l) + "]";
+        Light light;
+        light.type = parse_light_type(types[l], l);
+        light.position = position[l];
+        light.emission = color[l];
+        if (color[l].x < 0.0f || color[l].y < 0.0f || color[l].z < 0.0f) {
+            fail("lights['color'] row " + std::to_string(l) + " must be >= 0");
+        }
+        light.cast_shadow = shadow[l] != 0;
+        const float dir_len = length(direction[l]);
+        if (light.type != LightType::Point) {
+            if (!(dir_len > 0.0f) || !std::isfinite(dir_len)) {
+                fail("lights['direction'] row " + std::to_string(l) + " must be non-zero");
+            }
+            light.direction = direction[l] / dir_len;
+        }
+        switch (light.type) {
+            case LightType::Point:
+            case LightType::Spot:
+                if (!(radius[l] >= 0.0f)) fail("lights['radius']" + at + " must be >= 0");
+                light.radius = radius[l];
+                light.sphere = sphere[l] != 0;
+                if (light.type == LightType::Spot) {
+                    if (!(spot_size[l] > 0.0f && spot_size[l] <= kPi)) {
+                        fail("lights['spot_size']" + at + " must lie in (0, pi]");
+                    }
+                    if (!(spot_blend[l] >= 0.0f && spot_blend[l] <= 1.0f)) {
+                        fail("lights['spot_blend']" + at + " must lie in [0, 1]");
+                    }
+                    light.cos_half_spot = std::cos(0.5f * spot_size[l]);
+                    const float span = (1.0f - light.cos_half_spot) * spot_blend[l];
+                    light.spot_smooth = span > 0.0f ? 1.0f / span : 0.0f;
+                }
+                break;
+            case LightType::Sun:
+                if (!(angle[l] >= 0.0f && angle[l] <= kPi)) fail("lights['angle']" + at + " must lie in [0, pi]");
+                light.sun_half_angle = 0.5f * angle[l];
+                break;
+            case LightType::Area: {
+                const float su = size[2 * l], sv = size[2 * l + 1];
+                if (!(su >= 0.0f && sv >= 0.0f) || !std::isfinite(su) || !std::isfinite(sv)) {
+                    fail("lights['size'] row " + std::to_string(l) + " must be finite and >= 0");
+                }
+                light.size_u = su;
+                light.size_v = sv;
+                light.ellipse = ellipse[l] != 0;
+                // The in-plane axes: axis_u made orthogonal to the direction, axis_v completing them.
+                const Vec3f u = axis_u[l] - light.direction * dot(axis_u[l], light.direction);
+                const float u_len = length(u);
+                if (!(u_len > 1e-6f * length(axis_u[l]))) {
+                    fail("lights['axis_u'] row " + std::to_string(l) +
+                         " must be non-zero and not parallel to the direction");
+                }
+                light.axis_u = u / u_len;
+                light.axis_v = normalize(cross(light.direction, light.axis_u));
+                break;
+            }
+        }
+        lights.push_back(light);
+    }
+    return lights;
+}
+
 RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::uint32_t height,
                               const nb::dict& camera, nb::handle base_colors, const MaterialInputs& material_inputs,
-                              nb::handle triangle_material, nb::handle light_positions, nb::handle light_intensities,
-                              nb::handle light_cast_shadow, nb::handle world_color, nb::handle corner_normals,
+                              nb::handle triangle_material, nb::handle lights, nb::handle world_color,
+                              nb::handle corner_normals,
                               std::uint32_t samples, std::uint32_t seed, unsigned threads, std::uint32_t tile_size,
                               bool transparent_background, const TraceOptions& trace_options) {
     if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
@@ -324,20 +469,7 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
         fail("triangle_material must have one entry per triangle (" + std::to_string(scene.scene->triangle_count()) +
              "), got " + std::to_string(tri_rows));
     }
-    std::size_t lights = 0, lights_i = 0;
-    const std::vector<float> pos = float_rows(light_positions, "light_positions", 3, lights);
-    const std::vector<float> power = float_rows(light_intensities, "light_intensities", 3, lights_i);
-    if (lights != lights_i) fail("light_positions and light_intensities must have the same number of rows");
-    const std::vector<std::uint8_t> shadow = bool_per_row(light_cast_shadow, "light_cast_shadow", lights);
-    for (std::size_t l = 0; l < lights; ++l) {
-        PointLight light{{pos[3 * l], pos[3 * l + 1], pos[3 * l + 2]},
-                         {power[3 * l], power[3 * l + 1], power[3 * l + 2]},
-                         shadow[l] != 0};
-        if (!all_finite(light.position) || !all_finite(light.intensity)) {
-            fail("light " + std::to_string(l) + " has non-finite position or intensity");
-        }
-        shading.point_lights.push_back(light);
-    }
+    shading.lights = read_lights(lights);
     shading.world_color = vec3_item(world_color, "world_color");
     if (!all_finite(shading.world_color)) fail("world_color is not finite");
     if (!corner_normals.is_none()) {
@@ -483,6 +615,11 @@ NB_MODULE(tandem_core, m) {
     using namespace tandem::bindings;
     m.doc() = "Tandem's native core: coupled BSP/BVH packet ray tracing.";
     m.attr("__version__") = "0.1.0";
+    {
+        nb::list keys;
+        for (const char* key : kLightKeys) keys.append(key);
+        m.attr("LIGHT_KEYS") = nb::tuple(keys);
+    }
     m.def("hardware_threads", &hardware_threads, "Number of hardware threads the renderer uses by default.");
 
     nb::class_<PyScene>(m, "Scene", "An indexed triangle mesh with lazily built acceleration trees.")
@@ -518,8 +655,7 @@ NB_MODULE(tandem_core, m) {
     nb::class_<RenderJob>(m, "RenderJob", "A tiled render running on native threads.")
         .def("__init__",
              [](RenderJob* self, const PyScene& scene, std::uint32_t width, std::uint32_t height, const nb::dict& camera,
-                nb::handle base_colors, nb::handle triangle_material, nb::handle light_positions,
-                nb::handle light_intensities, nb::handle light_cast_shadow, nb::handle world_color,
+                nb::handle base_colors, nb::handle triangle_material, nb::handle lights, nb::handle world_color,
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
                 nb::handle emission, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
@@ -528,13 +664,12 @@ NB_MODULE(tandem_core, m) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors, {metallic, transmission, ior, emission},
-                     triangle_material, light_positions, light_intensities, light_cast_shadow, world_color,
-                     corner_normals, samples, seed, threads, tile_size, transparent_background,
+                     triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces});
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
              },
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
-             "light_positions"_a, "light_intensities"_a, "light_cast_shadow"_a, "world_color"_a,
+             "lights"_a, "world_color"_a,
              "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
              "ior"_a = nb::none(), "emission"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
@@ -542,7 +677,10 @@ NB_MODULE(tandem_core, m) {
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u,
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior (M,) and "
-             "emission (M, 3). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")
+             "emission (M, 3). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
+             "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
+             "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "
+             "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow'. strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")
         .def("start", &RenderJob::start)
         .def("wait_tiles", &wait_tiles, "timeout"_a = 0.05,
              "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4], samples), ...]: the tiles a pass "

@@ -12,10 +12,6 @@
 namespace tandem {
 namespace {
 
-// Shadow rays stop just short of the light (relative to the segment, so scale-free): a
-// light placed exactly on a surface must not be shadowed by that surface.
-constexpr float kShadowRayEnd = 1.0f - 1.0f / 4096.0f;
-
 // The bundle size of the BVH and BSP bundle kernels (8x8 rays).
 constexpr std::uint32_t kBundleRays = 64;
 
@@ -116,7 +112,7 @@ void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_inde
             shade_wave(*wave, accum, s);
             spawn_specular(*wave, s);
         }
-        light_points(accum, s, dispatcher, counts);
+        light_points(tile, sample_index, accum, s, dispatcher, counts);
         occlude_points(tile, sample_index, accum, s, dispatcher, counts);
         spawn_bounces(tile, sample_index, s);
         if (s.next_secondary.size() == 0 && s.next_bounce.size() == 0) break;
@@ -251,32 +247,36 @@ void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
     }
 }
 
-// Direct light from the point lights at every diffuse point, with one shadow ray per
-// point and light that casts shadows: lights in the outer loop, so the shadow rays of one
-// light from one bundle's points stay together.
-void Integrator::light_points(std::vector<float>& accum, TileScratch& s, RayDispatcher& dispatcher,
-                              RayCounts& counts) const {
+// Direct light from the lights at every diffuse point: one sample and, for a light that
+// casts shadows, one shadow ray per point and light. Lights in the outer loop, so the
+// shadow rays of one light from one bundle's points stay together. A soft light (with a
+// size) samples a point on it from its own stream of the path vertex, so the image
+// stays independent of tiles, threads and strategy.
+void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
+                              TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
     s.shadow_rays.clear();
     s.shadow_coherent.clear();
     s.shadow_pixel.clear();
     s.shadow_radiance.clear();
     constexpr float kInvPi = std::numbers::inv_pi_v<float>;
-    for (const PointLight& light : shading_.point_lights) {
+    for (std::size_t l = 0; l < shading_.lights.size(); ++l) {
+        const Light& light = shading_.lights[l];
+        const bool soft = light.is_soft();
         for (const ShadePoint& point : s.points) {
-            const Vec3f to_light = light.position - point.origin;
-            const float dist2 = dot(to_light, to_light);
-            // The light must be in front of the surface itself (no light through it) and of
-            // the shading normal, which sets the cosine.
-            const float cos_theta = dot(point.shading_normal, to_light);
-            if (!(cos_theta > 0.0f) || !(dot(point.normal, to_light) > 0.0f) || !(dist2 > 0.0f)) continue;
-            // Lambert: albedo / pi * I * cos / d^2, with cos = dot(n, l) / d.
-            const float geometry = cos_theta / (dist2 * std::sqrt(dist2));
-            const Vec3f radiance = point.weight * light.intensity * (kInvPi * geometry);
+            float u1 = 0.5f, u2 = 0.5f;
+            if (soft) {
+                const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
+                                          light_stream_key(point.path.key, static_cast<std::uint32_t>(l)));
+                stream.sample(sample_index, u1, u2);
+            }
+            LightSample sample;
+            if (!sample_light(light, point.origin, point.shading_normal, point.normal, u1, u2, sample)) continue;
+            const Vec3f radiance = point.weight * light.emission * (kInvPi * sample.scale);
             if (!light.cast_shadow) {
                 add_rgb(accum, point.path.pixel, radiance);
                 continue;
             }
-            s.shadow_rays.push_back({point.origin, to_light, 0.0f, kShadowRayEnd});
+            s.shadow_rays.push_back({point.origin, sample.to_light, 0.0f, sample.tmax});
             s.shadow_coherent.push_back(point.coherent);
             s.shadow_pixel.push_back(point.path.pixel);
             s.shadow_radiance.push_back(radiance);

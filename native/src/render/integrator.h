@@ -1,5 +1,5 @@
-// The tile integrator: Whitted-style ideal reflection and refraction, point lights with
-// shadow rays, ambient occlusion and diffuse GI bounces, traced as wavefronts. One sample
+// The tile integrator: Whitted-style ideal reflection and refraction, lights (point,
+// spot, sun, area) with one sampled shadow ray per light and diffuse point, ambient occlusion and diffuse GI bounces, traced as wavefronts. One sample
 // pass of a tile traces all camera rays together (8x8 bundles), then, level by level,
 // all shadow rays, all AO rays and the next level's secondary and GI rays, each wave a
 // single batch of one ray type that the RayDispatcher routes to its tree and packet size.
@@ -54,7 +54,7 @@ struct Wave {
     std::size_t size() const { return rays.size(); }
 };
 
-// A diffuse surface point to light: by the point lights, by AO, by a GI bounce.
+// A diffuse surface point to light: by the lights, by AO, by a GI bounce.
 struct ShadePoint {
     Vec3f origin;          // hit point, offset to the side the ray came from
     Vec3f normal;          // geometric normal on that side
@@ -94,7 +94,8 @@ private:
     void shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const;
     void spawn_specular(const Wave& wave, TileScratch& s) const;
     bool bundle_is_homogeneous(const Wave& wave, std::uint32_t start) const;
-    void light_points(std::vector<float>& accum, TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const;
+    void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
+                      RayDispatcher& dispatcher, RayCounts& counts) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts) const;
     void spawn_bounces(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;

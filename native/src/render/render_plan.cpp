@@ -13,7 +13,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         specular = specular || shading.materials[m].is_specular();
     }
     bool shadowed_light = false;
-    for (const PointLight& light : shading.point_lights) shadowed_light = shadowed_light || light.cast_shadow;
+    for (const Light& light : shading.lights) shadowed_light = shadowed_light || light.cast_shadow;
 
     auto set = [&](RayType type, bool on) { plan.traces[static_cast<std::size_t>(type)] = on; };
     set(RayType::Primary, true);
@@ -23,7 +23,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     set(RayType::DiffuseBounce, diffuse && settings.gi_bounces > 0);
 
     auto& out = plan.left_out;
-    if (shading.point_lights.empty()) {
+    if (shading.lights.empty()) {
         out.push_back("shadow rays: the scene has no lights");
     } else if (!shadowed_light) {
         out.push_back("shadow rays: no light casts shadows");

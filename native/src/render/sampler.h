@@ -21,10 +21,15 @@ constexpr std::uint32_t hash_u32(std::uint32_t x) {
 constexpr float u32_to_unit(std::uint32_t bits) { return static_cast<float>(bits >> 8) * (1.0f / 16777216.0f); }
 
 // Streams of a path vertex, mixed into its key (see path_child_key).
-enum class SampleUse : std::uint32_t { PixelJitter = 0, AmbientOcclusion = 1, DiffuseBounce = 2 };
+enum class SampleUse : std::uint32_t { PixelJitter = 0, AmbientOcclusion = 1, DiffuseBounce = 2, LightSample = 3 };
 
 constexpr std::uint32_t stream_key(std::uint32_t path_key, SampleUse use) {
     return hash_u32(path_key * 4u + static_cast<std::uint32_t>(use));
+}
+
+// The stream of light `light` at a path vertex: one per light, so lights sample independently.
+constexpr std::uint32_t light_stream_key(std::uint32_t path_key, std::uint32_t light) {
+    return hash_u32(stream_key(path_key, SampleUse::LightSample) + hash_u32(light));
 }
 
 // The key of a path's child: 0 is the camera path; kind distinguishes the children of one vertex.

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "../core/vec.h"
+#include "lights.h"
 
 namespace tandem {
 
@@ -26,17 +27,10 @@ struct Material {
     bool is_emissive() const { return max_component(emission) > 0.0f; }
 };
 
-// A point light with Cycles' convention: radiant intensity P / (4 pi) W/sr times colour.
-struct PointLight {
-    Vec3f position;
-    Vec3f intensity;  // W/sr per channel
-    bool cast_shadow = true;
-};
-
 struct ShadingInputs {
     std::vector<Material> materials;               // at least one
     std::vector<std::uint32_t> triangle_material;  // one per triangle, indexes `materials`
-    std::vector<PointLight> point_lights;
+    std::vector<Light> lights;
     Vec3f world_color{0.05f, 0.05f, 0.05f};  // background radiance for rays that miss
     // Shading normals at the 3 corners of every triangle (Blender's corner normals: smooth,
     // flat or custom), or empty for flat shading with the geometric normal.

@@ -1,0 +1,236 @@
+// Blender's light types with Cycles' conventions, and one sample of a light's direct
+// light at a diffuse point. Each sample is exact in expectation; the integrator traces
+// one shadow ray per light, diffuse point and pixel sample, so soft shadows converge
+// over the samples of a pixel.
+//
+// Units of Light::emission (colour * power, converted by the exporter):
+//   point, spot: radiant intensity in W/sr (Cycles: P / (4 pi)); a light of radius r is
+//                a disk facing the shading point (Cycles' "soft falloff", its default) or
+//                a sphere, of radiance intensity / (pi r^2). The spot cone only masks it.
+//   sun:         irradiance in W/m^2 on a surface facing it; a sun of angular diameter
+//                2a is a disk of directions of radiance irradiance / (pi sin^2 a).
+//   area:        radiance in W/(m^2 sr) (Cycles: P / (4 A)), emitted on the side the
+//                light faces (Blender's local -Z).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <numbers>
+
+#include "../core/ray.h"
+#include "../core/vec.h"
+#include "scatter.h"
+
+namespace tandem {
+
+// Shadow rays stop just short of the light (relative to the segment, so scale-free): a
+// light placed exactly on a surface must not be shadowed by that surface.
+constexpr float kShadowRayEnd = 1.0f - 1.0f / 4096.0f;
+
+enum class LightType : std::uint8_t { Point = 0, Spot = 1, Sun = 2, Area = 3 };
+
+struct Light {
+    LightType type = LightType::Point;
+    Vec3f position{0.0f, 0.0f, 0.0f};    // point, spot, area: centre (unused by the sun)
+    Vec3f direction{0.0f, 0.0f, -1.0f};  // spot, sun, area: unit, the way it shines (local -Z)
+    Vec3f axis_u{1.0f, 0.0f, 0.0f};      // area: unit in-plane axes (local X and Y)
+    Vec3f axis_v{0.0f, 1.0f, 0.0f};
+    Vec3f emission{0.0f, 0.0f, 0.0f};    // per channel, in the unit of the type (see above)
+    float radius = 0.0f;                 // point, spot
+    bool sphere = false;                 // point, spot of radius > 0: a sphere, not a facing disk
+    float cos_half_spot = -1.0f;         // spot: cos(spot size / 2)
+    float spot_smooth = 0.0f;            // spot: 1 / ((1 - cos_half_spot) * blend); 0 = hard edge
+    float sun_half_angle = 0.0f;         // sun: half its angular diameter, radians
+    float size_u = 0.0f, size_v = 0.0f;  // area: extents along axis_u and axis_v
+    bool ellipse = false;                // area: disk or ellipse inside the size_u x size_v box
+    bool cast_shadow = true;
+
+    // Whether a sample depends on the 2D sample point (false: a point, spot or sun of size 0).
+    bool is_soft() const {
+        switch (type) {
+            case LightType::Point:
+            case LightType::Spot: return radius > 0.0f;
+            case LightType::Sun: return sun_half_angle > 0.0f;
+            case LightType::Area: return true;
+        }
+        return false;
+    }
+    float area() const { return size_u * size_v * (ellipse ? 0.25f * std::numbers::pi_v<float> : 1.0f); }
+};
+
+// One sample of a light at a shading point: the shadow ray and the point's radiance
+// weight * emission * scale / pi (a Lambertian surface of weight albedo).
+struct LightSample {
+    Vec3f to_light;  // shadow-ray direction: to the sampled light point (t in [0, tmax]) or, for the sun, unit
+    float tmax = kShadowRayEnd;
+    float scale = 0.0f;
+};
+
+namespace light_detail {
+
+// Uniform point on the unit disk from [0, 1)^2 (Shirley and Chiu's concentric map, so
+// stratified samples stay stratified).
+inline void concentric_disk(float u1, float u2, float& x, float& y) {
+    const float a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
+    if (a == 0.0f && b == 0.0f) {
+        x = y = 0.0f;
+        return;
+    }
+    constexpr float kQuarterPi = 0.25f * std::numbers::pi_v<float>;
+    float r, phi;
+    if (std::fabs(a) > std::fabs(b)) {
+        r = a;
+        phi = kQuarterPi * (b / a);
+    } else {
+        r = b;
+        phi = 2.0f * kQuarterPi - kQuarterPi * (a / b);
+    }
+    x = r * std::cos(phi);
+    y = r * std::sin(phi);
+}
+
+// Uniform direction in the cone of axis `w` (unit) with 1 - cos(half angle) = one_minus_cos.
+inline Vec3f uniform_cone(const Vec3f& w, float one_minus_cos, float u1, float u2) {
+    const float t = u1 * one_minus_cos;  // 1 - cos(theta), exact for small cones
+    const float cos_theta = 1.0f - t;
+    const float sin_theta = std::sqrt(std::max(0.0f, t * (2.0f - t)));
+    const float phi = 2.0f * std::numbers::pi_v<float> * u2;
+    Vec3f a, b;
+    orthonormal_basis(w, a, b);
+    return a * (sin_theta * std::cos(phi)) + b * (sin_theta * std::sin(phi)) + w * cos_theta;
+}
+
+// 1 - cos(theta) from sin^2(theta), without cancellation for small angles.
+inline float one_minus_cos_from_sin2(float sin2) { return sin2 / (1.0f + std::sqrt(std::max(0.0f, 1.0f - sin2))); }
+
+// Cycles' spot mask: smoothstep((cos - cos_half) * smooth), a step when blend is 0.
+inline float spot_mask(const Light& light, const Vec3f& light_to_point_unit) {
+    const float c = dot(light_to_point_unit, light.direction);
+    if (light.spot_smooth == 0.0f) return c > light.cos_half_spot ? 1.0f : 0.0f;
+    const float f = std::clamp((c - light.cos_half_spot) * light.spot_smooth, 0.0f, 1.0f);
+    return f * f * (3.0f - 2.0f * f);
+}
+
+// The light must be in front of the surface itself (no light through it) and of the
+// shading normal, which sets the cosine.
+inline bool faces(const Vec3f& ns, const Vec3f& ng, const Vec3f& to_light) {
+    return dot(ns, to_light) > 0.0f && dot(ng, to_light) > 0.0f;
+}
+
+}  // namespace light_detail
+
+// A sample of `light` at the point `origin` (shading normal ns, geometric normal ng, both
+// on the lit side) from (u1, u2) in [0, 1)^2; false when it adds nothing.
+inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& ns, const Vec3f& ng, float u1, float u2,
+                         LightSample& out) {
+    using namespace light_detail;
+    out.tmax = kShadowRayEnd;
+    switch (light.type) {
+        case LightType::Point:
+        case LightType::Spot: {
+            const bool spot = light.type == LightType::Spot;
+            const Vec3f to_centre = light.position - origin;
+            const float d2 = dot(to_centre, to_centre);
+            if (!(d2 > 0.0f)) return false;
+            const float r = light.radius;
+            if (r == 0.0f) {
+                // A true point: Lambert albedo / pi * I * cos / d^2, with cos = dot(n, l) / d.
+                const float cos_theta = dot(ns, to_centre);
+                if (!(cos_theta > 0.0f) || !(dot(ng, to_centre) > 0.0f)) return false;
+                out.to_light = to_centre;
+                out.scale = cos_theta / (d2 * std::sqrt(d2));
+                if (spot) out.scale *= spot_mask(light, -to_centre / std::sqrt(d2));
+                return out.scale > 0.0f;
+            }
+            const float d = std::sqrt(d2);
+            const Vec3f light_n = -to_centre / d;  // from the light's centre to the point
+            if (!light.sphere) {
+                // A disk of radius r facing the point, radiance I / (pi r^2), sampled by area:
+                // scale = I-relative radiance * cos_s * cos_l * area / t^2 = cos_s * cos_l / t^2.
+                float x, y;
+                concentric_disk(u1, u2, x, y);
+                Vec3f a, b;
+                orthonormal_basis(light_n, a, b);
+                const Vec3f to = to_centre + (a * x + b * y) * r;
+                if (!faces(ns, ng, to)) return false;
+                const float t2 = dot(to, to);
+                const float t = std::sqrt(t2);
+                const float cos_l = -dot(light_n, to) / t;
+                if (!(cos_l > 0.0f)) return false;
+                out.to_light = to;
+                out.scale = dot(ns, to) * cos_l / (t2 * t);
+                if (spot) out.scale *= spot_mask(light, -to / t);
+                return out.scale > 0.0f;
+            }
+            // A sphere of radius r, radiance I / (pi r^2).
+            const float r2 = r * r;
+            Vec3f dir;
+            float t;
+            if (d2 > r2) {
+                // Outside: uniform in the cone the sphere subtends; pdf = 1 / (2 pi (1 - cos max)).
+                const float one_minus_cos = one_minus_cos_from_sin2(r2 / d2);
+                dir = uniform_cone(-light_n, one_minus_cos, u1, u2);
+                if (!faces(ns, ng, dir)) return false;
+                const float proj = dot(dir, to_centre);
+                t = proj - std::sqrt(std::max(0.0f, r2 - d2 + proj * proj));
+                out.scale = dot(ns, dir) * 2.0f * one_minus_cos / r2;
+                if (spot) out.scale *= spot_mask(light, -dir);
+            } else {
+                // Inside: every direction sees the sphere; cosine-weighted, so cos / pdf = pi.
+                dir = cosine_hemisphere(u1, u2, ns, ng);
+                const float proj = dot(dir, to_centre);
+                t = proj + std::sqrt(std::max(0.0f, r2 - d2 + proj * proj));
+                out.scale = 1.0f / r2;
+            }
+            if (!(t > 0.0f)) return false;
+            out.to_light = dir * t;
+            return out.scale > 0.0f;
+        }
+        case LightType::Sun: {
+            const Vec3f to_sun = -light.direction;
+            out.tmax = kInfinity;
+            const float half = light.sun_half_angle;
+            if (half == 0.0f) {
+                if (!faces(ns, ng, to_sun)) return false;
+                out.to_light = to_sun;
+                out.scale = dot(ns, to_sun);
+                return true;
+            }
+            // Uniform in the sun's cone; radiance E / (pi sin^2 half), pdf 1 / (2 pi (1 - cos half)).
+            const float s = std::sin(half);
+            const float one_minus_cos = 2.0f * std::sin(0.5f * half) * std::sin(0.5f * half);
+            const Vec3f dir = uniform_cone(to_sun, one_minus_cos, u1, u2);
+            if (!faces(ns, ng, dir)) return false;
+            out.to_light = dir;
+            out.scale = dot(ns, dir) * 2.0f * one_minus_cos / (s * s);
+            return out.scale > 0.0f;
+        }
+        case LightType::Area: {
+            const float area = light.area();
+            if (!(area > 0.0f)) return false;
+            float x, y;  // in [-1/2, 1/2]^2: the rectangle, or the ellipse inscribed in it
+            if (light.ellipse) {
+                concentric_disk(u1, u2, x, y);
+                x *= 0.5f;
+                y *= 0.5f;
+            } else {
+                x = u1 - 0.5f;
+                y = u2 - 0.5f;
+            }
+            const Vec3f to =
+                light.position + light.axis_u * (x * light.size_u) + light.axis_v * (y * light.size_v) - origin;
+            // One-sided: the point must lie on the side the light faces.
+            const float cos_l_t = -dot(light.direction, to);
+            if (!(cos_l_t > 0.0f) || !faces(ns, ng, to)) return false;
+            const float t2 = dot(to, to);
+            // Uniform by area (pdf 1 / A): scale = cos_s * cos_l * A / t^2.
+            out.to_light = to;
+            out.scale = dot(ns, to) * cos_l_t * area / (t2 * t2);
+            return out.scale > 0.0f && std::isfinite(out.scale);
+        }
+    }
+    return false;
+}
+
+}  // namespace tandem
