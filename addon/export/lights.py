@@ -1,51 +1,183 @@
-"""Lights in Cycles' units. Point lights: radiant intensity P / (4 pi) W/sr times colour."""
+"""Lights in Cycles' units and conventions (Blender's intern/cycles/blender/light.cpp and
+scene/light.cpp), as RenderJob's `lights` dict.
+
+Power P = colour (times the blackbody colour when 'use temperature' is on) * energy *
+2^exposure. With 'normalize' on (Blender's default):
+  point, spot: radiant intensity P / (4 pi) W/sr, the spot cone masking it without
+               concentrating it; a radius r makes it a disk facing the shaded point ('soft
+               falloff', the default) or a sphere, of radiance I / (pi r^2);
+  sun:         irradiance P W/m^2; an angle makes it a disk of directions;
+  area:        radiance P / (4 A) on the side it faces (local -Z), A its area with the
+               object's scale (disk and ellipse: pi/4 of the box).
+With 'normalize' off the power no longer spreads over the light's size (Cycles' invarea = 1).
+"""
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .mesh import name_list
 
+# Cycles' area light spread of 180 degrees: no attenuation; a narrower spread is not modelled.
+FULL_SPREAD = math.pi
+
 
 @dataclass
 class LightsExport:
-    positions: np.ndarray  # (L, 3) float32
-    intensities: np.ndarray  # (L, 3) float32, W/sr per channel
-    cast_shadow: np.ndarray  # (L,) bool
+    types: list = field(default_factory=list)  # 'point', 'spot', 'sun', 'area'
+    positions: list = field(default_factory=list)
+    directions: list = field(default_factory=list)  # the way the light shines (local -Z)
+    axes_u: list = field(default_factory=list)  # local X (area lights)
+    colors: list = field(default_factory=list)  # W/sr, W/m^2 or W/(m^2 sr) per channel, by type
+    radii: list = field(default_factory=list)
+    spheres: list = field(default_factory=list)
+    spot_sizes: list = field(default_factory=list)
+    spot_blends: list = field(default_factory=list)
+    angles: list = field(default_factory=list)
+    sizes: list = field(default_factory=list)  # (size along local X, along local Y), scaled
+    ellipses: list = field(default_factory=list)
+    cast_shadow: list = field(default_factory=list)
 
     @property
     def count(self):
-        return int(self.positions.shape[0])
+        return len(self.types)
+
+    def arrays(self):
+        """RenderJob's `lights` argument."""
+
+        def rows(values, width):
+            return np.array(values, np.float32).reshape(-1, width)
+
+        return {
+            "type": list(self.types),
+            "position": rows(self.positions, 3),
+            "direction": rows(self.directions, 3),
+            "axis_u": rows(self.axes_u, 3),
+            "color": rows(self.colors, 3),
+            "radius": np.array(self.radii, np.float32),
+            "sphere": np.array(self.spheres, bool),
+            "spot_size": np.array(self.spot_sizes, np.float32),
+            "spot_blend": np.array(self.spot_blends, np.float32),
+            "angle": np.array(self.angles, np.float32),
+            "size": rows(self.sizes, 2),
+            "ellipse": np.array(self.ellipses, bool),
+            "cast_shadow": np.array(self.cast_shadow, bool),
+        }
+
+
+def light_power(light):
+    """Cycles' light strength: colour * energy * 2^exposure, times the blackbody colour."""
+    color = np.array(light.color[:3], np.float64)
+    if getattr(light, "use_temperature", False):
+        color = color * np.array(light.temperature_color[:3], np.float64)
+    return color * (light.energy * 2.0 ** getattr(light, "exposure", 0.0))
+
+
+def _notes(light, obj, notes):
+    """What a light sets that Tandem leaves out, as (what, light name) pairs."""
+    if getattr(light, "use_nodes", False):
+        notes.append(("light node trees (using colour and power only)", light.name))
+    linking = getattr(obj, "light_linking", None)
+    if linking is not None and (linking.receiver_collection is not None or linking.blocker_collection is not None):
+        notes.append(("light linking", obj.name))
+    if light.type == "SPOT" and getattr(light, "use_square", False):
+        notes.append(("square spot cones (rendered round)", light.name))
+    if light.type == "AREA" and float(getattr(light, "spread", FULL_SPREAD)) < FULL_SPREAD - 1e-6:
+        notes.append(("area light spread below 180 degrees", light.name))
+    sized = (
+        (light.type in ("POINT", "SPOT") and light.shadow_soft_size > 0.0)
+        or light.type == "AREA"
+        or (light.type == "SUN" and light.angle > 0.0)
+    )
+    if sized and (getattr(obj, "visible_camera", False) or getattr(obj, "visible_glossy", False)):
+        notes.append(("light shapes seen by camera and mirror rays (only their light on diffuse surfaces)", obj.name))
 
 
 def export_lights(depsgraph, warnings):
-    positions, intensities, shadows = [], [], []
-    unsupported = set()
+    out = LightsExport()
+    notes = []  # (what is not modelled, name)
     non_finite = {}  # an ordered set of light names
+    portals = {}
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type != "LIGHT":
             continue
         light = obj.data
-        if light.type != "POINT":
-            unsupported.add(light.type)
+        if light.type not in ("POINT", "SPOT", "SUN", "AREA"):
+            notes.append((f"{light.type.lower()} lights", light.name))
             continue
+        cycles = getattr(light, "cycles", None)
+        if light.type == "AREA" and cycles is not None and getattr(cycles, "is_portal", False):
+            portals[obj.name] = None  # a portal guides world sampling: it emits nothing itself
+            continue
+        if not getattr(obj, "visible_diffuse", True):
+            continue  # Cycles: the light does not light diffuse surfaces, the only ones Tandem lights
         matrix = np.array(inst.matrix_world, dtype=np.float64)
-        intensity = np.array(light.color[:3]) * (light.energy / (4.0 * math.pi))
-        if not (np.isfinite(matrix[:3, 3]).all() and np.isfinite(intensity).all()):
+        position = matrix[:3, 3]
+        axis_x, axis_y, axis_z = matrix[:3, 0], matrix[:3, 1], matrix[:3, 2]
+        power = light_power(light)
+        normalize = bool(getattr(light, "normalize", True))
+        radius, spot_size, spot_blend, angle, size, ellipse = 0.0, math.pi / 4, 0.15, 0.0, (1.0, 1.0), False
+        if light.type in ("POINT", "SPOT"):
+            radius = float(light.shadow_soft_size)
+            if normalize:
+                color = power / (4.0 * math.pi)
+            else:  # Cycles: radiance P / pi on the light's disk or sphere, P / pi W/sr when it has no size
+                color = power * (radius * radius if radius > 0.0 else 1.0 / math.pi)
+            if light.type == "SPOT":
+                spot_size, spot_blend = float(light.spot_size), float(light.spot_blend)
+                scale = np.linalg.norm(matrix[:3, :3], axis=0)
+                if np.isfinite(scale).all() and np.ptp(scale) > 1e-4 * scale.max():
+                    notes.append(("non-uniformly scaled spot cones (rendered round)", obj.name))
+            kind = light.type.lower()
+        elif light.type == "SUN":
+            angle = float(light.angle)
+            half = 0.5 * angle
+            color = power * (1.0 if normalize or half == 0.0 else math.pi * math.sin(half) ** 2)
+            kind = "sun"
+        else:
+            ellipse = light.shape in ("DISK", "ELLIPSE")
+            size_y = light.size_y if light.shape in ("RECTANGLE", "ELLIPSE") else light.size
+            size = (light.size * np.linalg.norm(axis_x), size_y * np.linalg.norm(axis_y))
+            area = size[0] * size[1] * (math.pi / 4 if ellipse else 1.0)
+            if not area > 0.0:
+                continue  # Cycles: an area light of size zero does not contribute
+            color = power * (0.25 / area if normalize else 0.25)
+            kind = "area"
+        direction = -axis_z
+        values = np.concatenate([position, direction, axis_x, color, size])
+        if not np.isfinite(values).all():
             # The native core rejects the whole render for one such light: leave it out instead.
             non_finite[obj.name] = None
             continue
-        positions.append(matrix[:3, 3])
-        intensities.append(intensity)
-        shadows.append(bool(getattr(light, "use_shadow", True)))
-    for kind in sorted(unsupported):
-        warnings.append(f"{kind.lower()} lights are not supported yet and were left out")
+        if kind != "point" and not np.linalg.norm(direction) > 0.0:
+            non_finite[obj.name] = None
+            continue
+        if kind == "area" and not np.linalg.norm(np.cross(axis_x, axis_z)) > 1e-6 * np.linalg.norm(axis_x):
+            non_finite[obj.name] = None
+            continue
+        _notes(light, obj, notes)
+        out.types.append(kind)
+        out.positions.append(position)
+        out.directions.append(direction)
+        out.axes_u.append(axis_x)
+        out.colors.append(np.maximum(color, 0.0))
+        out.radii.append(max(radius, 0.0))
+        out.spheres.append(not bool(getattr(light, "use_soft_falloff", True)))
+        out.spot_sizes.append(min(max(spot_size, 1e-6), math.pi))
+        out.spot_blends.append(min(max(spot_blend, 0.0), 1.0))
+        out.angles.append(min(max(angle, 0.0), math.pi))
+        out.sizes.append(size)
+        out.ellipses.append(ellipse)
+        out.cast_shadow.append(bool(getattr(light, "use_shadow", True)))
+    by_note = {}
+    for what, name in notes:
+        by_note.setdefault(what, {})[name] = None
+    for what, names in by_note.items():
+        warnings.append(f"not modelled, left out: {what}: {name_list(names)}")
+    if portals:
+        warnings.append(f"light portals are not supported and were left out: {name_list(portals)}")
     if non_finite:
-        warnings.append(f"left out lights with a NaN or infinite position or power: {name_list(non_finite)}")
-    return LightsExport(
-        np.array(positions, dtype=np.float32).reshape(-1, 3),
-        np.array(intensities, dtype=np.float32).reshape(-1, 3),
-        np.array(shadows, dtype=bool),
-    )
+        warnings.append(f"left out lights with a NaN or infinite position, direction or power: {name_list(non_finite)}")
+    return out
