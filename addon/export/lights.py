@@ -7,8 +7,11 @@ Power P = colour (times the blackbody colour when 'use temperature' is on) * ene
                concentrating it; a radius r makes it a disk facing the shaded point ('soft
                falloff', the default) or a sphere, of radiance I / (pi r^2);
   sun:         irradiance P W/m^2; an angle makes it a disk of directions;
-  area:        radiance P / (4 A) on the side it faces (local -Z), A its area with the
-               object's scale (disk and ellipse: pi/4 of the box).
+  area:        radiance P / (pi A) on the side it faces (local -Z), A its area with the
+               object's scale (disk and ellipse: pi/4 of the box): a Lambertian emitter
+               of power P. (Cycles before Blender 4 used P / (4 A); kernel/light/area.h
+               now has eval_fac = invarea / pi, and Cycles 5.0 renders that, measured in
+               tests/test_lights_cycles.py.)
 With 'normalize' off the power no longer spreads over the light's size (Cycles' invarea = 1).
 """
 
@@ -143,7 +146,7 @@ def export_lights(depsgraph, warnings):
             area = size[0] * size[1] * (math.pi / 4 if ellipse else 1.0)
             if not area > 0.0:
                 continue  # Cycles: an area light of size zero does not contribute
-            color = power * (0.25 / area if normalize else 0.25)
+            color = power / (math.pi * area if normalize else math.pi)
             kind = "area"
         direction = -axis_z
         values = np.concatenate([position, direction, axis_x, color, size])

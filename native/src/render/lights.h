@@ -9,7 +9,7 @@
 //                a sphere, of radiance intensity / (pi r^2). The spot cone only masks it.
 //   sun:         irradiance in W/m^2 on a surface facing it; a sun of angular diameter
 //                2a is a disk of directions of radiance irradiance / (pi sin^2 a).
-//   area:        radiance in W/(m^2 sr) (Cycles: P / (4 A)), emitted on the side the
+//   area:        radiance in W/(m^2 sr) (Cycles: P / (pi A)), emitted on the side the
 //                light faces (Blender's local -Z).
 #pragma once
 
