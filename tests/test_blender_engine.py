@@ -9,6 +9,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from blender_helpers import render_to_pixels  # noqa: E402
+
 import addon  # noqa: E402
 from addon import session  # noqa: E402
 from addon.export import ExportError, export_scene  # noqa: E402
@@ -43,24 +45,6 @@ def plane_under_light(watts=100.0, height=2.0, albedo=0.5, ortho_half=2.0):
     scene.render.resolution_percentage = 100
     scene.tandem.samples = 4
     return scene
-
-
-def render_to_pixels(scene, tmp_path):
-    """Renders with write_still into a linear EXR and reads it back as (H, W, 4)."""
-    path = tmp_path / "render.exr"
-    scene.render.image_settings.file_format = "OPEN_EXR"
-    scene.render.image_settings.color_depth = "32"
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
-    bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    try:
-        width, height = image.size
-        pixels = np.empty(width * height * 4, np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    return pixels.reshape(height, width, 4)
 
 
 def test_engine_is_available_as_tandem():

@@ -1,0 +1,250 @@
+"""Tandem against Cycles in the same process, for every Blender light type: each scene is
+rendered by both (Cycles on the CPU, direct light only, no denoising, no adaptive
+sampling, a one-pixel box filter; Principled BSDFs with no specular layer, which Tandem
+does not model) and the images must agree: every channel's mean within 2 %, and per
+pixel within a bound away from shadow and cone edges (pixels where Cycles' image changes
+fast are masked, since there a sub-pixel difference is a large relative one).
+
+Also: a directly seen emitter (Tandem does not sample emissive triangles as lights, so
+only the emitter's own pixels are compared, not the light it casts) and a perfect mirror
+(metallic 1, roughness 0; Cycles with one glossy bounce)."""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import render_to_pixels, use_cycles  # noqa: E402
+
+import addon  # noqa: E402
+from tools import blender_scenes  # noqa: E402
+
+SIZE = 64
+TANDEM_SAMPLES = 512
+CYCLES_SAMPLES = 512
+WHITE = (0.8, 0.8, 0.8)
+COLORED = (0.8, 0.35, 0.1)
+# Agreement measured per case, printed at the end of the module (pytest -s).
+MEASURED = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def engine_registered():
+    addon.register()
+    yield
+    addon.unregister()
+    for name, m in MEASURED.items():
+        print(
+            f"\n{name:16s} channel means off by {m['mean_error'] * 100:5.2f} %  per pixel: median "
+            f"{m['median'] * 100:5.2f} %  p95 {m['p95'] * 100:5.2f} %  ({m['kept'] * 100:.0f} % of pixels kept)"
+        )
+
+
+def _new_scene(ortho_scale=4.0):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
+    camera.data.type = "ORTHO"
+    camera.data.ortho_scale = ortho_scale
+    blender_scenes._set_world((0.0, 0.0, 0.0), strength=0.0)
+    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene.render.resolution_percentage = 100
+    return scene
+
+
+def _floor_with_blocker():
+    """A 10 x 10 floor, white for x < 0 and coloured for x > 0, under a white slab that casts a shadow."""
+    white = blender_scenes._principled("White", WHITE)
+    colored = blender_scenes._principled("Colored", COLORED)
+    blender_scenes._add_mesh_object(
+        "White Floor", [(-5, -5, 0), (0, -5, 0), (0, 5, 0), (-5, 5, 0)], [(0, 1, 2, 3)], white
+    )
+    blender_scenes._add_mesh_object(
+        "Colored Floor", [(0, -5, 0), (5, -5, 0), (5, 5, 0), (0, 5, 0)], [(0, 1, 2, 3)], colored
+    )
+    x0, x1, y0, y1, z0, z1 = -0.5, 0.3, -0.4, 0.4, 0.5, 0.6
+    corners = [(x, y, z) for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)]
+    faces = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    blender_scenes._add_mesh_object("Blocker", corners, faces, white)
+
+
+def _add_light(kind, location, rotation=(0.0, 0.0, 0.0), **settings):
+    light = bpy.data.lights.new(kind.title(), type=kind)
+    for key, value in settings.items():
+        setattr(light, key, value)
+    obj = bpy.data.objects.new(kind.title(), light)
+    obj.location = location
+    obj.rotation_euler = rotation
+    # Tandem renders a light's effect on surfaces, not the light itself.
+    obj.visible_camera = False
+    obj.visible_glossy = False
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+TILT = (0.25, -0.15, 0.4)
+LIGHTS = {
+    "point radius": ("POINT", (0.6, -0.4, 2.0), (0, 0, 0), {"energy": 150.0, "shadow_soft_size": 0.25}),
+    "point sphere": (
+        "POINT",
+        (0.6, -0.4, 2.0),
+        (0, 0, 0),
+        {"energy": 150.0, "shadow_soft_size": 0.25, "use_soft_falloff": False},
+    ),
+    "spot blend": (
+        "SPOT",
+        (0.3, 0.2, 3.0),
+        (0.1, -0.1, 0.0),
+        {"energy": 400.0, "spot_size": math.radians(50), "spot_blend": 0.4, "shadow_soft_size": 0.1},
+    ),
+    "sun angle": ("SUN", (0, 0, 5), (0.6, -0.3, 0.4), {"energy": 2.5, "angle": math.radians(8)}),
+    "area square": ("AREA", (0.2, 0.1, 2.0), TILT, {"energy": 80.0, "shape": "SQUARE", "size": 1.0}),
+    "area rectangle": (
+        "AREA",
+        (0.2, 0.1, 2.0),
+        TILT,
+        {"energy": 80.0, "shape": "RECTANGLE", "size": 1.2, "size_y": 0.4},
+    ),
+    "area disk": ("AREA", (0.2, 0.1, 2.0), TILT, {"energy": 80.0, "shape": "DISK", "size": 1.0}),
+    "area ellipse": (
+        "AREA",
+        (0.2, 0.1, 2.0),
+        TILT,
+        {"energy": 80.0, "shape": "ELLIPSE", "size": 1.2, "size_y": 0.5},
+    ),
+}
+
+
+def _render_both(scene, tmp_path, max_bounces=0, glossy_bounces=0):
+    scene.render.engine = "TANDEM"
+    scene.tandem.samples = TANDEM_SAMPLES
+    scene.tandem.max_depth = 1
+    scene.tandem.ao_samples = 0
+    scene.tandem.gi_bounces = 0
+    tandem = render_to_pixels(scene, tmp_path)[..., :3].astype(np.float64)
+    use_cycles(scene, CYCLES_SAMPLES, max_bounces=max_bounces, glossy_bounces=glossy_bounces)
+    cycles = render_to_pixels(scene, tmp_path)[..., :3].astype(np.float64)
+    return tandem, cycles
+
+
+def _smooth_mask(cycles, floor):
+    """Pixels where Cycles' image changes slowly: no neighbour differs by more than 10 %."""
+    lum = cycles.sum(axis=-1)
+    padded = np.pad(lum, 1, mode="edge")
+    change = np.zeros_like(lum)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            change = np.maximum(change, np.abs(padded[1 + dy : 1 + dy + SIZE, 1 + dx : 1 + dx + SIZE] - lum))
+    return change <= 0.1 * np.maximum(lum, floor)
+
+
+def _compare(name, tandem, cycles, mask=None):
+    """Records and returns the agreement of two (H, W, 3) images over `mask` (default: all)."""
+    if mask is None:
+        mask = np.ones(tandem.shape[:2], bool)
+    mean_t, mean_c = tandem[mask].mean(axis=0), cycles[mask].mean(axis=0)
+    mean_error = float(np.max(np.abs(mean_t / mean_c - 1.0)))
+    lum_t, lum_c = tandem.sum(axis=-1), cycles.sum(axis=-1)
+    floor = 0.05 * lum_c[mask].mean()  # dark pixels: error relative to 5 % of the mean
+    kept = mask & _smooth_mask(cycles, floor)
+    relative = np.abs(lum_t - lum_c)[kept] / np.maximum(lum_c[kept], floor)
+    m = {
+        "mean_error": mean_error,
+        "mean_t": mean_t,
+        "mean_c": mean_c,
+        "median": float(np.median(relative)),
+        "p95": float(np.percentile(relative, 95)),
+        "kept": float(kept.sum() / mask.sum()),
+    }
+    MEASURED[name] = m
+    assert (mean_c > 1e-3).all(), f"{name}: the Cycles image is black"
+    return m
+
+
+@pytest.mark.parametrize("name", list(LIGHTS))
+def test_light_type_matches_cycles(name, tmp_path):
+    scene = _new_scene()
+    _floor_with_blocker()
+    kind, location, rotation, settings = LIGHTS[name]
+    _add_light(kind, location, rotation, color=(1.0, 0.9, 0.8), **settings)
+    tandem, cycles = _render_both(scene, tmp_path)
+    m = _compare(name, tandem, cycles)
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["kept"] > 0.6
+    assert m["median"] < 0.01 and m["p95"] < 0.03, m
+    # The blocker's shadow is there, in both.
+    lum_t, lum_c = tandem.sum(axis=-1), cycles.sum(axis=-1)
+    for lum in (lum_t, lum_c):
+        assert (lum < 0.3 * np.percentile(lum, 90)).mean() > 0.01
+
+
+def test_emission_seen_by_the_camera_matches_cycles(tmp_path):
+    """An emissive quad over a floor lit by a point light: Cycles also lights the floor
+    with the quad, Tandem does not sample emitters as lights, so only the quad's own
+    pixels (emission plus nothing else: its base colour is black) are compared."""
+    scene = _new_scene()
+    _floor_with_blocker()
+    emitter = blender_scenes._principled("Emitter", (0.0, 0.0, 0.0))
+    bsdf = next(n for n in emitter.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Emission Color"].default_value = (1.0, 0.5, 0.25, 1.0)
+    bsdf.inputs["Emission Strength"].default_value = 3.0
+    blender_scenes._add_mesh_object(
+        "Emitter", [(-1.2, 0.8, 1.0), (1.2, 0.8, 1.0), (1.2, 1.6, 1.0), (-1.2, 1.6, 1.0)], [(0, 1, 2, 3)], emitter
+    )
+    _add_light("POINT", (0.6, -0.4, 2.0), energy=150.0)
+    tandem, cycles = _render_both(scene, tmp_path)
+    # The quad's pixels, one pixel in from its edges: x in [-1.2, 1.2], y in [0.8, 1.6] of [-2, 2].
+    centres = (np.arange(SIZE) + 0.5) / SIZE * 4.0 - 2.0
+    pixel = 4.0 / SIZE
+    xs, ys = np.meshgrid(centres, centres)
+    quad = (np.abs(xs) < 1.2 - pixel) & (ys > 0.8 + pixel) & (ys < 1.6 - pixel)
+    m = _compare("emission", tandem, cycles, quad)
+    assert np.allclose(tandem[quad], (3.0, 1.5, 0.75), rtol=1e-5)
+    assert m["mean_error"] < 0.02 and m["p95"] < 0.02, m
+
+
+def test_perfect_mirror_matches_cycles(tmp_path):
+    """A mirror at 45 degrees (metallic 1, roughness 0) fills the view and shows a white and
+    coloured wall lit by a point light: Cycles with one glossy bounce."""
+    scene = _new_scene(ortho_scale=2.0)
+    mirror = blender_scenes._principled("Mirror", (1.0, 1.0, 1.0), metallic=1.0)
+    blender_scenes._add_mesh_object(
+        "Mirror", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], [(0, 1, 2, 3)], mirror
+    )
+    white = blender_scenes._principled("White", WHITE)
+    colored = blender_scenes._principled("Colored", COLORED)
+    wall = [(-3, -3, -3), (-3, 0, -3), (-3, 0, 3), (-3, -3, 3)]
+    blender_scenes._add_mesh_object("White Wall", wall, [(0, 1, 2, 3)], white)
+    blender_scenes._add_mesh_object("Colored Wall", [(x, y + 3, z) for x, y, z in wall], [(0, 1, 2, 3)], colored)
+    _add_light("POINT", (-1.5, 0.3, 1.5), energy=60.0)
+    tandem, cycles = _render_both(scene, tmp_path, max_bounces=1, glossy_bounces=1)
+    m = _compare("mirror", tandem, cycles)
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.01 and m["p95"] < 0.03, m
+    # Both walls show: the white one in the bottom rows (y < 0), the coloured one at the top.
+    bottom, top = cycles[: SIZE // 4].mean(axis=(0, 1)), cycles[-SIZE // 4 :].mean(axis=(0, 1))
+    assert min(bottom[0], top[0]) > 0.01 and bottom[2] / bottom[0] > 0.9 and top[2] / top[0] < 0.2
+
+
+def test_export_warns_once_about_what_is_not_modelled():
+    from addon.export.lights import export_lights
+
+    _new_scene()
+    _floor_with_blocker()
+    for k in range(2):
+        _add_light("AREA", (k, 0, 2), spread=math.radians(90), size=1.0, energy=10.0)
+    _add_light("SPOT", (0, 0, 3), use_square=True)
+    sun = _add_light("SUN", (0, 0, 5), energy=2.0, normalize=False, angle=0.0)
+    sun.data.use_nodes = True
+    warnings = []
+    exported = export_lights(bpy.context.evaluated_depsgraph_get(), warnings)
+    assert exported.types == ["area", "area", "spot", "sun"]
+    text = "\n".join(warnings)
+    assert text.count("spread") == 1 and text.count("square spot") == 1 and text.count("node trees") == 1, text
+    arrays = exported.arrays()
+    # Area: P / (pi A) per unit colour; sun: W/m^2 as given.
+    assert arrays["color"][0] == pytest.approx(np.full(3, 10.0 / math.pi), rel=1e-6)
+    assert arrays["color"][3] == pytest.approx(np.full(3, 2.0), rel=1e-6)
+    assert arrays["direction"][3] == pytest.approx([0.0, 0.0, -1.0], abs=1e-6)
