@@ -3,10 +3,36 @@
 import bpy
 import numpy as np
 
+from tools import blender_scenes
 
-def render_to_pixels(scene, tmp_path):
-    """Renders with write_still into a linear EXR and reads it back as (H, W, 4)."""
-    path = tmp_path / "render.exr"
+# The world colour of the test scenes (the background and, with AO or GI, the sky).
+WORLD = (0.1, 0.2, 0.3)
+
+
+def plane_under_light(watts=100.0, height=2.0, albedo=0.5, ortho_half=2.0):
+    """A 10 x 10 plane at z = 0, a point light above its centre, an orthographic camera
+    looking straight down; 32 x 32 pixels, 4 samples."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    material = blender_scenes._principled("Grey", (albedo, albedo, albedo))
+    vertices = [(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)]
+    blender_scenes._add_mesh_object("Plane", vertices, [(0, 1, 2, 3)], material)
+    blender_scenes._add_point_light("Light", (0, 0, height), watts)
+    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
+    camera.data.type = "ORTHO"
+    camera.data.ortho_scale = 2 * ortho_half
+    blender_scenes._set_world(WORLD)
+    scene.render.engine = "TANDEM"
+    scene.render.resolution_x = scene.render.resolution_y = 32
+    scene.render.resolution_percentage = 100
+    scene.tandem.samples = 4
+    return scene
+
+
+def render_to_pixels(scene, where):
+    """Renders with write_still into a linear EXR and reads it back as (H, W, 4). `where`:
+    the .exr to write, or a folder for render.exr."""
+    path = where if where.suffix == ".exr" else where / "render.exr"
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
     scene.render.filepath = str(path)

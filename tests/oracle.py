@@ -5,6 +5,8 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
+from tools.robustness import t_of_triangle
+
 # Hit distances are compared relative to the magnitude of the hit point's coordinates
 # (in units of |dir|): near a far-off origin, t itself can be tiny while its error is set
 # by the float spacing of the coordinates.
@@ -36,21 +38,8 @@ class Embree:
 
 
 def ray_triangle_t64(vertices, indices, prims, origins, directions):
-    """Möller-Trumbore in float64; t where the ray's line crosses each triangle, else nan."""
-    tri = np.asarray(vertices, np.float64)[np.asarray(indices, np.int64)[prims]]
-    o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
-    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    p = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-        s = o - tri[:, 0]
-        u = np.einsum("ij,ij->i", s, p) * inv
-        q = np.cross(s, e1)
-        v = np.einsum("ij,ij->i", d, q) * inv
-        t = np.einsum("ij,ij->i", e2, q) * inv
-    inside = (u >= -EDGE_SLACK) & (v >= -EDGE_SLACK) & (u + v <= 1 + EDGE_SLACK) & (det != 0)
-    return np.where(inside, t, np.nan)
+    """float64 t where each ray's line crosses its triangle (edges widened by EDGE_SLACK), else nan."""
+    return t_of_triangle(vertices, indices, np.asarray(prims), origins, directions, slack=EDGE_SLACK)
 
 
 def t_scale(origins, directions, t):

@@ -9,7 +9,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import render_to_pixels  # noqa: E402
+from blender_helpers import WORLD, plane_under_light, render_to_pixels  # noqa: E402
 
 import addon  # noqa: E402
 from addon import session  # noqa: E402
@@ -17,34 +17,12 @@ from addon.export import ExportError, export_scene  # noqa: E402
 from addon.export.camera import export_camera  # noqa: E402
 from tools import blender_scenes  # noqa: E402
 
-WORLD = (0.1, 0.2, 0.3)
-
 
 @pytest.fixture(scope="module", autouse=True)
 def engine_registered():
     addon.register()
     yield
     addon.unregister()
-
-
-def plane_under_light(watts=100.0, height=2.0, albedo=0.5, ortho_half=2.0):
-    """A 10 x 10 plane at z = 0, a point light above its centre, an orthographic camera
-    looking straight down."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    material = blender_scenes._principled("Grey", (albedo, albedo, albedo))
-    vertices = [(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)]
-    blender_scenes._add_mesh_object("Plane", vertices, [(0, 1, 2, 3)], material)
-    blender_scenes._add_point_light("Light", (0, 0, height), watts)
-    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
-    camera.data.type = "ORTHO"
-    camera.data.ortho_scale = 2 * ortho_half
-    blender_scenes._set_world(WORLD)
-    scene.render.engine = "TANDEM"
-    scene.render.resolution_x = scene.render.resolution_y = 32
-    scene.render.resolution_percentage = 100
-    scene.tandem.samples = 4
-    return scene
 
 
 def test_engine_is_available_as_tandem():

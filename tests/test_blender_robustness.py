@@ -16,11 +16,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from blender_helpers import plane_under_light, render_to_pixels  # noqa: E402
+
 import addon  # noqa: E402
 from addon import session  # noqa: E402
 from tools import blender_scenes  # noqa: E402
 
-WORLD = (0.1, 0.2, 0.3)
 WATTS, LIGHT_HEIGHT, ALBEDO = 100.0, 2.0, 0.5
 # Cycles' radiance of the plane straight below the light: albedo / pi * P / (4 pi) / h^2.
 PLANE_CENTRE_RADIANCE = ALBEDO / math.pi * WATTS / (4 * math.pi) / LIGHT_HEIGHT**2
@@ -31,43 +32,6 @@ def engine_registered():
     addon.register()
     yield
     addon.unregister()
-
-
-def plane_under_light(ortho_half=2.0):
-    """A 10 x 10 grey plane at z = 0, a point light 2 above its centre, an orthographic
-    camera looking straight down; 32 x 32 pixels, 4 samples."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    material = blender_scenes._principled("Grey", (ALBEDO, ALBEDO, ALBEDO))
-    vertices = [(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)]
-    blender_scenes._add_mesh_object("Plane", vertices, [(0, 1, 2, 3)], material)
-    blender_scenes._add_point_light("Light", (0, 0, LIGHT_HEIGHT), WATTS)
-    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
-    camera.data.type = "ORTHO"
-    camera.data.ortho_scale = 2 * ortho_half
-    blender_scenes._set_world(WORLD)
-    scene.render.engine = "TANDEM"
-    scene.render.resolution_x = scene.render.resolution_y = 32
-    scene.render.resolution_percentage = 100
-    scene.tandem.samples = 4
-    return scene
-
-
-def render_to_pixels(scene, path):
-    """Renders with write_still into a linear EXR at `path` and reads it back as (H, W, 4)."""
-    scene.render.image_settings.file_format = "OPEN_EXR"
-    scene.render.image_settings.color_depth = "32"
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
-    bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    try:
-        width, height = image.size
-        pixels = np.empty(width * height * 4, np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    return pixels.reshape(height, width, 4)
 
 
 def render_error():

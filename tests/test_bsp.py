@@ -11,6 +11,7 @@ from oracle import Embree, assert_same_answers, compare_hits
 
 import tandem_core
 from tools.rays import View, camera_rays
+from tools.stiff import stiff_meshes
 
 MODES = ("single", "simd", "bundle")
 
@@ -74,38 +75,9 @@ def test_partial_groups_and_invalid_lanes(rng):
     assert_bsp_matches_bvh(scene, origins, directions)
 
 
-def stiff_meshes(rng):
-    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
-    n = 20000
-    coincident = (np.tile(tri, (n, 1)), np.arange(3 * n, dtype=np.uint32).reshape(-1, 3))
-    angles = np.linspace(0, 2 * np.pi, 4001)
-    fan_v = np.concatenate([[[0, 0, 0]], np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])])
-    fan = (fan_v.astype(np.float32), np.array([[0, i, i + 1] for i in range(1, 4001)], np.uint32))
-    sliver_v = np.concatenate([[[x, 0, 0], [x + 1e-4, 0, 0], [x, 50.0, 1e-3]] for x in np.linspace(0, 1, 3000)])
-    slivers = (sliver_v.astype(np.float32), np.arange(len(sliver_v), dtype=np.uint32).reshape(-1, 3))
-    coplanar = grid(150, size=5.0)
-    v, f = sphere()
-    far = (
-        np.concatenate([v, [[1e6, 1e6, 1e6], [1e6 + 1, 1e6, 1e6], [1e6, 1e6 + 1, 1e6]]]).astype(np.float32),
-        np.concatenate([f, [[len(v), len(v) + 1, len(v) + 2]]]).astype(np.uint32),
-    )
-    zero_area = (
-        np.repeat(rng.uniform(-1, 1, (3000, 1, 3)), 3, axis=1).reshape(-1, 3).astype(np.float32),
-        np.arange(9000, dtype=np.uint32).reshape(-1, 3),
-    )
-    return {
-        "coincident": coincident,
-        "fan": fan,
-        "slivers": slivers,
-        "coplanar_grid": coplanar,
-        "far_outlier": far,
-        "zero_area": zero_area,
-    }
-
-
 @pytest.mark.parametrize("name", ["coincident", "fan", "slivers", "coplanar_grid", "far_outlier", "zero_area"])
 def test_stiff_inputs_build_within_bounds(name, rng):
-    vertices, indices = stiff_meshes(rng)[name]
+    vertices, indices = stiff_meshes(rng)[name]  # 20K-triangle versions (tools/stiff.py)
     scene = tandem_core.Scene(vertices, indices)
     t0 = time.perf_counter()
     stats = scene.tree_stats("bsp")

@@ -114,6 +114,7 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
         "demo",
         "--views",
         "2",
+        "--error-vs-time",
     )
     assert result.returncode == 0, result.stdout + result.stderr
     records = json.loads(out.read_text())
@@ -148,6 +149,14 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     rays = {(r["ray_type"], r["strategy"]): r["rays"] for r in walk}
     assert all(rays[(t, "bsp")] == rays[(t, "coupled")] == rays[(t, "bvh")] for t, _ in rays)
     assert "coupled vs bsp" in summary
+    errors = [r for r in records if r["kind"] == "error_vs_time"]
+    assert {r["strategy"] for r in errors} == {"bsp", "bvh", "coupled"}
+    for strategy in ("bsp", "bvh", "coupled"):
+        mine = [r for r in errors if r["strategy"] == strategy]
+        assert [r["samples"] for r in mine] == [2, 4, 8, 16]
+        assert mine[-1]["relative_rmse"] < mine[0]["relative_rmse"] and all(r["seconds"] > 0 for r in mine)
+    assert (tmp_path / "bench-error-vs-time.png").stat().st_size > 0
+    assert (tmp_path / "bench-walkthrough.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("paths", [["addon", "tools", "tests", "build.py"]])

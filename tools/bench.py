@@ -119,6 +119,7 @@ def machine_record():
         "python": platform.python_version(),
         "platform": platform.platform(),
         "tandem_core": tandem_core.__version__,
+        **tandem_core.build_info(),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "commit": commit,
     }
@@ -210,7 +211,9 @@ def markdown(records):
     machine = next((r for r in records if r["kind"] == "machine"), None)
     if machine:
         lines.append(
-            f"Machine: {machine['cpu']}, {machine['cores']} cores; commit {machine['commit']}; {machine['date']}\n"
+            f"Machine: {machine['cpu']}, {machine['cores']} cores; {machine.get('compiler', '?')}, "
+            f"{machine.get('simd', '?')}; Tandem threads {machine.get('threads', 1)}; commit {machine['commit']}; "
+            f"{machine['date']}\n"
         )
     lines.append(
         "| scene | triangles | tree | build s | MB | nodes (K) | tri refs (K) | max depth | mean leaf depth "
@@ -334,7 +337,7 @@ def main(argv=None):
     args.tandem_trees = [t for t in args.trees if t in TANDEM_TREES]
     scenes = args.scenes or list(SCENES)
 
-    records = [machine_record()]
+    records = [machine_record() | {"threads": args.threads}]
     for name in [] if args.no_trace else scenes:
         t0 = time.perf_counter()
         bench_scene(name, args, records)

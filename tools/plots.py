@@ -16,7 +16,8 @@ def _footer(fig, machine):
         fig.text(
             0.01,
             0.01,
-            f"{machine['cpu']} | commit {machine['commit']} | {machine['date']}",
+            f"{machine['cpu']} | {machine.get('compiler', '?')} | {machine.get('simd', '?')} | "
+            f"threads {machine.get('threads', 1)} | commit {machine['commit']} | {machine['date']}",
             fontsize=6,
             color="grey",
         )

@@ -106,21 +106,64 @@ def t_of_triangle(vertices, indices, prims, origins, directions, slack=EDGE_SLAC
     return np.where(inside, t, np.nan)
 
 
+def _gamma(n):
+    u = 2.0**-24
+    return n * u / (1 - n * u)
+
+
+def t_error_bound(vertices, indices, prims, origins, directions):
+    """The tracer's rounding-error bound of t (core/triangle.h, pbrt-v4's) for each ray
+    against triangle `prims[k]`, evaluated in float64: a hit not above it is rejected as a
+    possible self-intersection, so the oracle may not demand it."""
+    tri = np.asarray(vertices, np.float64)[np.asarray(indices, np.int64)[np.maximum(prims, 0)]]
+    o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
+    rows = np.arange(len(d))
+    kz = np.argmax(np.abs(d), axis=1)
+    kx = (kz + 1) % 3
+    ky = (kx + 1) % 3
+    flip = d[rows, kz] < 0
+    kx, ky = np.where(flip, ky, kx), np.where(flip, kx, ky)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sx, sy, sz = d[rows, kx] / d[rows, kz], d[rows, ky] / d[rows, kz], 1.0 / d[rows, kz]
+        rel = tri - o[:, None, :]
+        x = np.take_along_axis(rel, kx[:, None, None], 2)[..., 0]
+        y = np.take_along_axis(rel, ky[:, None, None], 2)[..., 0]
+        z = np.take_along_axis(rel, kz[:, None, None], 2)[..., 0]
+        xs, ys, zs = x - sx[:, None] * z, y - sy[:, None] * z, sz[:, None] * z
+        e = np.stack(
+            [
+                xs[:, 2] * ys[:, 1] - ys[:, 2] * xs[:, 1],
+                xs[:, 0] * ys[:, 2] - ys[:, 0] * xs[:, 2],
+                xs[:, 1] * ys[:, 0] - ys[:, 1] * xs[:, 0],
+            ],
+            1,
+        )
+        det = e.sum(axis=1)
+        mx, my, mz, me = (np.abs(a).max(axis=1) for a in (xs, ys, zs, e))
+        dz = _gamma(3) * mz
+        dx, dy = _gamma(5) * (mx + mz), _gamma(5) * (my + mz)
+        de = 2 * (_gamma(2) * mx * my + dy * mx + dx * my)
+        return 3 * (_gamma(3) * me * mz + de * mz + dz * me) / np.abs(det)
+
+
 def compare_to_oracle(hits, oracle_t, oracle_prim, scale, scene_arrays, rays):
     """Failures and the worst relative t error (against `scale`) of a tracer's closest
     hits, judged by float64: a miss is wrong if the oracle hits strictly inside some
-    triangle (beyond t ~ 0); a hit is wrong if its triangle, re-tested in float64, is not crossed there
-    (edges closed, within EDGE_SLACK), or if the oracle has a strictly closer hit. So a
-    ray through a shared edge or onto coplanar duplicates may report either triangle."""
+    triangle (beyond the t error bound of a possible self-intersection); a hit is wrong if
+    its triangle, re-tested in float64, is not crossed there (edges closed, within
+    EDGE_SLACK), or if the oracle has a strictly closer hit. So a ray through a shared edge
+    or onto coplanar duplicates may report either triangle."""
     t, prim = hits["t"].astype(np.float64), hits["prim"]
     hit, ref_hit = prim >= 0, oracle_prim >= 0
     tolerance = T_ERROR_ULPS * ULP
     t64 = t_of_triangle(*scene_arrays, prim, *rays)
     with np.errstate(invalid="ignore"):
         error = np.where(hit, np.abs(t - t64) / scale, 0.0)
-        # A hit at t ~ 0 (an origin lying on a surface) is one a robust tracer rejects as
-        # self-intersection (pbrt's t > error bound), so the oracle's may be skipped.
-        must_find = ref_hit & (oracle_t > tolerance * scale)
+        # A hit at t ~ 0 (an origin lying on, or within rounding of, a surface) is one the
+        # tracer rejects as a possible self-intersection (t not above its error bound, with
+        # a factor 2 for evaluating that bound in float64), so the oracle's may be skipped.
+        bound = t_error_bound(*scene_arrays, oracle_prim, *rays)
+        must_find = ref_hit & (oracle_t > np.maximum(tolerance * scale, 2 * bound))
         closer = hit & must_find & (oracle_t < t - tolerance * scale)
     error = np.where(np.isnan(error), np.inf, error)
     failures = (~hit & must_find) | (hit & (error > tolerance)) | closer
@@ -365,11 +408,16 @@ def case_invalid_lane_cost(rng, size):
     return rows
 
 
+DEGENERATE_TRIANGLES = 3000  # of each kind
+
+
 def case_degenerate_triangles(rng, size):
     """Zero-area, collinear and repeated-vertex triangles among real ones: rays aimed at
     them never hit them and no result is NaN."""
     good_v, good_i = box((-1, -1, -1), (1, 1, 1))
-    p = rng.uniform(-0.5, 0.5, (size, 3))
+    # The needles' boxes overlap, so tracing cost grows with their number squared: their
+    # count is capped and the rays are many aimed at them.
+    p = rng.uniform(-0.5, 0.5, (min(size, DEGENERATE_TRIANGLES), 3))
     degenerate = np.stack([p, p, p + 1e-3], axis=1)  # repeated vertex
     collinear = np.stack([p, p + 0.1, p + 0.2], axis=1)
     points = np.stack([p, p, p], axis=1)
@@ -378,7 +426,7 @@ def case_degenerate_triangles(rng, size):
     vertices = np.concatenate([good_v, dv])
     indices = np.concatenate([good_i, di])
     scene = tandem_core.Scene(vertices, indices)
-    targets = dv.reshape(-1, 3, 3).mean(axis=1)
+    targets = dv.reshape(-1, 3, 3).mean(axis=1)[rng.integers(0, len(dv) // 3, size)]
     origins = np.full_like(targets, 0.9) + rng.normal(scale=0.01, size=targets.shape).astype(np.float32)
     directions = (targets - origins).astype(np.float32)
     rows = []

@@ -615,6 +615,32 @@ NB_MODULE(tandem_core, m) {
     using namespace tandem::bindings;
     m.doc() = "Tandem's native core: coupled BSP/BVH packet ray tracing.";
     m.attr("__version__") = "0.1.0";
+    m.def("build_info", [] {
+        nb::dict d;
+#if defined(__clang__)
+        d["compiler"] = std::string("clang ") + __clang_version__;
+#elif defined(__GNUC__)
+        d["compiler"] = std::string("gcc ") + __VERSION__;
+#else
+        d["compiler"] = "unknown";
+#endif
+#if defined(__AVX512F__)
+        d["simd"] = "AVX-512";
+#elif defined(__AVX2__)
+        d["simd"] = "AVX2";
+#elif defined(__SSE4_1__)
+        d["simd"] = "SSE4.1 (x86-64-v2)";
+#else
+        d["simd"] = "portable scalar";
+#endif
+#if defined(__SANITIZE_ADDRESS__)
+        d["sanitized"] = true;
+#else
+        d["sanitized"] = false;
+#endif
+        d["hardware_threads"] = hardware_threads();
+        return d;
+    }, "Compiler, SIMD instruction set and build flags of this module, for benchmark reports.");
     {
         nb::list keys;
         for (const char* key : kLightKeys) keys.append(key);
