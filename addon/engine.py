@@ -4,7 +4,7 @@ import traceback
 
 import bpy
 
-from . import session
+from . import session, viewport
 from .export import ExportError
 
 
@@ -29,6 +29,13 @@ class TandemRenderEngine(bpy.types.RenderEngine):
             # A bug in Tandem ends in an error report (and its traceback), not a render that just stops.
             traceback.print_exc()
             session.report(self, "ERROR", f"Tandem internal error: {type(error).__name__}: {error} (see the console)")
+
+    # Rendered viewport shading (addon/viewport.py): export what changed, draw the progressive image.
+    def view_update(self, context, depsgraph):
+        viewport.view_update(self, context, depsgraph)
+
+    def view_draw(self, context, depsgraph):
+        viewport.view_draw(self, context, depsgraph)
 
 
 def register():

@@ -12,6 +12,14 @@ class TandemRenderSettings(bpy.types.PropertyGroup):
         soft_max=4096,
         max=1 << 20,
     )
+    viewport_samples: bpy.props.IntProperty(
+        name="Viewport Samples",
+        description="Samples per pixel of the rendered viewport (it refines in passes of 2, 4, 8, ... up to this)",
+        default=64,
+        min=1,
+        soft_max=4096,
+        max=1 << 20,
+    )
     time_limit: bpy.props.FloatProperty(
         name="Time Limit",
         description="Stop rendering after this many seconds, the tiles keeping the samples they have (0 = none)",

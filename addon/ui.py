@@ -42,6 +42,7 @@ class RENDER_PT_tandem_sampling(TandemPanel, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.prop(settings, "samples")
+        layout.prop(settings, "viewport_samples")
         layout.prop(settings, "time_limit")
         layout.prop(settings, "noise_threshold")
         layout.prop(settings, "seed")

@@ -72,8 +72,20 @@ def _mesh_key(obj):
     return data.as_pointer() if data is not None else obj.as_pointer()
 
 
-def export_meshes(depsgraph, materials, warnings):
+def export_meshes(depsgraph, materials, warnings, local_mesh=None):
+    """World-space triangles of every visible mesh instance. `local_mesh(obj)` gives an
+    instance's LocalMesh (the viewport's export cache passes its own); by default each
+    shared mesh is read once per call."""
     cache = {}
+    if local_mesh is None:
+
+        def local_mesh(obj):
+            key = _mesh_key(obj)
+            if key not in cache:
+                cache[key] = _read_local_mesh(obj)
+            return cache[key]
+
+    unique = {}  # id of each LocalMesh used: the meshes shared by instances count once
     parts_vertices, parts_indices, parts_material, parts_normals = [], [], [], []
     vertex_offset = 0
     instances = 0
@@ -84,10 +96,8 @@ def export_meshes(depsgraph, materials, warnings):
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES or not inst.show_self:
             continue
-        key = _mesh_key(obj)
-        local = cache.get(key)
-        if local is None:
-            local = cache[key] = _read_local_mesh(obj)
+        local = local_mesh(obj)
+        unique[id(local)] = None
         if local.triangles.shape[0] == 0:
             # Point clouds and wire meshes have nothing to hit; named only if nothing else renders.
             faceless[obj.name] = None
@@ -127,7 +137,7 @@ def export_meshes(depsgraph, materials, warnings):
         np.concatenate(parts_material).astype(np.uint32),
         np.concatenate(parts_normals),
         instances,
-        len(cache),
+        len(unique),
         **left_out,
     )
 
