@@ -136,6 +136,9 @@ class ViewportSession:
         self._preview = None  # the image of the preview stage
         self._key = None  # what the current render is of: (export version, camera, size, settings)
         self._wanted = None  # the arguments of a deferred restart
+        # (export version, settings) of renders that finished a pass on the current native
+        # scene: the trees those need are built, so a new view of them can start at once.
+        self._warm = set()
 
     # -- view_update -------------------------------------------------------------------
 
@@ -154,6 +157,7 @@ class ViewportSession:
                 self.stop()  # the old job renders the old triangles: free its threads first
                 self.native_scene = tandem_core.Scene(mesh.vertices, mesh.indices)
                 self.scene_builds += 1
+                self._warm.clear()
         except BaseException:
             self.stop()
             self.native_scene = None
@@ -168,16 +172,21 @@ class ViewportSession:
 
     def sync(self, camera, width, height, settings):
         """Restarts the render if the camera, the size, the settings or the export changed.
-        Returns 'started', 'deferred' or 'running'. A restart on the same native scene waits
-        for the running job's first pass: that pass builds the trees the next job needs, and
-        cancelling it would throw the builds away (a moving view would never see an image)."""
+        Returns 'started', 'deferred' or 'running'.
+
+        The trees are built lazily by the first pass of a job, and cancelling a job cancels
+        its builds. So until some render of the same export and settings (what decides the
+        trees needed; the camera does not) has finished a pass, a restart waits for the
+        running job's first pass: else a moving view on a large scene would never get
+        past the build. Once the trees are there, every change restarts at once."""
         if self.native_scene is None:
             return "running"
-        key = (self.export_version, camera_key(camera), int(width), int(height), tuple(settings))
+        settings = tuple(settings)
+        key = (self.export_version, camera_key(camera), int(width), int(height), settings)
         if key == self._key:
             self._wanted = None
             return "running"
-        if self.job is not None and not self._first_pass_done():
+        if self.job is not None and (key[0], settings) not in self._warm and not self._first_pass_done():
             self._wanted = (key, camera, width, height, settings)
             return "deferred"
         self._restart(key, camera, width, height, settings)
@@ -185,7 +194,10 @@ class ViewportSession:
 
     def _first_pass_done(self):
         stats = self.job.stats()
-        return bool(stats["passes"]) or stats["finished"]
+        if stats["passes"]:
+            self._warm.add((self._key[0], self._key[4]))
+            return True
+        return stats["finished"]
 
     def _restart(self, key, camera, width, height, settings):
         self.stop()
@@ -230,7 +242,7 @@ class ViewportSession:
             self.stop()
             raise RuntimeError(stats["error"])
         (self._preview if self.stage == "preview" else self.buffer).add_tiles(tiles)
-        if self._wanted is not None and self._first_pass_done():
+        if self._first_pass_done() and self._wanted is not None:
             self._restart(*self._wanted)
             return True
         if not stats["finished"] or tiles:
@@ -310,6 +322,9 @@ def _show_error(engine, session, error):
     """Stops the render and shows what went wrong: in the status line, and once per
     message as a report. Returns the message."""
     session.stop()
+    display = getattr(engine, "_tandem_display", None)
+    if display is not None:
+        display.texture = None  # not the image from before the error once it is fixed
     message = describe_failure(error)
     if message != session.reported:
         session.reported = message

@@ -3,6 +3,7 @@ re-exports only what changed, the 3D view's camera from its matrices, the progre
 image, and the view_update / view_draw entry points up to the GPU (which needs a window)."""
 
 import math
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -491,6 +492,15 @@ def test_a_restart_on_the_same_scene_waits_for_the_first_pass_that_builds_the_tr
         viewport.time.sleep(0.01)
     assert session.restarts == 2 and session.camera is moved
     assert session.job.stats()["trees"]["bvh"]["built"]
+    # Now a pass of this export and these settings is done: the trees are there, and the
+    # next view starts at once, mid-pass.
+    scene.camera.location.x += 0.5
+    third = viewport_camera(camera_region_data(scene, 1024, 1024))
+    assert session.sync(third, 1024, 1024, settings) == "started" and session.camera is third
+    assert not session.job.stats()["passes"]
+    # A new setting may need other trees (AO: the BSP with the coupled strategy): it waits again.
+    scene.tandem.ao_samples = 1
+    assert session.sync(third, 1024, 1024, viewport_settings(scene)) == "deferred"
     session.stop()
 
 
@@ -639,3 +649,61 @@ def test_a_bad_view_is_reported_and_retried_on_the_next_draw():
     viewport.view_draw(engine, good, depsgraph)
     assert len(display.draws) == 1 and session.job is not None
     session.stop()
+
+
+class FakeTexture:
+    def __init__(self, size, format, data):  # gpu.types.GPUTexture's keywords
+        self.size, self.format, self.data = size, format, data
+
+
+def test_display_uploads_each_new_image_once_and_draws_it_over_the_region(monkeypatch):
+    """The GPU part with a stand-in gpu module (background Blender has no GPU context):
+    what Display calls, in which order; and that the real module has those calls."""
+    import inspect
+
+    import gpu
+    from gpu_extras import presets
+
+    assert hasattr(gpu.types, "GPUTexture") and hasattr(gpu.types, "Buffer") and hasattr(gpu.state, "blend_set")
+    assert "RGBA16F" in gpu.types.GPUTexture.__doc__
+    assert list(inspect.signature(presets.draw_texture_2d).parameters)[:4] == ["texture", "position", "width", "height"]
+
+    calls = []
+    fake_gpu = SimpleNamespace(
+        types=SimpleNamespace(Buffer=lambda fmt, n, data: (fmt, n, data), GPUTexture=FakeTexture),
+        state=SimpleNamespace(blend_set=lambda mode: calls.append(("blend", mode))),
+    )
+    fake_presets = SimpleNamespace(draw_texture_2d=lambda *args: calls.append(("draw", *args)))
+    monkeypatch.setitem(sys.modules, "gpu", fake_gpu)
+    monkeypatch.setitem(sys.modules, "gpu_extras.presets", fake_presets)
+    engine = SimpleNamespace(
+        bind_display_space_shader=lambda scene: calls.append(("bind", scene)),
+        unbind_display_space_shader=lambda: calls.append(("unbind",)),
+    )
+    session = SimpleNamespace(buffer=ProgressiveBuffer(4, 2))
+    display = viewport.Display()
+
+    display.draw(engine, "scene", session, 8, 4)
+    assert calls == [] and display.texture is None, "nothing to draw before the first image"
+    session.buffer.add_tiles([(0, 0, 4, 2, np.full((2, 4, 4), 0.5, np.float32), 2)])
+    display.draw(engine, "scene", session, 8, 4)
+    texture = display.texture
+    assert texture.size == (4, 2) and texture.format == "RGBA16F"
+    fmt, count, data = texture.data
+    assert fmt == "FLOAT" and count == 32 and data.dtype == np.float32 and np.all(data == 0.5)
+    assert calls == [
+        ("blend", "ALPHA_PREMULT"),
+        ("bind", "scene"),
+        ("draw", texture, (0, 0), 8, 4),
+        ("unbind",),
+        ("blend", "NONE"),
+    ]
+    display.draw(engine, "scene", session, 8, 4)
+    assert display.texture is texture, "an unchanged image is not uploaded again"
+    # A restart keeps the last image on screen until the new render has something to show.
+    session.buffer.restart(4, 2)
+    display.draw(engine, "scene", session, 8, 4)
+    assert display.texture is texture
+    session.buffer.add_tiles([(0, 0, 2, 2, np.ones((2, 2, 4), np.float32), 1)])
+    display.draw(engine, "scene", session, 8, 4)
+    assert display.texture is not texture

@@ -86,11 +86,6 @@ class Refresh:
 
     geometry: bool = False  # the triangles: a new native scene (and trees) is needed
     shading: bool = False  # materials, lights or world: a new job on the same scene
-    settings: bool = False  # a scene change that may touch render settings: compare them
-
-    @property
-    def any(self):
-        return self.geometry or self.shading or self.settings
 
 
 @dataclass
@@ -175,7 +170,6 @@ class ExportCache:
             if full or not np.array_equal(color, self.world_color):
                 self.world_color = color
                 refresh.shading = True
-        refresh.settings = "scene" in kinds
         return refresh
 
     def _assemble(self, depsgraph, dirty_objects, dirty_data):

@@ -88,10 +88,13 @@ def viewport_camera(region_data, clip=None):
 
 
 def view_clip(region_data, space, scene):
-    """The clip range a perspective 3D view projects with: the scene camera's when looking
-    through it, else the view's own (SpaceView3D clip_start / clip_end); None if unknown."""
+    """The clip range a perspective 3D view projects with: the camera's when looking
+    through it (the view's local camera or the scene's), else the view's own
+    (SpaceView3D clip_start / clip_end); None if unknown."""
     if getattr(region_data, "view_perspective", None) == "CAMERA":
         camera = scene.camera
+        if getattr(space, "use_local_camera", False) and getattr(space, "camera", None) is not None:
+            camera = space.camera
         if camera is not None and camera.type == "CAMERA":
             return (camera.data.clip_start, camera.data.clip_end)
         return None
