@@ -248,6 +248,50 @@ def test_material_change_reexports_only_that_material(recorder):
     assert np.array_equal(inputs["triangle_material"], triangle_material)
 
 
+def test_a_material_edit_shows_in_the_restarted_render(recorder):
+    scene = scene_with_cube()
+    scene.tandem.viewport_samples = 2
+    session = ViewportSession(preview_divider=0)
+    rec = session_recorder(recorder, session)
+    camera = viewport_camera(camera_region_data(scene, 32, 32))
+    session.sync(camera, 32, 32, viewport_settings(scene))
+    session.finish()
+    corner = session.buffer.image[2, 2, :3].copy()  # the grey plane, away from the cube
+    assert corner[0] == pytest.approx(corner[1], rel=1e-4)
+    grey = bpy.data.materials["Grey"]
+    rec.edit(lambda: setattr(bsdf_of(grey).inputs["Base Color"], "default_value", (0.1, 0.7, 0.2, 1.0)))
+    assert session.sync(camera, 32, 32, viewport_settings(scene)) == "started"
+    session.finish()
+    green = session.buffer.image[2, 2, :3]
+    # Lambertian: the radiance scales with the albedo, channel by channel (0.5 before).
+    assert green == pytest.approx(corner * np.array([0.1, 0.7, 0.2]) / 0.5, rel=1e-4)
+
+
+def test_moving_a_collection_instancer_reassembles_its_instances_without_reading(recorder):
+    scene = plane_under_light()
+    red = blender_scenes._principled("Red", (0.8, 0.1, 0.1))
+    collection = bpy.data.collections.new("Props")
+    cube = bpy.data.objects.new("Cube", bpy.data.meshes.new("Cube"))
+    cube.data.from_pydata(*_cube(0.5)[:1], [], _cube(0.5)[1])
+    cube.data.materials.append(red)
+    collection.objects.link(cube)
+    empties = []
+    for x in (-2.0, 2.0):
+        empty = bpy.data.objects.new(f"Instancer{x:+.0f}", None)
+        empty.instance_type = "COLLECTION"
+        empty.instance_collection = collection
+        empty.location = (x, 0.0, 0.5)
+        scene.collection.objects.link(empty)
+        empties.append(empty)
+    session = ViewportSession()
+    rec = session_recorder(recorder, session)
+    before = counters(session)
+    assert before["mesh_reads"] == 2 and session.cache.mesh.instances == 3  # plane + 2 instances of one cube
+    rec.edit(lambda: setattr(empties[1], "location", (2.0, 0.0, 4.0)))
+    assert delta(before, counters(session)) == {"assemblies": 1, "scene_builds": 1}
+    assert session.cache.mesh.vertices[:, 2].max() == pytest.approx(4.5)
+
+
 def test_light_and_world_changes_reexport_only_themselves(recorder):
     scene = scene_with_cube()
     session = ViewportSession()
@@ -461,6 +505,8 @@ def test_camera_change_restarts_the_render_without_any_reexport():
     assert session.buffer.samples == 0 and not session.buffer.image.any()
     assert counters(session) == before and session.native_scene is native_scene
     assert session.restarts == restarts + 1 and session.camera is moved
+    # The new job renders on the same native scene: its tree is there before it starts.
+    assert session.job.stats()["trees"]["bvh"]["built"]
     session.finish()
     assert session.buffer.samples == 2 and not np.array_equal(session.buffer.image, finished_image)
 
