@@ -4,8 +4,10 @@ import traceback
 
 import bpy
 
-from . import session, viewport
+from . import session
 from .export import ExportError
+from .viewport import view_draw as draw_viewport
+from .viewport import view_update as update_viewport
 
 
 class TandemRenderEngine(bpy.types.RenderEngine):
@@ -14,6 +16,13 @@ class TandemRenderEngine(bpy.types.RenderEngine):
     # Material previews would need their own scene export path; Blender falls back to
     # its own preview renderer for engines that opt out.
     bl_use_preview = False
+
+    # Rendered viewport shading (addon/viewport.py): export what changed, draw the progressive image.
+    def view_update(self, context, depsgraph):
+        update_viewport(self, context, depsgraph)
+
+    def view_draw(self, context, depsgraph):
+        draw_viewport(self, context, depsgraph)
 
     def render(self, depsgraph):
         try:
@@ -29,13 +38,6 @@ class TandemRenderEngine(bpy.types.RenderEngine):
             # A bug in Tandem ends in an error report (and its traceback), not a render that just stops.
             traceback.print_exc()
             session.report(self, "ERROR", f"Tandem internal error: {type(error).__name__}: {error} (see the console)")
-
-    # Rendered viewport shading (addon/viewport.py): export what changed, draw the progressive image.
-    def view_update(self, context, depsgraph):
-        viewport.view_update(self, context, depsgraph)
-
-    def view_draw(self, context, depsgraph):
-        viewport.view_draw(self, context, depsgraph)
 
 
 def register():

@@ -63,7 +63,8 @@ class ProgressiveBuffer:
 
     def add_tiles(self, tiles):
         """Writes tiles into the image; returns how many there were."""
-        for x, y, w, h, rgba, samples in tiles:
+        for tile in tiles:
+            x, y, w, h, rgba, samples = tile[:6]  # (a 7th item, the render passes, is not shown)
             self.image[y : y + h, x : x + w] = rgba
             self._samples[y : y + h, x : x + w] = samples
         if tiles:
