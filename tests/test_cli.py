@@ -115,6 +115,10 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
         "--views",
         "2",
         "--error-vs-time",
+        "--cycles",
+        "--packet-sizes",
+        "--packet-views",
+        "2",
     )
     assert result.returncode == 0, result.stdout + result.stderr
     records = json.loads(out.read_text())
@@ -126,6 +130,7 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
             ("bvh", ("single", "simd", "bundle")),
             ("bsp", ("single", "simd", "bundle")),
             ("embree", ("single",)),
+            ("embree-fast", ("single",)),
         )
         for mode in modes
         for ray in ("primary", "shadow", "secondary", "ao")
@@ -150,10 +155,21 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert all(rays[(t, "bsp")] == rays[(t, "coupled")] == rays[(t, "bvh")] for t, _ in rays)
     assert "coupled vs bsp" in summary
     errors = [r for r in records if r["kind"] == "error_vs_time"]
-    assert {r["strategy"] for r in errors} == {"bsp", "bvh", "coupled"}
+    assert {r["strategy"] for r in errors} == {"bsp", "bvh", "coupled", "tandem", "cycles"}
+    for engine in ("tandem", "cycles"):
+        mine = [r for r in errors if r["strategy"] == engine]
+        assert [r["samples"] for r in mine] == [1, 2, 4, 8, 16] and {r["scene"] for r in mine} == {"direct-light"}
+        assert mine[-1]["relative_rmse"] < 0.5 * mine[0]["relative_rmse"]
+    assert "Cycles / Tandem time" in summary
+    sizes = [r for r in records if r["kind"] == "packet_size"]
+    assert {(r["tree"], r["packet"]) for r in sizes} == {("embree", "single")} | {
+        (tree, packet) for tree in ("bsp", "bvh") for packet in ("single", "2x2", "4x4", "8x8", "16x16")
+    }
+    assert {r["view"] for r in sizes} == {0, 1} and all(r["mrays_per_s"] > 0 for r in sizes)
+    assert (tmp_path / "bench-packet-sizes.png").stat().st_size > 0
     for strategy in ("bsp", "bvh", "coupled"):
         mine = [r for r in errors if r["strategy"] == strategy]
-        assert [r["samples"] for r in mine] == [2, 4, 8, 16]
+        assert [r["samples"] for r in mine] == [2, 4, 8, 16] and {r["scene"] for r in mine} == {"demo"}
         assert mine[-1]["relative_rmse"] < mine[0]["relative_rmse"] and all(r["seconds"] > 0 for r in mine)
     assert (tmp_path / "bench-error-vs-time.png").stat().st_size > 0
     assert (tmp_path / "bench-walkthrough.png").stat().st_size > 0

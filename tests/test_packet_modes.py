@@ -28,6 +28,34 @@ def test_coherent_camera_tiles():
     assert (hits["prim"] >= 0).all()
 
 
+@pytest.mark.parametrize("tree", ["bvh", "bsp"])
+@pytest.mark.parametrize("side", [4, 16])
+def test_every_bundle_size_returns_the_single_ray_answers(tree, side, rng):
+    """4x4 and 16x16 bundles (the packet sizes of the paper's Fig. 4), on camera tiles of
+    their own size and on random rays, closest-hit and any-hit."""
+    scene, _, _ = room_scene()
+    rays = camera_rays(View((4.0, -4.0, 3.0), (0.0, 0.0, -1.0), (0, 0, 1)), 96, 64, tile=side)
+    origins = np.concatenate([rays.origins, rng.uniform(-6, 6, (3000, 3)).astype(np.float32)])
+    directions = np.concatenate([rays.directions, rng.normal(size=(3000, 3)).astype(np.float32)])
+    reference = scene.intersect(origins, directions, tree="bvh", mode="single")
+    hits = scene.intersect(origins, directions, tree=tree, mode="bundle", bundle_size=side)
+    assert scene.last_stats()["bundle_size"] == side and scene.last_stats()["bundles"] > 0
+    np.testing.assert_array_equal(hits["prim"], reference["prim"])
+    np.testing.assert_array_equal(hits["t"], reference["t"])
+    tmax = np.where(reference["prim"] >= 0, reference["t"] * 0.999, 5.0).astype(np.float32)
+    expected = scene.occluded(origins, directions, tmax=tmax, tree="bvh", mode="single")
+    np.testing.assert_array_equal(
+        scene.occluded(origins, directions, tmax=tmax, tree=tree, mode="bundle", bundle_size=side), expected
+    )
+
+
+def test_bundle_size_must_be_4_8_or_16():
+    scene, _, _ = room_scene()
+    for side in (0, 2, 5, 32):
+        with pytest.raises(ValueError, match="bundle_size must be 4, 8 or 16"):
+            scene.intersect(np.zeros((4, 3), np.float32), np.ones((4, 3), np.float32), mode="bundle", bundle_size=side)
+
+
 def test_random_rays(rng):
     vertices, indices = triangle_soup(rng, count=2000)
     scene = tandem_core.Scene(vertices, indices)

@@ -1,6 +1,7 @@
 """`build.py bench`: traces the same deterministic ray sets through Tandem's trees and
-through Embree (embreex, robust scene, one thread) and writes one JSON record per
-measurement, plus a Markdown summary.
+through Embree (embreex, one thread: tree "embree" is its robust scene, the oracle and
+"vs embree" anchor; "embree-fast" its default, non-watertight one) and writes one JSON
+record per measurement, plus a Markdown summary.
 
 Records (a JSON list):
   {"kind": "trace", "scene", "triangles", "ray_type", "tree", "mode", "threads", "rays",
@@ -11,8 +12,12 @@ Records (a JSON list):
    "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
    "all" counts every ray over the render's wall time, the others their trace time.
   {"kind": "error_vs_time", "scene", "strategy", "samples", "seconds", "rmse", "relmse",
-   "relative_rmse", "estimated_error"} with --error-vs-time (see tools/convergence.py).
-PNG plots of the walkthrough and of error against time go next to the JSON.
+   "relative_rmse", "estimated_error"} with --error-vs-time (see tools/convergence.py);
+   with --cycles also Tandem and Cycles in Blender (strategy "tandem"/"cycles", see
+   tools/cycles_compare.py).
+  {"kind": "packet_size", ...} with --packet-sizes (the paper's Fig. 4, see
+   tools/packet_sizes.py).
+PNG plots of the packet sizes, the walkthrough and of error against time go next to the JSON.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
 (coincident duplicate triangles) as agreeing. Seconds are wall time of one call on arrays
 already in memory (ray generation is not timed), the best of --repeat calls.
@@ -38,7 +43,10 @@ from embreex.mesh_construction import TriangleMesh  # noqa: E402
 
 import tandem_core  # noqa: E402
 from tools.convergence import error_markdown, run_error_vs_time  # noqa: E402
-from tools.plots import error_vs_time_plot, walkthrough_plot  # noqa: E402
+from tools.cycles_compare import cycles_markdown  # noqa: E402
+from tools.packet_sizes import VIEWS as PACKET_VIEWS  # noqa: E402
+from tools.packet_sizes import packet_size_markdown, run_packet_sizes  # noqa: E402
+from tools.plots import error_vs_time_plot, packet_size_plot, walkthrough_plot  # noqa: E402
 from tools.rays import ao_rays, camera_rays, reflection_rays, shadow_rays, surface_hits  # noqa: E402
 from tools.scenes import SCENES, load_scene  # noqa: E402
 from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_markdown  # noqa: E402
@@ -51,11 +59,13 @@ AO_LENGTH_FRACTION = 0.1
 
 
 class EmbreeOracle:
-    """embreex with a robust scene; one thread (embreex traces ray by ray)."""
+    """embreex with a robust scene (the oracle and the anchor: watertight like Tandem), or
+    with a fast one (robust=False: Embree's default, not watertight); one thread (embreex
+    traces ray by ray)."""
 
-    def __init__(self, vertices, indices):
+    def __init__(self, vertices, indices, robust=True):
         t0 = time.perf_counter()
-        self.scene = rtcore_scene.EmbreeScene(robust=True)
+        self.scene = rtcore_scene.EmbreeScene(robust=robust)
         TriangleMesh(self.scene, vertices.astype(np.float32), indices.astype(np.int32))
         # The build happens at commit, which embreex does on the first query.
         self.scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32), query="OCCLUDED")
@@ -163,12 +173,18 @@ def bench_scene(name, args, records):
             "max_depth": None,
         }
     )
+    fast = EmbreeOracle(mesh.vertices, mesh.indices, robust=False) if "embree" in args.trees else None
     ray_sets = build_ray_sets(spec, mesh, scene, args.rays, *args.resolution)
     for ray_type, rays in ray_sets.items():
         seconds, reference = best_time(lambda r=rays: oracle.trace(r), args.repeat)
         if "embree" in args.trees:
             records.append(
                 trace_record(spec.name, triangles, ray_type, "embree", "single", 1, rays, seconds, None, (1.0, 1.0))
+            )
+            seconds, result = best_time(lambda r=rays: fast.trace(r), args.repeat)
+            agree = agreement(result, reference, rays.query)
+            records.append(
+                trace_record(spec.name, triangles, ray_type, "embree-fast", "single", 1, rays, seconds, None, agree)
             )
         for tree in args.tandem_trees:
             for mode in args.modes:
@@ -261,7 +277,9 @@ def markdown(records):
             ),
             None,
         )
-        vs_single = f"{r['mrays_per_s'] / single['mrays_per_s']:.2f}x" if single and r["tree"] != "embree" else ""
+        vs_single = (
+            f"{r['mrays_per_s'] / single['mrays_per_s']:.2f}x" if single and not r["tree"].startswith("embree") else ""
+        )
         fallen = f"{r['bundle_fallbacks']:,} / {r['bundles']:,}" if r.get("bundles") else ""
         box = f"{r['box_tests_per_ray']:.1f}" if r["box_tests_per_ray"] is not None else "n/a"
         tri = f"{r['tri_tests_per_ray']:.1f}" if r["tri_tests_per_ray"] is not None else "n/a"
@@ -325,7 +343,23 @@ def main(argv=None):
         "--walkthrough-resolution", type=parse_resolution, default=None, help="WxH per view (default 512x512)"
     )
     parser.add_argument("--no-trace", action="store_true", help="skip the ray-set benchmarks")
+    parser.add_argument(
+        "--packet-sizes",
+        action="store_true",
+        help="also trace primary rays per tree and packet size over several views (the paper's Fig. 4)",
+    )
+    parser.add_argument(
+        "--packet-views",
+        type=int,
+        default=PACKET_VIEWS,
+        help=f"views per scene of --packet-sizes (default {PACKET_VIEWS})",
+    )
     parser.add_argument("--error-vs-time", action="store_true", help="also measure error against run time per strategy")
+    parser.add_argument(
+        "--cycles",
+        action="store_true",
+        help="with --error-vs-time: also Tandem and Cycles in headless Blender on a direct-light scene",
+    )
     parser.add_argument("--error-scene", default=None, help="scene of --error-vs-time (default: cornell, else demo)")
     args = parser.parse_args(argv)
     args.error_resolution = (64, 64) if args.quick else (128, 128)
@@ -342,18 +376,38 @@ def main(argv=None):
         t0 = time.perf_counter()
         bench_scene(name, args, records)
         print(f"[bench] {name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    if args.packet_sizes:
+        for name in scenes:
+            run_packet_sizes(name, args, records, EmbreeOracle)
     if args.walkthrough:
         for name in args.walkthrough_scenes or WALKTHROUGH_SCENES:
             run_walkthrough(name, args, records)
     if args.error_vs_time:
         name = args.error_scene or ("demo" if args.quick else "cornell")
         run_error_vs_time(name, args, records)
+        if args.cycles:
+            from tools.cycles_compare import run_cycles_error_vs_time
+
+            run_cycles_error_vs_time(args, records)
     output = Path(args.json)
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(json.dumps(records, indent=1) + "\n")
-    summary = "\n".join((markdown(records), walkthrough_markdown(records), error_markdown(records)))
+    summary = "\n".join(
+        (
+            markdown(records),
+            packet_size_markdown(records),
+            walkthrough_markdown(records),
+            error_markdown(records),
+            cycles_markdown(records),
+        )
+    )
     machine = records[0]
-    for plot, suffix in ((walkthrough_plot, "-walkthrough.png"), (error_vs_time_plot, "-error-vs-time.png")):
+    plots = (
+        (packet_size_plot, "-packet-sizes.png"),
+        (walkthrough_plot, "-walkthrough.png"),
+        (error_vs_time_plot, "-error-vs-time.png"),
+    )
+    for plot, suffix in plots:
         written = plot(records, output.with_name(output.stem + suffix), machine)
         if written:
             print(f"wrote {written}")

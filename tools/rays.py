@@ -44,8 +44,8 @@ def _basis(view):
 
 
 def tile_order_pixels(width, height, tile=TILE, packet=PACKET):
-    """Pixel coordinates (x, y) in bundle order: 8x8 tiles row by row; inside a tile its 2x2
-    packets row by row; inside a packet its pixels row by row."""
+    """Pixel coordinates (x, y) in bundle order: tile x tile blocks (8x8 by default) row by
+    row; inside a block its 2x2 packets row by row; inside a packet its pixels row by row."""
     ty, tx, py, px, iy, ix = np.meshgrid(
         np.arange(0, height, tile),
         np.arange(0, width, tile),
@@ -61,9 +61,10 @@ def tile_order_pixels(width, height, tile=TILE, packet=PACKET):
     return x[keep], y[keep]
 
 
-def camera_rays(view, width, height):
+def camera_rays(view, width, height, tile=TILE):
+    """Pinhole camera rays, one per pixel centre, in the bundle order of `tile` x `tile` blocks."""
     eye, forward, right, up = _basis(view)
-    x, y = tile_order_pixels(width, height)
+    x, y = tile_order_pixels(width, height, tile)
     half_h = np.tan(np.radians(view.vertical_fov_degrees) / 2)
     half_w = half_h * width / height
     sx = ((x + 0.5) / width * 2 - 1) * half_w

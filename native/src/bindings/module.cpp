@@ -47,6 +47,7 @@ struct LastTrace {
     std::string query, tree, mode;
     std::size_t rays = 0;
     unsigned threads = 1;
+    unsigned bundle_size = kDefaultBundleSide;
     double seconds = 0.0;
     TraceStats stats;
 };
@@ -104,10 +105,13 @@ RayInput ray_input(nb::handle origins, nb::handle directions, nb::handle tmin, n
 
 template <class Fn>
 void timed_query(PyScene& self, const char* query, const std::string& tree, const std::string& mode, unsigned threads,
-                 std::size_t rays, Fn&& fn) {
+                 unsigned bundle_size, std::size_t rays, Fn&& fn) {
     const TreeKind tree_kind = parse_tree(tree);
     const TraceMode trace_mode = parse_mode(mode);
     check_threads(threads);
+    if (!valid_bundle_side(bundle_size)) {
+        fail("bundle_size must be 4, 8 or 16 (rays per side of a bundle), got " + std::to_string(bundle_size));
+    }
     TraceStats stats;
     std::chrono::steady_clock::time_point t0, t1;
     {
@@ -117,11 +121,11 @@ void timed_query(PyScene& self, const char* query, const std::string& tree, cons
         fn(tree_kind, trace_mode, stats);
         t1 = std::chrono::steady_clock::now();
     }
-    self.last = {query, tree, mode, rays, threads, std::chrono::duration<double>(t1 - t0).count(), stats};
+    self.last = {query, tree, mode, rays, threads, bundle_size, std::chrono::duration<double>(t1 - t0).count(), stats};
 }
 
 nb::dict intersect(PyScene& self, nb::handle origins, nb::handle directions, nb::handle tmin, nb::handle tmax,
-                   const std::string& tree, const std::string& mode, unsigned threads) {
+                   const std::string& tree, const std::string& mode, unsigned threads, unsigned bundle_size) {
     const RayInput in = ray_input(origins, directions, tmin, tmax);
     const std::size_t n = in.arrays.count;
     HitArrays out{};
@@ -130,20 +134,21 @@ nb::dict intersect(PyScene& self, nb::handle origins, nb::handle directions, nb:
     result["prim"] = new_numpy(n, out.prim);
     result["u"] = new_numpy(n, out.u);
     result["v"] = new_numpy(n, out.v);
-    timed_query(self, "intersect", tree, mode, threads, n, [&](TreeKind t, TraceMode m, TraceStats& s) {
-        self.scene->intersect(in.arrays, out, t, m, threads, s);
+    timed_query(self, "intersect", tree, mode, threads, bundle_size, n, [&](TreeKind t, TraceMode m, TraceStats& s) {
+        self.scene->intersect(in.arrays, out, t, m, threads, s, bundle_size);
     });
     return result;
 }
 
 nb::object occluded(PyScene& self, nb::handle origins, nb::handle directions, nb::handle tmin, nb::handle tmax,
-                    const std::string& tree, const std::string& mode, unsigned threads) {
+                    const std::string& tree, const std::string& mode, unsigned threads, unsigned bundle_size) {
     const RayInput in = ray_input(origins, directions, tmin, tmax);
     bool* out = nullptr;
     nb::object result = nb::cast(new_numpy(in.arrays.count, out));
-    timed_query(self, "occluded", tree, mode, threads, in.arrays.count, [&](TreeKind t, TraceMode m, TraceStats& s) {
-        self.scene->occluded(in.arrays, out, t, m, threads, s);
-    });
+    timed_query(self, "occluded", tree, mode, threads, bundle_size, in.arrays.count,
+                [&](TreeKind t, TraceMode m, TraceStats& s) {
+                    self.scene->occluded(in.arrays, out, t, m, threads, s, bundle_size);
+                });
     return result;
 }
 
@@ -155,6 +160,7 @@ nb::dict last_stats(const PyScene& self) {
     d["tree"] = l.tree;
     d["mode"] = l.mode;
     d["threads"] = l.threads;
+    d["bundle_size"] = l.bundle_size;
     d["rays"] = l.rays;
     d["traced_rays"] = l.stats.rays;
     d["box_tests"] = l.stats.box_tests;
@@ -658,10 +664,11 @@ NB_MODULE(tandem_core, m) {
         .def_prop_ro("triangle_count", [](const PyScene& s) { return s.scene->triangle_count(); })
         .def_prop_ro("vertex_count", [](const PyScene& s) { return s.scene->vertex_count(); })
         .def("intersect", &intersect, "origins"_a, "directions"_a, "tmin"_a = 0.0f, "tmax"_a = kInfinity,
-             "tree"_a = "bvh", "mode"_a = "single", "threads"_a = 1u,
-             "Closest hits: dict of numpy arrays t (inf on miss), prim (int32, -1 on miss), u, v.")
+             "tree"_a = "bvh", "mode"_a = "single", "threads"_a = 1u, "bundle_size"_a = kDefaultBundleSide,
+             "Closest hits: dict of numpy arrays t (inf on miss), prim (int32, -1 on miss), u, v. mode 'bundle' "
+             "groups bundle_size^2 consecutive rays (4, 8 or 16 per side; packets of 4 consecutive rays).")
         .def("occluded", &occluded, "origins"_a, "directions"_a, "tmin"_a = 0.0f, "tmax"_a = kInfinity,
-             "tree"_a = "bvh", "mode"_a = "single", "threads"_a = 1u,
+             "tree"_a = "bvh", "mode"_a = "single", "threads"_a = 1u, "bundle_size"_a = kDefaultBundleSide,
              "Any-hit queries: bool array, True where something lies in [tmin, tmax].")
         .def("last_stats", &last_stats, "Counters and time of the last intersect/occluded call.")
         .def("tree_stats",

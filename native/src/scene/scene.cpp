@@ -21,7 +21,8 @@ namespace {
 // small enough to balance two threads on a partially occluded batch; a multiple of the
 // bundle size so chunks never split a bundle.
 constexpr std::size_t kRayChunk = 4096;
-static_assert(kRayChunk % kBundleRays == 0);
+static_assert(kRayChunk % (kMaxBundlePackets * kPacketWidth) == 0);
+static_assert(kMaxBundlePackets * kPacketWidth == 16 * 16, "the widest bundle side is 16");
 
 void store_hit(const PacketHits& best, int lane, Hit& out) {
     if (best.prim[lane] == kNoHit) {
@@ -55,8 +56,8 @@ struct KdKernels {
 };
 
 template <Query kQuery, class Kernels, class Emit>
-void trace_range(const Kernels& kernels, TraceMode mode, std::span<const Ray> rays, std::size_t begin, std::size_t end,
-                 TraceStats& stats, const Emit& emit) {
+void trace_range(const Kernels& kernels, TraceMode mode, unsigned bundle_side, std::span<const Ray> rays,
+                 std::size_t begin, std::size_t end, TraceStats& stats, const Emit& emit) {
     switch (mode) {
         case TraceMode::Single:
             for (std::size_t i = begin; i < end; ++i) {
@@ -76,11 +77,12 @@ void trace_range(const Kernels& kernels, TraceMode mode, std::span<const Ray> ra
                 for (int lane = 0; lane < n; ++lane) emit.lane(i + lane, best, occluded, lane);
             }
             return;
-        case TraceMode::Bundle:
-            for (std::size_t i = begin; i < end; i += kBundleRays) {
-                const std::size_t n = std::min<std::size_t>(kBundleRays, end - i);
+        case TraceMode::Bundle: {
+            const std::size_t bundle_rays = std::size_t{bundle_side} * bundle_side;
+            for (std::size_t i = begin; i < end; i += bundle_rays) {
+                const std::size_t n = std::min<std::size_t>(bundle_rays, end - i);
                 const int packet_count = static_cast<int>((n + kPacketWidth - 1) / kPacketWidth);
-                RayPacket4 packets[kBundlePackets];
+                RayPacket4 packets[kMaxBundlePackets];
                 for (int p = 0; p < packet_count; ++p) {
                     const std::size_t first = i + static_cast<std::size_t>(p) * kPacketWidth;
                     packets[p].load(&rays[first], static_cast<int>(std::min<std::size_t>(kPacketWidth, end - first)));
@@ -94,6 +96,7 @@ void trace_range(const Kernels& kernels, TraceMode mode, std::span<const Ray> ra
                 }
             }
             return;
+        }
     }
 }
 
@@ -161,14 +164,15 @@ struct OffsetSink {
 };
 
 template <Query kQuery, class Kernels, class Source, class Sink>
-void trace_batch(const Kernels& kernels, const Source& source, const Sink& sink, TraceMode mode, unsigned threads,
-                 TraceStats& stats) {
+void trace_batch(const Kernels& kernels, const Source& source, const Sink& sink, TraceMode mode, unsigned bundle_side,
+                 unsigned threads, TraceStats& stats) {
+    if (!valid_bundle_side(bundle_side)) throw std::invalid_argument("bundle side must be 4, 8 or 16");
     const unsigned workers = threads ? threads : hardware_threads();
     std::vector<TraceStats> per_worker(workers);
     std::vector<std::vector<Ray>> buffers(workers);
     parallel_chunks(source.size(), kRayChunk, threads, [&](std::size_t begin, std::size_t end, unsigned worker) {
         const std::span<const Ray> rays = source.chunk(begin, end, buffers[worker]);
-        trace_range<kQuery>(kernels, mode, rays, 0, rays.size(), per_worker[worker], OffsetSink<Sink>{sink, begin});
+        trace_range<kQuery>(kernels, mode, bundle_side, rays, 0, rays.size(), per_worker[worker], OffsetSink<Sink>{sink, begin});
     });
     for (const TraceStats& s : per_worker) stats += s;
 }
@@ -272,31 +276,31 @@ void with_kernels(const Scene& scene, TreeKind tree, Fn&& fn) {
 }  // namespace
 
 void Scene::intersect(std::span<const Ray> rays, std::span<Hit> hits, TreeKind tree, TraceMode mode, unsigned threads,
-                      TraceStats& stats) const {
+                      TraceStats& stats, unsigned bundle_side) const {
     with_kernels(*this, tree, [&](const auto& k) {
-        trace_batch<Query::Closest>(k, RaySpanSource{rays}, HitSpanWriter{hits}, mode, threads, stats);
+        trace_batch<Query::Closest>(k, RaySpanSource{rays}, HitSpanWriter{hits}, mode, bundle_side, threads, stats);
     });
 }
 
 void Scene::occluded(std::span<const Ray> rays, std::span<std::uint8_t> occluded, TreeKind tree, TraceMode mode,
-                     unsigned threads, TraceStats& stats) const {
+                     unsigned threads, TraceStats& stats, unsigned bundle_side) const {
     with_kernels(*this, tree, [&](const auto& k) {
-        trace_batch<Query::Any>(k, RaySpanSource{rays}, OcclusionWriter<std::uint8_t>{occluded.data()}, mode, threads,
-                                stats);
+        trace_batch<Query::Any>(k, RaySpanSource{rays}, OcclusionWriter<std::uint8_t>{occluded.data()}, mode, bundle_side,
+                                threads, stats);
     });
 }
 
 void Scene::intersect(const RayArrays& rays, const HitArrays& hits, TreeKind tree, TraceMode mode, unsigned threads,
-                      TraceStats& stats) const {
+                      TraceStats& stats, unsigned bundle_side) const {
     with_kernels(*this, tree, [&](const auto& k) {
-        trace_batch<Query::Closest>(k, RayArraysSource{rays}, HitArraysWriter{hits}, mode, threads, stats);
+        trace_batch<Query::Closest>(k, RayArraysSource{rays}, HitArraysWriter{hits}, mode, bundle_side, threads, stats);
     });
 }
 
 void Scene::occluded(const RayArrays& rays, bool* occluded, TreeKind tree, TraceMode mode, unsigned threads,
-                     TraceStats& stats) const {
+                     TraceStats& stats, unsigned bundle_side) const {
     with_kernels(*this, tree, [&](const auto& k) {
-        trace_batch<Query::Any>(k, RayArraysSource{rays}, OcclusionWriter<bool>{occluded}, mode, threads, stats);
+        trace_batch<Query::Any>(k, RayArraysSource{rays}, OcclusionWriter<bool>{occluded}, mode, bundle_side, threads, stats);
     });
 }
 

@@ -26,8 +26,14 @@ enum class TreeKind {
 enum class TraceMode {
     Single,  // one ray at a time
     Simd,    // 2x2 SIMD packets: groups of 4 consecutive rays
-    Bundle,  // 8x8 bundles: groups of 64 consecutive rays = 16 packets of 4 consecutive rays
+    Bundle,  // bundles of side x side rays (8x8 by default): groups of side^2 consecutive rays,
+             // each a run of packets of 4 consecutive rays
 };
+
+// Rays per side of a bundle: the paper's 8x8 by default; 4x4 and 16x16 for the packet-size
+// comparison of its Fig. 4 (the kernels take up to 64 packets).
+constexpr unsigned kDefaultBundleSide = 8;
+constexpr bool valid_bundle_side(unsigned side) { return side == 4 || side == 8 || side == 16; }
 
 TreeKind parse_tree(const std::string& name);   // throws std::invalid_argument
 TraceMode parse_mode(const std::string& name);  // throws std::invalid_argument
@@ -84,15 +90,15 @@ public:
     TreeStats tree_stats(TreeKind tree) const;  // builds the tree if needed
     std::optional<TreeStats> stats_if_built(TreeKind tree) const;  // never builds
 
-    // Batch queries. `threads` = 0 uses all cores.
+    // Batch queries. `threads` = 0 uses all cores; `bundle_side` applies to TraceMode::Bundle.
     void intersect(std::span<const Ray> rays, std::span<Hit> hits, TreeKind tree, TraceMode mode, unsigned threads,
-                   TraceStats& stats) const;
+                   TraceStats& stats, unsigned bundle_side = kDefaultBundleSide) const;
     void occluded(std::span<const Ray> rays, std::span<std::uint8_t> occluded, TreeKind tree, TraceMode mode,
-                  unsigned threads, TraceStats& stats) const;
+                  unsigned threads, TraceStats& stats, unsigned bundle_side = kDefaultBundleSide) const;
     void intersect(const RayArrays& rays, const HitArrays& hits, TreeKind tree, TraceMode mode, unsigned threads,
-                   TraceStats& stats) const;
+                   TraceStats& stats, unsigned bundle_side = kDefaultBundleSide) const;
     void occluded(const RayArrays& rays, bool* occluded, TreeKind tree, TraceMode mode, unsigned threads,
-                  TraceStats& stats) const;
+                  TraceStats& stats, unsigned bundle_side = kDefaultBundleSide) const;
 
 private:
     std::vector<Vec3f> vertices_;

@@ -1,4 +1,4 @@
-// BVH traversal of an 8x8 ray bundle: 16 SIMD packets of 2x2 rays that descend the tree
+// BVH traversal of a ray bundle (8x8 by default: 16 SIMD packets of 2x2 rays; up to 16x16) that descend the tree
 // together (Wald, Boulos, Shirley 2007, "Ray Tracing Deformable Scenes using Dynamic
 // Bounding Volume Hierarchies"), with the paper's three node tests:
 //   Quick Entry — the first still-active packet hits the box: enter at once;
@@ -28,12 +28,15 @@
 
 namespace tandem {
 
-constexpr int kBundlePackets = 16;  // 8x8 rays as 4x4 packets of 2x2
+constexpr int kBundlePackets = 16;  // 8x8 rays as 4x4 packets of 2x2: the paper's bundle
 constexpr int kBundleRays = kBundlePackets * kPacketWidth;
+// The widest bundle a kernel takes: 16x16 rays (64 packets), the largest size of the
+// paper's Fig. 4, so benchmarks can show where wider bundles stop paying.
+constexpr int kMaxBundlePackets = 64;
 
 struct BundleResult {
-    PacketHits hits[kBundlePackets];
-    vbool4 occluded[kBundlePackets];
+    PacketHits hits[kMaxBundlePackets];
+    vbool4 occluded[kMaxBundlePackets];
 };
 
 namespace detail {
@@ -82,7 +85,7 @@ inline BBox shaft_cull_box(const LeafTriangle& tri) {
 template <Query kQuery>
 void trace_bvh_bundle(const Bvh& bvh, const RayPacket4* packets, int count, BundleResult& result,
                       TraceStats& stats) {
-    vbool4 active[kBundlePackets];
+    vbool4 active[kMaxBundlePackets];
     const int live = detail::begin_bundle_search(packets, count, result, active);
     if (bvh.tris.empty() || live == 0) return;
     ++stats.bundles;

@@ -1,4 +1,4 @@
-// kd-tree traversal of an 8x8 bundle (16 packets of 2x2), after the paper's extension of
+// kd-tree traversal of a ray bundle (8x8 by default, 16 packets of 2x2; up to 16x16), after the paper's extension of
 // Reshetov, Soupikov & Hurley 2005 ("Multi-level ray tracing algorithm"): instead of one
 // entry point, the bundle's interval frustum walks the tree once, front to back, and
 // recovers every inner and leaf node it overlaps; the packets then start from those
@@ -33,7 +33,7 @@ namespace tandem {
 template <Query kQuery>
 void trace_kd_bundle(const KdTree& kd, const RayPacket4* packets, int count, BundleResult& result,
                      TraceStats& stats) {
-    vbool4 searching[kBundlePackets];  // lanes that may still find a (closer) hit
+    vbool4 searching[kMaxBundlePackets];  // lanes that may still find a (closer) hit
     int live = detail::begin_bundle_search(packets, count, result, searching);
     if (kd.tris.empty() || live == 0) return;
     ++stats.bundles;
@@ -65,7 +65,7 @@ void trace_kd_bundle(const KdTree& kd, const RayPacket4* packets, int count, Bun
     };
     std::array<Entry, kKdMaxDepth + 1> stack;
     int top = 0;
-    detail::PacketMailbox mailboxes[kBundlePackets];
+    detail::PacketMailbox mailboxes[kMaxBundlePackets];
     ++stats.frustum_tests;
     ++stats.box_tests;
     if (!frustum.may_hit(kd.bounds, tmax_all)) return;
