@@ -64,6 +64,7 @@ def render_frame(engine, depsgraph):
         lights=exported.lights.arrays(),
         world_color=exported.world_color,
         corner_normals=exported.mesh.corner_normals,
+        corner_uvs=exported.mesh.corner_uvs,
         samples=settings.samples,
         time_limit=settings.time_limit,
         noise_threshold=settings.noise_threshold,

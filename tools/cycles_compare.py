@@ -24,6 +24,10 @@ from pathlib import Path
 import numpy as np
 
 SCENE = "direct-light"
+# The references' seed differs from the measured renders', so their noise is independent
+# (with one seed a 256-spp render would share its samples with the reference).
+MEASURED_SEED = 1
+REFERENCE_SEED = 987654
 WHITE = (0.8, 0.8, 0.8)
 COLORED = (0.2, 0.5, 0.8)
 
@@ -63,10 +67,10 @@ def _build_scene(size):
     return scene
 
 
-def _use_tandem(scene, samples, threads):
+def _use_tandem(scene, samples, threads, seed):
     scene.render.engine = "TANDEM"
     scene.tandem.samples = samples
-    scene.tandem.seed = 1
+    scene.tandem.seed = seed
     scene.tandem.max_depth = 1
     scene.tandem.ao_samples = 0
     scene.tandem.gi_bounces = 0
@@ -75,12 +79,12 @@ def _use_tandem(scene, samples, threads):
     _threads(scene, threads)
 
 
-def _use_cycles(scene, samples, threads):
+def _use_cycles(scene, samples, threads, seed):
     scene.render.engine = "CYCLES"
     cycles = scene.cycles
     cycles.device = "CPU"
     cycles.samples = samples
-    cycles.seed = 1
+    cycles.seed = seed
     cycles.use_denoising = False
     cycles.use_adaptive_sampling = False
     cycles.pixel_filter_type = "BOX"
@@ -123,7 +127,11 @@ def _render(scene, folder):
 
 
 def _engines(scene, threads):
-    return {"tandem": lambda n: _use_tandem(scene, n, threads), "cycles": lambda n: _use_cycles(scene, n, threads)}
+    """Engine name -> use(samples, seed): sets the scene up to render with that engine."""
+    return {
+        "tandem": lambda n, seed: _use_tandem(scene, n, threads, seed),
+        "cycles": lambda n, seed: _use_cycles(scene, n, threads, seed),
+    }
 
 
 def run_cycles_error_vs_time(args, records):
@@ -145,12 +153,12 @@ def run_cycles_error_vs_time(args, records):
         with tempfile.TemporaryDirectory() as folder:
             references = {}
             for name, use in _engines(scene, args.threads).items():
-                use(args.reference_samples)
+                use(args.reference_samples, REFERENCE_SEED)
                 references[name] = _render(scene, folder)[1]
             gap = errors(references["tandem"], references["cycles"])["relative_rmse"]
             for name, use in _engines(scene, args.threads).items():
                 for samples in counts:
-                    use(samples)
+                    use(samples, MEASURED_SEED)
                     seconds, image = _render(scene, folder)
                     estimate = session.LAST_STATS.get("estimated_error") if name == "tandem" else None
                     records.append(

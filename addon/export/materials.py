@@ -2,11 +2,15 @@
 
 Tandem's surface model is the paper's: a Lambertian base, an ideal mirror and ideal
 glass, mixed by the Principled BSDF's Metallic and Transmission weights, plus emission.
-Inputs outside that model are reported once per material."""
+An Image Texture on the Base Color is sampled through a UV map (bilinear, Blender's
+texel centres and extension modes). Inputs outside that model are reported once per
+material."""
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from .textures import TextureTable
 
 # Blender's default surface colour for objects without a material.
 DEFAULT_BASE_COLOR = (0.8, 0.8, 0.8)
@@ -21,6 +25,8 @@ class SurfaceModel:
     transmission: float = 0.0
     ior: float = DEFAULT_IOR
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
+    base_color_texture: int = -1  # index into the texture table, or -1
+    uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
 
 
 def _principled_node(material):
@@ -54,8 +60,9 @@ def _differs(socket, neutral):
     return socket is not None and (socket.is_linked or abs(float(socket.default_value) - neutral) > 1e-6)
 
 
-def surface_of(material, warnings):
-    """Tandem's surface model of a Blender material (None: the default grey)."""
+def surface_of(material, warnings, textures=None):
+    """Tandem's surface model of a Blender material (None: the default grey). `textures`,
+    a TextureTable, receives the image of a textured Base Color."""
     if material is None:
         return SurfaceModel()
     node = _principled_node(material)
@@ -68,6 +75,13 @@ def surface_of(material, warnings):
     notes = [label for name, neutral, label in UNMODELLED_INPUTS if _differs(node.inputs.get(name), neutral)]
     linked = [name for name in VALUE_INPUTS if node.inputs[name].is_linked]
     values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
+    base_color = tuple(values["Base Color"][:3])
+    texture, uv_map = -1, None
+    if "Base Color" in linked and textures is not None:
+        linked.remove("Base Color")  # the texture table says what it cannot read
+        found = textures.base_color_texture(material, node.inputs["Base Color"].links[0], warnings)
+        if found is not None:
+            (texture, uv_map), base_color = found, (1.0, 1.0, 1.0)
     metallic = min(max(float(values["Metallic"]), 0.0), 1.0)
     transmission = min(max(float(values["Transmission Weight"]), 0.0), 1.0)
     if (metallic > 0.0 or transmission > 0.0) and _differs(node.inputs.get("Roughness"), 0.0):
@@ -76,12 +90,14 @@ def surface_of(material, warnings):
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
         warnings.append(
-            f"material '{material.name}': textures are not supported yet, using the unlinked values of "
-            f"{', '.join(linked)}"
+            f"material '{material.name}': only an Image Texture on the Base Color is read so far; using the "
+            f"unlinked values of {', '.join(linked)}"
         )
     strength = max(float(values["Emission Strength"]), 0.0)
     return SurfaceModel(
-        base_color=tuple(values["Base Color"][:3]),
+        base_color=base_color,
+        base_color_texture=texture,
+        uv_map=uv_map,
         metallic=metallic,
         transmission=transmission,
         ior=min(max(float(values["IOR"]), 1.0), 1000.0),
@@ -94,6 +110,7 @@ class MaterialTable:
 
     def __init__(self, warnings):
         self._warnings = warnings
+        self.textures = TextureTable()
         self._index = {}
         self.surfaces = [SurfaceModel()]
         self.names = ["<default>"]
@@ -104,7 +121,7 @@ class MaterialTable:
         key = material.as_pointer()
         if key not in self._index:
             self._index[key] = len(self.surfaces)
-            self.surfaces.append(surface_of(material, self._warnings))
+            self.surfaces.append(surface_of(material, self._warnings, self.textures))
             self.names.append(material.name)
         return self._index[key]
 
@@ -113,17 +130,36 @@ class MaterialTable:
         slots = [self.index_of(slot.material) for slot in obj.material_slots]
         return np.array(slots or [0], dtype=np.uint32)
 
+    def uv_map_of(self, obj, warnings):
+        """The UV map `obj`'s textured materials read ("" = the active render map), or None
+        when none of its materials has a texture (then no UVs are exported for it)."""
+        maps = dict.fromkeys(self.surfaces[i].uv_map for i in self.slots_of(obj) if self.surfaces[i].uv_map is not None)
+        if len(maps) > 1:
+            warnings.append(
+                f"object '{obj.name}': its textures read different UV maps; all use "
+                f"'{next(iter(maps)) or 'the active render map'}'"
+            )
+        return next(iter(maps), None)
+
+    @property
+    def has_textures(self):
+        return any(s.base_color_texture >= 0 for s in self.surfaces)
+
     def arrays(self):
-        """The RenderJob keyword arguments of the table."""
+        """The RenderJob keyword arguments of the table (textures only when one is used)."""
 
         def column(name, width=None):
             values = np.array([getattr(s, name) for s in self.surfaces], dtype=np.float32)
             return values.reshape(-1, width) if width else values
 
-        return {
+        arrays = {
             "base_colors": column("base_color", 3),
             "metallic": column("metallic"),
             "transmission": column("transmission"),
             "ior": column("ior"),
             "emission": column("emission", 3),
         }
+        if self.has_textures:
+            arrays["textures"] = self.textures.entries
+            arrays["base_color_texture"] = np.array([s.base_color_texture for s in self.surfaces], np.int32)
+        return arrays

@@ -20,6 +20,7 @@ class LocalMesh:
     triangles: np.ndarray  # (T, 3) uint32
     slot_index: np.ndarray  # (T,) material slot of each triangle
     corner_normals: np.ndarray  # (3T, 3) float32: shading normal at each triangle corner
+    corner_uvs: np.ndarray | None = None  # (3T, 2) float32 when a texture needs them
 
 
 @dataclass
@@ -32,6 +33,7 @@ class MeshExport:
     unique_meshes: int
     faceless: tuple = ()  # names of visible mesh objects with no faces (only vertices or edges)
     non_finite: tuple = ()  # names of objects left out: NaN or infinite transform, or vertices beyond 1e30
+    corner_uvs: np.ndarray | None = None  # (3M, 2) float32, only when a material has a texture
 
     @property
     def triangle_count(self):
@@ -40,10 +42,25 @@ class MeshExport:
     @property
     def nbytes(self):
         """Memory of the exported arrays handed to the native core."""
-        return sum(a.nbytes for a in (self.vertices, self.indices, self.triangle_material, self.corner_normals))
+        arrays = (self.vertices, self.indices, self.triangle_material, self.corner_normals, self.corner_uvs)
+        return sum(a.nbytes for a in arrays if a is not None)
 
 
-def _read_local_mesh(obj):
+def _read_corner_uvs(mesh, uv_map, corners, owner, warnings):
+    """UVs at the triangle corners from `uv_map` ("" = the active render map)."""
+    layers = mesh.uv_layers
+    layer = layers.get(uv_map) if uv_map else next((uv for uv in layers if uv.active_render), None)
+    if layer is None:
+        wanted = f"UV map '{uv_map}'" if uv_map else "a UV map"
+        warnings.append(f"object '{owner}' has no {wanted} for its texture: the texture is read at UV (0, 0)")
+        return np.zeros((len(corners), 2), np.float32)
+    loop_uvs = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    layer.uv.foreach_get("vector", loop_uvs)
+    return loop_uvs.reshape(-1, 2)[corners] if len(corners) else np.zeros((0, 2), np.float32)
+
+
+def _read_local_mesh(obj, uv_map=None, warnings=None):
+    """The evaluated mesh of `obj`; with corner UVs from `uv_map` when it is not None."""
     mesh = obj.to_mesh()
     try:
         vertex_count = len(mesh.vertices)
@@ -60,9 +77,11 @@ def _read_local_mesh(obj):
         loop_normals = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
         mesh.corner_normals.foreach_get("vector", loop_normals)
         corner_normals = loop_normals.reshape(-1, 3)[corners] if len(corners) else np.zeros((0, 3), np.float32)
+        uvs = None if uv_map is None else _read_corner_uvs(mesh, uv_map, corners, obj.name, warnings)
     finally:
         obj.to_mesh_clear()
-    return LocalMesh(vertices.reshape(-1, 3), triangles.reshape(-1, 3).astype(np.uint32), slots, corner_normals)
+    triangles = triangles.reshape(-1, 3).astype(np.uint32)
+    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, uvs)
 
 
 def _mesh_key(obj):
@@ -74,7 +93,7 @@ def _mesh_key(obj):
 
 def export_meshes(depsgraph, materials, warnings):
     cache = {}
-    parts_vertices, parts_indices, parts_material, parts_normals = [], [], [], []
+    parts_vertices, parts_indices, parts_material, parts_normals, parts_uvs = [], [], [], [], []
     vertex_offset = 0
     instances = 0
     faceless = {}  # dicts as ordered sets of object names
@@ -84,10 +103,12 @@ def export_meshes(depsgraph, materials, warnings):
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES or not inst.show_self:
             continue
-        key = _mesh_key(obj)
+        # UVs only for objects whose materials have a texture: a scene without textures carries none.
+        uv_map = materials.uv_map_of(obj, warnings)
+        key = (_mesh_key(obj), uv_map)
         local = cache.get(key)
         if local is None:
-            local = cache[key] = _read_local_mesh(obj)
+            local = cache[key] = _read_local_mesh(obj, uv_map, warnings)
         if local.triangles.shape[0] == 0:
             # Point clouds and wire meshes have nothing to hit; named only if nothing else renders.
             faceless[obj.name] = None
@@ -110,6 +131,7 @@ def export_meshes(depsgraph, materials, warnings):
         parts_vertices.append(world)
         parts_indices.append(local.triangles + np.uint32(vertex_offset))
         parts_material.append(slot_to_material[slot])
+        parts_uvs.append(local.corner_uvs)
         vertex_offset += world.shape[0]
         instances += 1
     if non_finite:
@@ -121,14 +143,23 @@ def export_meshes(depsgraph, materials, warnings):
     if not parts_indices:
         empty = np.zeros((0, 3), dtype=np.float32)
         return MeshExport(empty, np.zeros((0, 3), np.uint32), np.zeros(0, np.uint32), empty, 0, 0, **left_out)
+    corner_uvs = None
+    if any(uvs is not None for uvs in parts_uvs):
+        corner_uvs = np.concatenate(
+            [
+                np.zeros((3 * len(i), 2), np.float32) if uvs is None else uvs
+                for uvs, i in zip(parts_uvs, parts_indices, strict=True)
+            ]
+        )
     return MeshExport(
         np.concatenate(parts_vertices),
         np.concatenate(parts_indices),
         np.concatenate(parts_material).astype(np.uint32),
         np.concatenate(parts_normals),
         instances,
-        len(cache),
+        len({k for k, _ in cache}),
         **left_out,
+        corner_uvs=corner_uvs,
     )
 
 

@@ -229,6 +229,7 @@ struct RenderJobArgs {
 // Per-material surface inputs beyond the base colour; None leaves Material's defaults.
 struct MaterialInputs {
     nb::handle metallic, transmission, ior, emission;
+    nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
 };
 
 // Options of the tracer proper: strategy and which secondary ray types to trace.
@@ -272,6 +273,79 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
                 fail("emission row " + std::to_string(m) + " must be finite and >= 0");
             }
             materials[m].emission = c;
+        }
+    }
+}
+
+// `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows
+// bottom-up; "extension": "repeat" (default), "extend" or "clip"; "colorspace": "linear"
+// (default) or "srgb" (decoded after interpolation)}. Alpha is ignored.
+std::vector<Texture> read_textures(nb::handle list) {
+    std::vector<Texture> textures;
+    if (list.is_none()) return textures;
+    const nb::object numpy = nb::module_::import_("numpy");
+    std::size_t k = 0;
+    for (nb::handle item : list) {
+        const std::string at = "textures[" + std::to_string(k++) + "]";
+        if (!nb::isinstance<nb::dict>(item)) fail(at + " must be a dict with 'pixels' and optional 'extension'");
+        const nb::dict entry = nb::borrow<nb::dict>(item);
+        if (!entry.contains("pixels")) fail(at + " needs 'pixels', a float array (H, W, 3 or 4)");
+        const nb::object pixels = numpy.attr("asarray")(entry["pixels"], "float32");
+        const auto shape = nb::cast<nb::tuple>(pixels.attr("shape"));
+        const std::size_t channels = shape.size() == 3 ? nb::cast<std::size_t>(shape[2]) : 0;
+        if (channels != 3 && channels != 4) fail(at + "['pixels'] must have shape (H, W, 3) or (H, W, 4)");
+        const auto height = nb::cast<std::size_t>(shape[0]), width = nb::cast<std::size_t>(shape[1]);
+        if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
+            fail(at + " must be between 1 and " + std::to_string(kMaxImageSide) + " texels per side");
+        }
+        const nb::object rows = pixels.attr("reshape")(-1, channels);
+        const FloatView view = float_rows_view(rows, "texture pixels", channels);
+        Texture texture;
+        texture.width = static_cast<std::uint32_t>(width);
+        texture.height = static_cast<std::uint32_t>(height);
+        texture.texels.resize(width * height);
+        for (std::size_t i = 0; i < texture.texels.size(); ++i) {
+            const float* px = view.data + i * channels;
+            texture.texels[i] = {px[0], px[1], px[2]};
+            if (!all_finite(texture.texels[i])) fail(at + " has a non-finite texel at row " + std::to_string(i / width));
+        }
+        const std::string extension = entry.contains("extension") ? nb::cast<std::string>(entry["extension"]) : "repeat";
+        if (extension == "repeat") texture.extension = TextureExtension::Repeat;
+        else if (extension == "extend") texture.extension = TextureExtension::Extend;
+        else if (extension == "clip") texture.extension = TextureExtension::Clip;
+        else fail(at + "['extension'] must be 'repeat', 'extend' or 'clip', got '" + extension + "'");
+        const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
+        if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
+        texture.srgb = space == "srgb";
+        textures.push_back(std::move(texture));
+    }
+    return textures;
+}
+
+void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, ShadingInputs& shading) {
+    shading.textures = read_textures(in.textures);
+    const std::size_t count = shading.materials.size();
+    if (!in.base_color_texture.is_none()) {
+        const std::vector<float> index = float_per_row(in.base_color_texture, "base_color_texture", count);
+        for (std::size_t m = 0; m < count; ++m) {
+            const float t = index[m];
+            if (t == -1.0f) continue;
+            if (!(t >= 0.0f && t < static_cast<float>(shading.textures.size())) || t != std::floor(t)) {
+                fail("base_color_texture[" + std::to_string(m) + "] must be -1 or an index into textures (" +
+                     std::to_string(shading.textures.size()) + " given)");
+            }
+            shading.materials[m].base_color_texture = static_cast<std::int32_t>(t);
+        }
+    }
+    if (!in.corner_uvs.is_none()) {
+        std::size_t corners = 0;
+        shading.corner_uvs = float_rows(in.corner_uvs, "corner_uvs", 2, corners);
+        if (corners != 3 * triangles) {
+            fail("corner_uvs must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
+                 std::to_string(corners));
+        }
+        for (std::size_t i = 0; i < shading.corner_uvs.size(); ++i) {
+            if (!std::isfinite(shading.corner_uvs[i])) fail("corner_uvs row " + std::to_string(i / 2) + " is not finite");
         }
     }
 }
@@ -468,6 +542,7 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
         shading.materials.push_back(material);
     }
     read_material_inputs(material_inputs, shading.materials);
+    read_texture_inputs(material_inputs, scene.scene->triangle_count(), shading);
     std::size_t tri_rows = 0;
     shading.triangle_material =
         index_rows(triangle_material, "triangle_material", 1, tri_rows, material_count, "material count");
@@ -690,13 +765,15 @@ NB_MODULE(tandem_core, m) {
              [](RenderJob* self, const PyScene& scene, std::uint32_t width, std::uint32_t height, const nb::dict& camera,
                 nb::handle base_colors, nb::handle triangle_material, nb::handle lights, nb::handle world_color,
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
-                nb::handle emission, std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                nb::handle emission, nb::handle textures, nb::handle base_color_texture, nb::handle corner_uvs,
+                std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
-                     scene, width, height, camera, base_colors, {metallic, transmission, ior, emission},
+                     scene, width, height, camera, base_colors,
+                     {metallic, transmission, ior, emission, textures, base_color_texture, corner_uvs},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces});
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
@@ -704,13 +781,15 @@ NB_MODULE(tandem_core, m) {
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
              "lights"_a, "world_color"_a,
              "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
-             "ior"_a = nb::none(), "emission"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "ior"_a = nb::none(), "emission"_a = nb::none(), "textures"_a = nb::none(),
+             "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u,
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior (M,) and "
-             "emission (M, 3). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
+             "emission (M, 3); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
+             "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
              "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "
              "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow'. strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")

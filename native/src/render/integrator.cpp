@@ -151,7 +151,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         point.origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
         point.normal = n;
         point.shading_normal = shading_.shading_normal(prim, hit.u, hit.v, n);
-        point.weight = path.throughput * m.base_color * m.diffuse_weight();
+        point.weight = path.throughput * shading_.base_color(m, prim, hit.u, hit.v) * m.diffuse_weight();
         point.path = path;
         point.coherent = wave.coherent[i];
         s.points.push_back(point);
@@ -214,12 +214,13 @@ void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
                     const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
                     const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
                     const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
+                    const Vec3f tint = shading_.base_color(m, prim, hit.u, hit.v);
                     PathVertex c = path;
                     c.specular_depth = static_cast<std::uint8_t>(path.specular_depth + 1);
                     c.key = path_child_key(path.key, child);
                     if (child == kReflectionChild) {
                         // Metal reflects tinted, glass reflects white with the Fresnel weight.
-                        c.throughput = path.throughput * (m.base_color * m.metallic + Vec3f(m.glass_weight() * fresnel));
+                        c.throughput = path.throughput * (tint * m.metallic + Vec3f(m.glass_weight() * fresnel));
                         Vec3f r = reflect(d, ns);
                         if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
                         if (max_component(c.throughput) > 0.0f) next.push({offset_ray_origin(p, ng), r, 0.0f, kInfinity}, c);
@@ -227,7 +228,7 @@ void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
                         Vec3f t;
                         bool refracted = refract(d, ns, eta, t) && dot(t, ng) < 0.0f;
                         if (!refracted) refracted = refract(d, ng, eta, t);
-                        c.throughput = path.throughput * m.base_color * (m.glass_weight() * (1.0f - fresnel));
+                        c.throughput = path.throughput * tint * (m.glass_weight() * (1.0f - fresnel));
                         if (refracted && max_component(c.throughput) > 0.0f) {
                             next.push({offset_ray_origin(p, -ng), t, 0.0f, kInfinity}, c);
                         }
@@ -302,7 +303,7 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
         for (std::uint32_t j = 0; j < n; ++j) {
             float u1, u2;
-            stream.sample(sample_index * n + j, u1, u2);
+            stream.sample(sample_index, j, n, u1, u2);
             s.ao_rays.push_back({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f,
                                  settings_.ao_distance});
         }

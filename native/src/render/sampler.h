@@ -1,9 +1,22 @@
-// Deterministic sample points. Each (pixel, stream) pair gets a hashed Cranley-Patterson
-// rotation of the R2 low-discrepancy sequence (Roberts 2018), so sample n of a stream is a
-// pure function of (seed, pixel, stream, n): the image is the same for any tile size,
-// thread count or tracing strategy. A stream is one 2D decision of a path (the pixel
-// jitter, the AO directions at one vertex, a GI bounce), keyed by the path's identity,
-// so the points along one stream stay stratified across the samples of a pixel.
+// Deterministic sample points: Owen-scrambled Sobol points with shuffled indices
+// (Burley 2020, "Practical Hash-based Owen Scrambling", the sampler of Cycles' default
+// Sobol-Burley pattern). Sample n of a stream is a pure function of (seed, pixel, stream,
+// n): the image is the same for any tile size, thread count or tracing strategy. A stream
+// is one 2D decision of a path (the pixel jitter, a light sample, the AO directions at one
+// vertex, a GI bounce), keyed by the path's identity. Within a stream the first 2^k
+// samples form a (0, 2)-net (stratified in every elementary box); across streams the
+// index shuffle makes the dimensions independent.
+//
+// Even and odd pixel samples draw from two independently scrambled sequences (two
+// replicas of randomised QMC): the image's error estimate compares the even- and
+// odd-sample means (tile_renderer.cpp), which is only right if they are independent
+// estimates. Interleaving one net instead made each half far less stratified than the
+// whole and the estimate 6x too high.
+//
+// An earlier version gave every stream the same R2 lattice, only rotated: the pixel jitter
+// and the light sample of one pixel then moved in lock-step, so a pixel converged to the
+// integral over a 2D slice of its 4D domain, a seed-dependent error that more samples
+// never removed (measured: relative RMSE stuck at 1.6 % from 128 spp on, tools/cycles_compare.py).
 #pragma once
 
 #include <cstdint>
@@ -37,28 +50,59 @@ constexpr std::uint32_t path_child_key(std::uint32_t path_key, std::uint32_t kin
     return hash_u32(path_key * 8u + kind + 1u);
 }
 
+constexpr std::uint32_t reverse_bits(std::uint32_t x) {
+    x = ((x >> 1) & 0x55555555u) | ((x & 0x55555555u) << 1);
+    x = ((x >> 2) & 0x33333333u) | ((x & 0x33333333u) << 2);
+    x = ((x >> 4) & 0x0f0f0f0fu) | ((x & 0x0f0f0f0fu) << 4);
+    x = ((x >> 8) & 0x00ff00ffu) | ((x & 0x00ff00ffu) << 8);
+    return (x >> 16) | (x << 16);
+}
+
+// Owen scrambling of a 32-bit fraction: each bit flipped by a hash of the bits above it
+// (Laine & Karras 2011 permutation on the bit-reversed value, with Burley's constants).
+constexpr std::uint32_t owen_scramble(std::uint32_t x, std::uint32_t seed) {
+    x = reverse_bits(x);
+    x += seed;
+    x ^= x * 0x6c50b47cu;
+    x ^= x * 0xb82f1e52u;
+    x ^= x * 0xc7afe638u;
+    x ^= x * 0x8d22f6e6u;
+    return reverse_bits(x);
+}
+
+// The first two Sobol dimensions as 32-bit fractions: van der Corput, and the second
+// dimension's direction numbers v_k = v_{k-1} ^ (v_{k-1} >> 1).
+constexpr std::uint32_t sobol_dimension0(std::uint32_t index) { return reverse_bits(index); }
+constexpr std::uint32_t sobol_dimension1(std::uint32_t index) {
+    std::uint32_t result = 0, direction = 1u << 31;
+    for (; index; index >>= 1, direction ^= direction >> 1) {
+        if (index & 1u) result ^= direction;
+    }
+    return result;
+}
+
 struct SampleStream {
-    float rotation_x, rotation_y;
+    struct Scramble {
+        std::uint32_t shuffle, x, y;
+    };
+    Scramble replicas[2];  // for even and for odd pixel samples
 
     SampleStream(std::uint32_t seed, std::uint32_t pixel_index, std::uint32_t stream) {
-        const std::uint32_t h = hash_u32(pixel_index ^ hash_u32(seed ^ hash_u32(stream)));
-        rotation_x = u32_to_unit(h);
-        rotation_y = u32_to_unit(hash_u32(h));
+        std::uint32_t h = hash_u32(pixel_index ^ hash_u32(seed ^ hash_u32(stream)));
+        for (Scramble& r : replicas) {
+            r = {h, hash_u32(h ^ 0x9e3779b9u), hash_u32(h ^ 0x7f4a7c15u)};
+            h = hash_u32(h ^ 0x85ebca6bu);
+        }
     }
 
-    // Sample n in [0, 1)^2.
-    void sample(std::uint32_t n, float& sx, float& sy) const {
-        // 1/g and 1/g^2 for the plastic number g: the generalised golden ratio in 2D.
-        constexpr double kA1 = 0.7548776662466927;
-        constexpr double kA2 = 0.5698402909980532;
-        const double fx = rotation_x + kA1 * n;
-        const double fy = rotation_y + kA2 * n;
-        sx = static_cast<float>(fx - static_cast<double>(static_cast<std::uint64_t>(fx)));
-        sy = static_cast<float>(fy - static_cast<double>(static_cast<std::uint64_t>(fy)));
-        // Guard the float rounding of values just below 1.
-        if (sx >= 1.0f) sx = 0.0f;
-        if (sy >= 1.0f) sy = 0.0f;
+    // Point `sub` of `subs` (e.g. AO ray j of n) of pixel sample `pixel_sample`, in [0, 1)^2.
+    void sample(std::uint32_t pixel_sample, std::uint32_t sub, std::uint32_t subs, float& sx, float& sy) const {
+        const Scramble& r = replicas[pixel_sample & 1u];
+        const std::uint32_t index = owen_scramble((pixel_sample >> 1) * subs + sub, r.shuffle);
+        sx = u32_to_unit(owen_scramble(sobol_dimension0(index), r.x));
+        sy = u32_to_unit(owen_scramble(sobol_dimension1(index), r.y));
     }
+    void sample(std::uint32_t pixel_sample, float& sx, float& sy) const { sample(pixel_sample, 0, 1, sx, sy); }
 };
 
 }  // namespace tandem

@@ -6,6 +6,7 @@
 
 #include "../core/vec.h"
 #include "lights.h"
+#include "texture.h"
 
 namespace tandem {
 
@@ -19,10 +20,15 @@ struct Material {
     float transmission = 0.0f;           // weight of the glass lobe among the non-metal part
     float ior = 1.45f;                   // glass index of refraction (Blender's default)
     Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength)
+    // Index into ShadingInputs::textures of an image on the base colour (which then
+    // multiplies it), or -1.
+    std::int32_t base_color_texture = -1;
 
     float diffuse_weight() const { return (1.0f - metallic) * (1.0f - transmission); }
     float glass_weight() const { return (1.0f - metallic) * transmission; }
-    bool is_diffuse() const { return diffuse_weight() > 0.0f && max_component(base_color) > 0.0f; }
+    bool is_diffuse() const {
+        return diffuse_weight() > 0.0f && (base_color_texture >= 0 || max_component(base_color) > 0.0f);
+    }
     bool is_specular() const { return metallic > 0.0f || glass_weight() > 0.0f; }
     bool is_emissive() const { return max_component(emission) > 0.0f; }
 };
@@ -35,6 +41,24 @@ struct ShadingInputs {
     // Shading normals at the 3 corners of every triangle (Blender's corner normals: smooth,
     // flat or custom), or empty for flat shading with the geometric normal.
     std::vector<Vec3f> corner_normals;
+    std::vector<Texture> textures;
+    // UV at the 3 corners of every triangle (u, v pairs), or empty: only given when a
+    // material has a texture (a scene without textures carries no UVs).
+    std::vector<float> corner_uvs;
+
+    // The base colour of material `m` at barycentrics (u, v) of triangle `prim`.
+    Vec3f base_color(const Material& m, std::uint32_t prim, float u, float v) const {
+        if (m.base_color_texture < 0) return m.base_color;
+        const Texture& texture = textures[static_cast<std::size_t>(m.base_color_texture)];
+        float tu = 0.0f, tv = 0.0f;
+        if (!corner_uvs.empty()) {
+            const std::size_t i = 6 * static_cast<std::size_t>(prim);
+            const float w = 1.0f - u - v;
+            tu = corner_uvs[i] * w + corner_uvs[i + 2] * u + corner_uvs[i + 4] * v;
+            tv = corner_uvs[i + 1] * w + corner_uvs[i + 3] * u + corner_uvs[i + 5] * v;
+        }
+        return m.base_color * texture.sample(tu, tv);
+    }
 
     // The shading normal at barycentrics (u, v), turned to the side of `facing`.
     Vec3f shading_normal(std::uint32_t prim, float u, float v, const Vec3f& facing) const {

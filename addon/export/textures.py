@@ -1,0 +1,88 @@
+"""Image textures: the pixels of Image Texture nodes as RGB float arrays, one entry per
+image and extension mode, in the form RenderJob's `textures` takes. 8-bit sRGB images are
+handed over encoded and decoded after interpolation, as Cycles does."""
+
+import numpy as np
+
+# Image colour spaces whose byte values are sRGB-encoded (decoded after interpolation by
+# the renderer); float images are scene-linear in Blender's buffers already.
+SRGB_SPACES = frozenset({"sRGB"})
+# Colour spaces whose values are used as they are.
+LINEAR_SPACES = frozenset({"Non-Color", "Linear Rec.709", "Linear", "Linear CIE-XYZ E", "Raw"})
+EXTENSIONS = {"REPEAT": "repeat", "EXTEND": "extend", "CLIP": "clip"}
+
+
+def image_pixels(image, warnings, owner):
+    """((H, W, 3) float32 pixels of a Blender image, rows bottom-up, "linear" or "srgb"),
+    or None (with a warning) when the image has no pixels."""
+    width, height = image.size
+    channels = image.channels
+    if width == 0 or height == 0 or channels == 0:
+        warnings.append(f"{owner}: image '{image.name}' has no pixels (missing file?), using the unlinked value")
+        return None
+    flat = np.empty(width * height * channels, np.float32)
+    image.pixels.foreach_get(flat)
+    pixels = flat.reshape(height, width, channels)
+    # Greyscale (and grey + alpha) images: the first channel in all three.
+    rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
+    space = image.colorspace_settings.name
+    if space not in SRGB_SPACES | LINEAR_SPACES:
+        warnings.append(
+            f"{owner}: image '{image.name}' is in colour space '{space}', read as "
+            f"{'linear' if image.is_float else 'sRGB'}"
+        )
+    encoding = "srgb" if not image.is_float and space not in LINEAR_SPACES else "linear"
+    return np.ascontiguousarray(rgb, dtype=np.float32), encoding
+
+
+def _uv_map_of(node, owner, warnings):
+    """The UV map an Image Texture node reads: its Vector input's UV Map node, or the
+    active render map ("") when unlinked or fed by Texture Coordinate's UV."""
+    vector = node.inputs.get("Vector")
+    if vector is None or not vector.is_linked:
+        return ""
+    link = vector.links[0]
+    source = link.from_node
+    if source.type == "UVMAP":
+        return source.uv_map
+    if source.type == "TEX_COORD" and link.from_socket.name == "UV":
+        return ""
+    warnings.append(f"{owner}: texture coordinates from a '{source.name}' node are not supported, using the UV map")
+    return ""
+
+
+class TextureTable:
+    """Textures in the order RenderJob indexes them; an image is read once per extension."""
+
+    def __init__(self):
+        self.entries = []
+        self._index = {}
+
+    def base_color_texture(self, material, link, warnings):
+        """(texture index, UV map) of the Image Texture feeding a Base Color link, or None
+        (with a warning) when the link is something else or the image is unusable."""
+        owner = f"material '{material.name}'"
+        node = link.from_node
+        if node.type != "TEX_IMAGE" or node.image is None:
+            what = "an empty Image Texture" if node.type == "TEX_IMAGE" else f"a '{node.name}' node"
+            warnings.append(f"{owner}: Base Color comes from {what}, which is not supported; using the unlinked value")
+            return None
+        if link.from_socket.name != "Color":
+            warnings.append(f"{owner}: Base Color reads the texture's {link.from_socket.name}, using its Color")
+        if node.interpolation != "Linear":
+            warnings.append(f"{owner}: texture interpolation '{node.interpolation}' is rendered as 'Linear'")
+        if node.projection != "FLAT":
+            warnings.append(f"{owner}: texture projection '{node.projection}' is rendered as 'Flat'")
+        extension = EXTENSIONS.get(node.extension)
+        if extension is None:
+            warnings.append(f"{owner}: texture extension '{node.extension}' is rendered as 'Repeat'")
+            extension = "repeat"
+        key = (node.image.as_pointer(), extension)
+        if key not in self._index:
+            read = image_pixels(node.image, warnings, owner)
+            if read is None:
+                return None
+            pixels, encoding = read
+            self._index[key] = len(self.entries)
+            self.entries.append({"pixels": pixels, "extension": extension, "colorspace": encoding})
+        return self._index[key], _uv_map_of(node, owner, warnings)

@@ -1,0 +1,171 @@
+"""Image textures on the Base Color, rendered by Tandem and by Cycles in the same process:
+float (linear) and 8-bit sRGB images, the UV map a UV Map node names, and the warnings
+for texture setups Tandem does not read."""
+
+import bpy
+import numpy as np
+import pytest
+from blender_helpers import render_to_pixels, use_cycles
+
+import addon
+from addon import session
+from tools import blender_scenes
+
+SIZE = 48
+SAMPLES = 32
+
+
+@pytest.fixture(scope="module", autouse=True)
+def engine_registered():
+    addon.register()
+    yield
+    addon.unregister()
+
+
+def _textured_plane(make_image, uv_map=None, second_uv_scale=None):
+    """A fresh scene: a 4 x 4 plane filling an orthographic view from above, its Base Color
+    from the image `make_image()` makes, through UVs (0..1 over the plane; a second map
+    'Tiled' scaled by `second_uv_scale`)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = make_image()
+    material = blender_scenes._principled("Textured", (0.8, 0.8, 0.8))
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    node = tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+    if uv_map:
+        uv_node = tree.nodes.new("ShaderNodeUVMap")
+        uv_node.uv_map = uv_map
+        tree.links.new(uv_node.outputs["UV"], node.inputs["Vector"])
+    obj = blender_scenes._add_mesh_object(
+        "Plane", [(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], [(0, 1, 2, 3)], material
+    )
+    uv = obj.data.uv_layers.new(name="UVMap")
+    corners = np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32)
+    uv.uv.foreach_set("vector", corners.reshape(-1))
+    if second_uv_scale:
+        tiled = obj.data.uv_layers.new(name="Tiled")
+        tiled.uv.foreach_set("vector", (corners * second_uv_scale).reshape(-1))
+    blender_scenes._add_point_light("Light", (0.3, -0.2, 3.0), 1000.0)
+    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
+    camera.data.type = "ORTHO"
+    camera.data.ortho_scale = 4.0
+    blender_scenes._set_world((0.0, 0.0, 0.0), strength=0.0)
+    scene.render.engine = "TANDEM"
+    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene.render.resolution_percentage = 100
+    scene.tandem.samples = SAMPLES
+    return scene
+
+
+def _both(scene, tmp_path):
+    tandem = render_to_pixels(scene, tmp_path / "tandem.exr")[..., :3].astype(np.float64)
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    use_cycles(scene, SAMPLES)
+    cycles = render_to_pixels(scene, tmp_path / "cycles.exr")[..., :3].astype(np.float64)
+    return tandem, cycles, warnings
+
+
+def _float_image(rng, width=12, height=9):
+    """A maker of a float (linear) image of random colours."""
+    colors = rng.uniform(0.05, 1.0, (height, width, 3))
+
+    def make():
+        image = bpy.data.images.new("Random", width, height, float_buffer=True)
+        pixels = np.ones((height, width, 4), np.float32)
+        pixels[..., :3] = colors
+        image.pixels.foreach_set(pixels.reshape(-1))
+        image.pack()  # keep the pixels through the render (a generated image has no file)
+        return image
+
+    return make
+
+
+def test_float_texture_matches_cycles(tmp_path, rng):
+    tandem, cycles, warnings = _both(_textured_plane(_float_image(rng)), tmp_path)
+    assert not warnings
+    means = tandem.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
+    assert np.abs(means - 1).max() < 0.02, means
+    relative = np.abs(tandem - cycles).sum(axis=-1) / np.maximum(cycles.sum(axis=-1), 1e-3)
+    print(
+        f"\nfloat texture vs Cycles: channel means off by {100 * np.abs(means - 1).max():.2f} %, per pixel "
+        f"median {100 * np.median(relative):.2f} %, p95 {100 * np.percentile(relative, 95):.2f} %"
+    )
+    assert np.median(relative) < 0.02 and np.percentile(relative, 95) < 0.06
+    # The texture shows: the image is far from a flat colour.
+    assert tandem.std(axis=(0, 1)).min() > 0.1 * tandem.mean()
+
+
+def test_srgb_byte_texture_is_decoded_to_linear_like_cycles(tmp_path):
+    def make():
+        image = bpy.data.images.new("Ramp", 32, 4)  # 8-bit, colour space sRGB
+        assert image.colorspace_settings.name == "sRGB" and not image.is_float
+        ramp = np.linspace(0.0, 1.0, 32, dtype=np.float32)
+        pixels = np.ones((4, 32, 4), np.float32)
+        pixels[..., 0] = ramp
+        pixels[..., 1] = ramp[::-1]
+        pixels[..., 2] = 0.5
+        image.pixels.foreach_set(pixels.reshape(-1))
+        image.pack()
+        return image
+
+    tandem, cycles, warnings = _both(_textured_plane(make), tmp_path)
+    assert not warnings
+    means = tandem.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
+    # Undecoded sRGB 0.5 would be 2.4x too bright in blue; decoded after interpolation, as
+    # Cycles decodes, it agrees (measured 0.03 %; decoding before interpolation gave 1.6 %).
+    print(f"\nsRGB texture vs Cycles: channel means off by {100 * np.abs(means - 1).max():.2f} %")
+    assert np.abs(means - 1).max() < 0.005, means
+
+
+def test_uv_map_node_selects_the_named_map(tmp_path, rng):
+    scene = _textured_plane(_float_image(rng, 4, 4), uv_map="Tiled", second_uv_scale=3.0)
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    relative = np.abs(tandem - cycles).sum(axis=-1) / np.maximum(cycles.sum(axis=-1), 1e-3)
+    assert np.median(relative) < 0.02
+    # And the choice matters: the same material through the plain map renders otherwise.
+    scene.render.engine = "TANDEM"
+    next(n for n in bpy.data.materials["Textured"].node_tree.nodes if n.type == "UVMAP").uv_map = "UVMap"
+    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
+    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.1
+
+
+def test_unsupported_texture_setups_warn_once_and_render(tmp_path):
+    scene = _textured_plane(_float_image(np.random.default_rng(3), 4, 4))
+    material = bpy.data.materials["Textured"]
+    tree = material.node_tree
+    node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
+    node.extension = "MIRROR"
+    node.interpolation = "Closest"
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    tree.links.new(mapping.outputs["Vector"], node.inputs["Vector"])
+    render_to_pixels(scene, tmp_path / "tandem.exr")
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    assert any("extension 'MIRROR'" in w for w in warnings)
+    assert any("interpolation 'Closest'" in w for w in warnings)
+    assert any("'Mapping' node" in w for w in warnings)
+    assert session.LAST_STATS["samples"] == SAMPLES
+
+    # A procedural texture on the Base Color: its unlinked value, with a warning.
+    noise = tree.nodes.new("ShaderNodeTexNoise")
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+    render_to_pixels(scene, tmp_path / "noise.exr")
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    assert sum("Base Color comes from" in w for w in warnings) == 1
+
+
+def test_scene_without_textures_exports_no_uvs():
+    from addon.export import export_scene
+
+    _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(bsdf.inputs["Base Color"].links):
+        material.node_tree.links.remove(link)
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), SIZE, SIZE)
+    assert exported.mesh.corner_uvs is None and "textures" not in exported.materials.arrays()

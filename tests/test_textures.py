@@ -1,0 +1,150 @@
+"""Image textures on the base colour (native renderer): bilinear lookups at Blender's texel
+centres, the three extension modes, validation of bad texture input."""
+
+import numpy as np
+import pytest
+from render_inputs import make_job, render_image
+
+SIZE = 32  # pixels per side; the quad fills the image exactly
+# Camera samples are jittered over the pixel (a box filter), so each pixel is the texture's
+# mean over its area: the reference averages SUB x SUB points per pixel, and the render
+# takes enough samples for that mean to within about 1 %.
+SUB = 8
+SAMPLES = 64
+
+
+def quad(uv_scale=1.0, uv_offset=0.0):
+    """A 4 x 4 quad at z = 0 seen by the default orthographic camera, with UVs (x + 2) / 4
+    (times `uv_scale`, plus `uv_offset`) at its corners, as corner_uvs per triangle."""
+    vertices = np.array([(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], np.float32)
+    indices = np.array([(0, 1, 2), (0, 2, 3)], np.uint32)
+    corner_uv = ((vertices[:, :2] + 2.0) / 4.0) * uv_scale + uv_offset
+    return vertices, indices, corner_uv[indices.reshape(-1)].astype(np.float32)
+
+
+def bilinear(texels, u, v, extension):
+    """Reference lookup in float64 with the conventions of native/src/render/texture.h."""
+    h, w, _ = texels.shape
+    if extension == "repeat":
+        u, v = u - np.floor(u), v - np.floor(v)
+    x, y = u * w - 0.5, v * h - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    out = np.zeros((*u.shape, 3))
+    for dy in (0, 1):
+        for dx in (0, 1):
+            tx, ty = x0 + dx, y0 + dy
+            if extension == "repeat":
+                tx, ty, keep = tx % w, ty % h, np.ones(u.shape, bool)
+            elif extension == "extend":
+                tx, ty, keep = np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1), np.ones(u.shape, bool)
+            else:
+                keep = (tx >= 0) & (tx < w) & (ty >= 0) & (ty < h)
+                tx, ty = np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1)
+            weight = (fx if dx else 1 - fx) * (fy if dy else 1 - fy)
+            out += np.where(keep[..., None], texels[ty, tx] * weight, 0.0)
+    if extension == "clip":
+        outside = (u < 0) | (u > 1) | (v < 0) | (v > 1)
+        out[outside] = 0.0
+    return out
+
+
+def render(vertices, indices, samples=SAMPLES, **kwargs):
+    job = make_job(
+        vertices,
+        indices,
+        width=SIZE,
+        height=SIZE,
+        albedo=(1.0, 1.0, 1.0),
+        world_color=(0, 0, 0),
+        samples=samples,
+        **kwargs,
+    )
+    image, _ = render_image(job, SIZE, SIZE)
+    return image[..., :3].astype(np.float64)
+
+
+def srgb_decode(values):
+    return np.where(values <= 0.04045, values / 12.92, ((values + 0.055) / 1.055) ** 2.4)
+
+
+@pytest.mark.parametrize(
+    ("extension", "uv_scale", "uv_offset", "colorspace"),
+    [
+        ("repeat", 1.0, 0.0, "linear"),
+        ("repeat", 2.5, -0.3, "linear"),
+        ("extend", 1.6, -0.3, "linear"),
+        ("clip", 1.6, -0.3, "linear"),
+        ("repeat", 1.0, 0.0, "srgb"),
+    ],
+)
+def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offset, colorspace, rng):
+    texels = rng.uniform(0.05, 1.0, (5, 7, 3)).astype(np.float32)
+    vertices, indices, uvs = quad(uv_scale, uv_offset)
+    white = render(vertices, indices)
+    textured = render(
+        vertices,
+        indices,
+        textures=[{"pixels": texels, "extension": extension, "colorspace": colorspace}],
+        base_color_texture=np.array([0], np.int32),
+        corner_uvs=uvs,
+    )
+    # Same seed, same samples: the ratio is the texture's mean over each pixel (the light
+    # hardly changes across one pixel).
+    points = (np.arange(SIZE * SUB) + 0.5) / (SIZE * SUB)
+    u, v = np.meshgrid(points * uv_scale + uv_offset, points * uv_scale + uv_offset)
+    fine = bilinear(texels.astype(np.float64), u, v, extension)
+    if colorspace == "srgb":  # decoded after interpolation, as Cycles does
+        fine = srgb_decode(fine)
+    expected = fine.reshape(SIZE, SUB, SIZE, SUB, 3).mean(axis=(1, 3))
+    assert (white > 1e-4).all()
+    ratio = textured / white
+    np.testing.assert_allclose(ratio, expected, atol=0.02)  # measured: at most 0.006
+    # A texel-centre convention off by half a texel would move every edge by about 2 pixels.
+    assert np.abs(ratio - expected).mean() < 0.003  # measured: 0.0009
+
+
+def test_texture_multiplies_the_base_color_and_rgba_pixels_are_accepted():
+    vertices, indices, uvs = quad()
+    pixels = np.ones((2, 2, 4), np.float32)
+    pixels[..., :3] = (0.5, 0.25, 1.0)
+    pixels[..., 3] = 0.0  # alpha is not used
+    plain = render(vertices, indices)
+    textured = render(
+        vertices,
+        indices,
+        base_colors=[(0.5, 1.0, 1.0)],
+        textures=[{"pixels": pixels}],
+        base_color_texture=np.array([0], np.int32),
+        corner_uvs=uvs,
+    )
+    np.testing.assert_allclose(textured / plain, np.broadcast_to((0.25, 0.25, 1.0), plain.shape), rtol=1e-5)
+
+
+def test_materials_without_a_texture_need_no_uvs():
+    vertices, indices, _ = quad()
+    pixels = np.full((2, 2, 3), 0.5, np.float32)
+    # A texture nobody uses and no corner_uvs: the image is the untextured one.
+    np.testing.assert_array_equal(
+        render(vertices, indices, textures=[{"pixels": pixels}], base_color_texture=np.array([-1], np.int32)),
+        render(vertices, indices),
+    )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"textures": [{"pixels": np.ones((2, 2), np.float32)}]}, r"shape \(H, W, 3\)"),
+        ({"textures": [{"pixels": np.full((2, 2, 3), np.nan, np.float32)}]}, "non-finite texel"),
+        ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "extension": "mirror"}]}, r"\['extension'\] must be"),
+        ({"textures": [np.ones((2, 2, 3), np.float32)]}, "must be a dict"),
+        ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "colorspace": "aces"}]}, "'linear' or 'srgb'"),
+        ({"base_color_texture": np.array([0], np.int32)}, "index into textures"),
+        ({"corner_uvs": np.zeros((5, 2), np.float32)}, "3 rows per triangle"),
+        ({"corner_uvs": np.full((6, 2), np.inf, np.float32)}, "not finite"),
+    ],
+)
+def test_bad_texture_input_raises_value_error(kwargs, message):
+    vertices, indices, _ = quad()
+    with pytest.raises(ValueError, match=message):
+        make_job(vertices, indices, **kwargs)
