@@ -292,6 +292,60 @@ def test_moving_a_collection_instancer_reassembles_its_instances_without_reading
     assert session.cache.mesh.vertices[:, 2].max() == pytest.approx(4.5)
 
 
+def test_a_texture_makes_only_its_objects_read_uvs_and_an_image_edit_rereads_no_mesh(recorder):
+    scene_with_cube()
+    plane = bpy.data.objects["Plane"]
+    uv = plane.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
+    image = bpy.data.images.new("Checker", 2, 2, float_buffer=True)
+    image.pixels.foreach_set(np.tile([0.2, 0.4, 0.6, 1.0], 4).astype(np.float32))
+    session = ViewportSession(preview_divider=0)
+    rec = session_recorder(recorder, session)
+    assert session.cache.mesh.corner_uvs is None and "textures" not in session.cache.job_inputs()
+    before, old_scene = counters(session), session.native_scene
+    grey = bpy.data.materials["Grey"]
+
+    def add_texture():
+        tree = grey.node_tree
+        node = tree.nodes.new("ShaderNodeTexImage")
+        node.image = image
+        tree.links.new(node.outputs["Color"], bsdf_of(grey).inputs["Base Color"])
+
+    rec.edit(add_texture)
+    # The plane needs UVs now: its mesh alone is read again (the cubes' are not); the
+    # triangles are the same, so the native scene and its trees stay.
+    after = counters(session)
+    assert {k: v for k, v in delta(before, after).items() if k not in ("light_exports", "world_exports")} == {
+        "material_reads": 1,
+        "mesh_reads": 1,
+        "assemblies": 1,
+    }
+    assert session.native_scene is old_scene
+    inputs = session.cache.job_inputs()
+    assert inputs["corner_uvs"].shape == (3 * session.cache.mesh.triangle_count, 2)
+    assert (
+        len(inputs["textures"]) == 1 and inputs["base_color_texture"][session.cache.materials.names.index("Grey")] == 0
+    )
+    assert np.allclose(inputs["textures"][0]["pixels"], (0.2, 0.4, 0.6))
+    camera = viewport_camera(camera_region_data(bpy.context.scene, 32, 32))
+    session.sync(camera, 32, 32, viewport_settings(bpy.context.scene))
+    session.finish()
+    corner = session.buffer.image[2, 2, :3].copy()  # the plane, textured
+    assert corner[2] > corner[1] > corner[0] > 0
+
+    def paint():
+        image.pixels.foreach_set(np.tile([0.6, 0.4, 0.2, 1.0], 4).astype(np.float32))
+        image.update_tag()
+
+    rec.edit(paint)
+    painted = counters(session)
+    assert painted["mesh_reads"] == after["mesh_reads"] and painted["scene_builds"] == after["scene_builds"]
+    assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], (0.6, 0.4, 0.2))
+    session.sync(camera, 32, 32, viewport_settings(bpy.context.scene))
+    session.finish()
+    assert session.buffer.image[2, 2, :3] == pytest.approx(corner[::-1], rel=1e-4)
+
+
 def test_light_and_world_changes_reexport_only_themselves(recorder):
     scene = scene_with_cube()
     session = ViewportSession()

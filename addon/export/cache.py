@@ -6,7 +6,9 @@ all instances (redone from the cached meshes when an object moved, appeared or
 disappeared: the transform is applied here), the material table (a material edit
 re-reads that material only), the lights and the world colour. Counters say what was
 re-exported, so tests (and the status line) can tell a transform-only change from a
-geometry change.
+geometry change. Textured materials need UVs: a mesh is cached per UV map it is read
+with, and a material edit that changes which map its texture reads (or adds or removes
+the texture) reassembles, reading only the meshes that now need other UVs.
 """
 
 from dataclasses import dataclass, field
@@ -17,7 +19,7 @@ from . import _nothing_to_render
 from .changes import KINDS
 from .errors import ExportError
 from .lights import LightsExport, export_lights
-from .materials import MaterialTable, surface_of
+from .materials import MaterialTable, _principled_node, surface_of
 from .mesh import GEOMETRY_TYPES, _mesh_key, _read_local_mesh, export_meshes
 from .world import export_world_color
 
@@ -30,6 +32,7 @@ class CachedMaterialTable(MaterialTable):
     def __init__(self):
         super().__init__([])
         self._notes = {}  # key -> the warnings of that material
+        self._images = {}  # key -> the name of the image its Base Color reads, or None
         self.reads = 0  # materials read, in total
 
     @staticmethod
@@ -50,23 +53,41 @@ class CachedMaterialTable(MaterialTable):
 
     def _read(self, index, key, material):
         notes = []
-        self.surfaces[index] = surface_of(material, notes)
+        self.surfaces[index] = surface_of(material, notes, self.textures)
         self.names[index] = material.name
         self._notes[key] = notes
+        self._images[key] = _base_color_image(material)
         self.reads += 1
 
     def refresh(self, material):
-        """Reads `material` again if the table has it; returns whether it did."""
+        """Reads `material` again if the table has it. Returns None if it has not, else
+        whether the UV map its texture reads changed (None: no texture)."""
         key = self.key_of(material)
         index = self._index.get(key)
         if index is None:
-            return False
+            return None
+        uv_map = self.surfaces[index].uv_map
         self._read(index, key, material)
-        return True
+        return self.surfaces[index].uv_map != uv_map
+
+    def uses_images(self, names):
+        """Whether a material of the table reads one of the images `names`."""
+        return any(image in names for image in self._images.values() if image is not None)
 
     @property
     def warnings(self):
         return [note for notes in self._notes.values() for note in notes]
+
+
+def _base_color_image(material):
+    """The name of the image an Image Texture feeds the Base Color of `material` with."""
+    node = _principled_node(material)
+    socket = node.inputs["Base Color"] if node is not None else None
+    if socket is None or not socket.is_linked:
+        return None
+    source = socket.links[0].from_node
+    image = getattr(source, "image", None) if source.type == "TEX_IMAGE" else None
+    return image.name_full if image is not None else None
 
 
 @dataclass
@@ -118,7 +139,8 @@ class ExportCache:
 
     def reset(self):
         """Forget everything: the next update exports the whole scene (counters stay)."""
-        self._meshes = {}  # mesh key -> LocalMesh
+        self._meshes = {}  # (mesh key, UV map) -> LocalMesh
+        self._mesh_notes = {}  # (mesh key, UV map) -> the warnings of reading it
         self._assembly = _Assembly()
         self.materials = CachedMaterialTable()
         self.mesh = None  # MeshExport of the last assembly
@@ -149,12 +171,27 @@ class ExportCache:
         full = not self.ready
         kinds = set(KINDS) if full else changes.reexports()
         refresh = Refresh()
-        if "assembly" in kinds or ("scene" in kinds and instance_signature(depsgraph) != self._assembly.signature):
-            self._assemble(depsgraph, None if full else changes.geometry, None if full else changes.geometry_data)
-            refresh.geometry = True
-        if "materials" in kinds and not full:
-            names = None if changes.all_materials else changes.materials
-            refresh.shading |= self._refresh_materials(depsgraph, names)
+        assemble = "assembly" in kinds
+        if "images" in kinds and not full and self.materials.uses_images(changes.images):
+            # An image a texture reads changed (painted, reloaded): read the materials and
+            # their images again; the assembly maps the triangles to the new table.
+            self.materials = CachedMaterialTable()
+            assemble = True
+        elif "materials" in kinds and not full:
+            changed, uv_changed = self._refresh_materials(
+                depsgraph, None if changes.all_materials else changes.materials
+            )
+            refresh.shading |= changed
+            # A texture added, removed or reading another UV map: those objects need other UVs.
+            assemble |= uv_changed
+        if not assemble and "scene" in kinds:
+            assemble = instance_signature(depsgraph) != self._assembly.signature
+        if assemble:
+            moved = self._assemble(
+                depsgraph, None if full else changes.geometry, None if full else changes.geometry_data
+            )
+            refresh.geometry |= moved
+            refresh.shading = True  # triangle materials, normals or UVs may differ
         if "lights" in kinds or "scene" in kinds:
             # Hiding a light sends only a Scene update: export the lights (cheap) and compare.
             warnings = []
@@ -174,20 +211,26 @@ class ExportCache:
 
     def _assemble(self, depsgraph, dirty_objects, dirty_data):
         """World-space triangles of every instance from the cached meshes; a mesh is read
-        again only if it is new, its object is new or its geometry changed."""
+        again only if it is new, its object is new, its geometry changed or it needs other
+        UVs. Returns whether the triangles differ from the last assembly's (else the native
+        scene and its trees can stay)."""
         previous = self._assembly.objects
         used = {}
+        notes = {}
 
-        def local_mesh(obj):
-            key = _mesh_key(obj)
+        def local_mesh(obj, uv_map):
+            key = (_mesh_key(obj), uv_map)
             local = used.get(key)
             if local is not None:
                 return local
             local = self._meshes.get(key)
             if local is None or _is_dirty(obj, previous, dirty_objects, dirty_data):
-                local = _read_local_mesh(obj)
+                read_notes = []
+                local = _read_local_mesh(obj, uv_map, read_notes)
+                self._mesh_notes[key] = read_notes
                 self.counters.mesh_reads += 1
             used[key] = local
+            notes[key] = self._mesh_notes.get(key, [])
             return local
 
         warnings = []
@@ -196,24 +239,35 @@ class ExportCache:
         self.counters.material_reads += self.materials.reads - reads_before
         self.counters.assemblies += 1
         self._meshes = used  # meshes no instance uses any more are dropped
+        self._mesh_notes = notes
         if mesh.triangle_count == 0:
             raise ExportError(_nothing_to_render(mesh))
-        self.mesh = mesh
+        old, self.mesh = self.mesh, mesh
         signature = instance_signature(depsgraph)
-        self._assembly = _Assembly(signature, frozenset(row[0] for row in signature), warnings)
+        read_warnings = [note for key_notes in notes.values() for note in key_notes]
+        self._assembly = _Assembly(signature, frozenset(row[0] for row in signature), warnings + read_warnings)
+        same = (
+            old is not None
+            and np.array_equal(old.indices, mesh.indices)
+            and np.array_equal(old.vertices, mesh.vertices)
+        )
+        return not same
 
     def _refresh_materials(self, depsgraph, names):
-        """Reads the changed materials (all when `names` is None) that the table has."""
-        changed = False
+        """Reads the changed materials (all when `names` is None) that the table has.
+        Returns (whether one was read, whether the UV map of one's texture changed)."""
+        changed = uv_changed = False
         for block in depsgraph.ids:
             if block.id_type != "MATERIAL":
                 continue
             if names is not None and block.name_full not in names:
                 continue
-            if self.materials.refresh(block):
+            refreshed = self.materials.refresh(block)
+            if refreshed is not None:
                 self.counters.material_reads += 1
                 changed = True
-        return changed
+                uv_changed |= refreshed
+        return changed, uv_changed
 
     def job_inputs(self):
         """The RenderJob keyword arguments besides the scene, camera, size and settings."""
@@ -221,6 +275,7 @@ class ExportCache:
             **self.materials.arrays(),
             "triangle_material": self.mesh.triangle_material,
             "corner_normals": self.mesh.corner_normals,
+            "corner_uvs": self.mesh.corner_uvs,
             "lights": self.lights.arrays(),
             "world_color": self.world_color,
         }

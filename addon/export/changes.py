@@ -25,7 +25,7 @@ from .mesh import GEOMETRY_TYPES
 # Data-blocks whose geometry an object evaluates to a mesh from.
 GEOMETRY_DATA = frozenset({"MESH", "CURVE", "CURVES", "METABALL", "LATTICE", "POINTCLOUD", "VOLUME"})
 # What can be re-exported, in the order ExportCache.update does it.
-KINDS = ("meshes", "assembly", "materials", "lights", "world", "scene")
+KINDS = ("meshes", "assembly", "images", "materials", "lights", "world", "scene")
 
 
 @dataclass
@@ -38,15 +38,16 @@ class Changes:
     transforms: set = field(default_factory=set)  # objects (meshes, empties, instancers) that moved
     materials: set = field(default_factory=set)
     all_materials: bool = False  # a node tree changed without its material in the batch
+    images: set = field(default_factory=set)  # images that changed (painted, reloaded)
     lights: bool = False
     world: bool = False
     scene: bool = False  # settings, visibility, objects added or removed: compare and see
 
     def reexports(self):
         """The set of KINDS to redo: 'meshes' (read those meshes again), 'assembly' (the
-        world-space triangle arrays from the cached meshes: a new native scene), 'materials',
-        'lights', 'world', 'scene' (compare settings and the instance list). Empty: nothing
-        to do, the render goes on."""
+        world-space triangle arrays from the cached meshes: a new native scene), 'images'
+        (the textures reading them), 'materials', 'lights', 'world', 'scene' (compare
+        settings, lights, world and the instance list). Empty: nothing to do."""
         if self.full:
             return set(KINDS)
         kinds = set()
@@ -56,6 +57,8 @@ class Changes:
             kinds.add("assembly")
         if self.materials or self.all_materials:
             kinds.add("materials")
+        if self.images:
+            kinds.add("images")
         if self.lights:
             kinds.add("lights")
         if self.world:
@@ -72,6 +75,7 @@ class Changes:
         self.transforms |= other.transforms
         self.materials |= other.materials
         self.all_materials |= other.all_materials
+        self.images |= other.images
         self.lights |= other.lights
         self.world |= other.world
         self.scene |= other.scene
@@ -115,6 +119,8 @@ def classify_updates(updates):
             changes.materials.add(_name(block))
         elif kind == "LIGHT":
             changes.lights = True
+        elif kind == "IMAGE":
+            changes.images.add(_name(block))
         elif kind == "WORLD":
             changes.world = True
         elif kind in ("SCENE", "COLLECTION"):
