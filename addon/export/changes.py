@@ -10,6 +10,8 @@ geometry and shading. Measured on Blender 5.0, an edit sends:
   shading only;
 - a light's power or colour: its Object (geometry, shading) and the Light data-block;
 - the world's background: the World and its node tree;
+- an image's pixels (painting, or ``update_tag()``): the Image, and the materials, node
+  trees, objects and meshes using it, shading only;
 - a render setting, hiding an object (eye icon) or adding, removing, linking objects: the
   Scene, often with the Collection and shading-only updates of every object.
 
