@@ -308,8 +308,53 @@ def sanitizer_runtime():
     sys.exit("build.py: libasan.so not found (install gcc's AddressSanitizer runtime)")
 
 
+# The correctness and robustness suites `test --isa` runs once per instruction set.
+ISA_TESTS = (*SANITIZED_TESTS, "test_isa.py")
+
+
+def supported_isas():
+    """The trace kernels this build has and this CPU runs, baseline first."""
+    out = subprocess.run(
+        [venv_python(), "-c", "import tandem_core; print(' '.join(tandem_core.build_info()['isa_supported']))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return out.stdout.split()
+
+
+def test_isas(requested, rest):
+    """Runs ISA_TESTS with each ISA's kernels (TANDEM_ISA); `requested`: a name, a comma
+    list, or "all" for every ISA this CPU supports."""
+    cmd_build()
+    supported = supported_isas()
+    isas = supported if requested == "all" else requested.split(",")
+    missing = [isa for isa in isas if isa not in supported]
+    if missing:
+        sys.exit(f"build.py: this build/CPU cannot run {', '.join(missing)} (supported: {', '.join(supported)})")
+    tests = [ROOT / "tests" / name for name in ISA_TESTS]
+    failed = []
+    for isa in isas:
+        log(f"tests with the {isa} kernels")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", TANDEM_ISA=isa, TANDEM_EXPECT_ISA=isa)
+        if run([venv_python(), "-m", "pytest", *tests, *rest], env=env, cwd=ROOT) != 0:
+            failed.append(isa)
+    if failed:
+        log(f"failed with: {', '.join(failed)}")
+        return 1
+    log(f"passed with every ISA: {', '.join(isas)}")
+    return 0
+
+
 def cmd_test(args):
     rest = list(args.rest)
+    if "--isa" in rest:
+        at = rest.index("--isa")
+        if at + 1 >= len(rest):
+            sys.exit("build.py: --isa needs a value: all, or sse42, avx2, avx512 (comma-separated)")
+        requested = rest[at + 1]
+        del rest[at : at + 2]
+        return test_isas(requested, rest)
     if "--sanitize" in rest:
         rest.remove("--sanitize")
         folder = build_sanitized()
@@ -342,7 +387,11 @@ def main():
         ("bench", "trace benchmark ray sets through Tandem and Embree (see: build.py bench -- --help)"),
         ("package", "write the Blender extension zip with its native wheels into dist/"),
         ("robustness", "stiff and extreme cases over every tree and mode, as a table (see: -- --help)"),
-        ("test", "run the test suite (extra arguments go to pytest; --sanitize: ASan + UBSan build)"),
+        (
+            "test",
+            "run the test suite (extra arguments go to pytest; --sanitize: ASan + UBSan build; "
+            "--isa all|sse42,avx2,...: the correctness suites once per ISA)",
+        ),
     ):
         p = sub.add_parser(name, help=help_text, add_help=name == "test" and False)
         p.add_argument("rest", nargs=argparse.REMAINDER)

@@ -23,6 +23,7 @@ add_library(tandem_engine STATIC
   src/accel/bvh_build.cpp
   src/accel/kd_build.cpp
   src/scene/scene.cpp
+  src/scene/trace_isa.cpp
   src/render/dispatch.cpp
   src/render/integrator.cpp
   src/render/render_plan.cpp
@@ -43,6 +44,33 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   # what the scalar kernel computes.
   target_compile_options(tandem_engine PUBLIC -fno-math-errno -ffp-contract=off)
 endif()
+
+# The trace kernels, compiled once per ISA from one source (src/scene/trace_kernels.cpp):
+# the x86-64-v2 baseline (SSE4.2) always, AVX2 (x86-64-v3) and AVX-512 (x86-64-v4) on
+# x86-64 with GCC or Clang; src/scene/trace_isa.cpp picks one at run time. Elsewhere
+# (e.g. arm64) one portable copy ("generic": the SIMD wrapper's scalar fallback).
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set(TANDEM_KERNEL_ISAS sse42 avx2 avx512)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  set(TANDEM_KERNEL_ISAS sse42)
+else()
+  set(TANDEM_KERNEL_ISAS generic)
+endif()
+foreach(isa IN LISTS TANDEM_KERNEL_ISAS)
+  string(TOUPPER "${isa}" ISA)
+  add_library(tandem_kernels_${isa} OBJECT src/scene/trace_kernels.cpp)
+  target_include_directories(tandem_kernels_${isa} PRIVATE src)
+  target_compile_definitions(tandem_kernels_${isa} PRIVATE TANDEM_ISA=${isa} TANDEM_ISA_${ISA}=1)
+  target_link_libraries(tandem_kernels_${isa} PRIVATE Threads::Threads)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(tandem_kernels_${isa} PRIVATE -Wall -Wextra -Wpedantic -Wshadow)
+  endif()
+  # The same flags as the engine (baseline -march, no FP contraction, sanitizers):
+  # kernels of every ISA compute bit for bit the same answers.
+  target_compile_options(tandem_kernels_${isa} PRIVATE $<TARGET_PROPERTY:tandem_engine,INTERFACE_COMPILE_OPTIONS>)
+  target_sources(tandem_engine PRIVATE $<TARGET_OBJECTS:tandem_kernels_${isa}>)
+  target_compile_definitions(tandem_engine PRIVATE TANDEM_HAVE_ISA_${ISA}=1)
+endforeach()
 
 if(TANDEM_SANITIZE)
   target_compile_options(tandem_engine PUBLIC -fsanitize=address,undefined -fno-omit-frame-pointer)

@@ -15,6 +15,15 @@ from tools.scenes import DEFAULT_SCENES_DIR, load_scene  # noqa: E402
 
 SANITIZED = bool(os.environ.get("TANDEM_EXPECT_SANITIZED"))
 
+# `build.py test --isa NAME` runs the suites with TANDEM_ISA=NAME: they must really trace
+# with those kernels, not with a fallback chosen because the request was refused.
+EXPECTED_ISA = os.environ.get("TANDEM_EXPECT_ISA")
+if EXPECTED_ISA:
+    import tandem_core
+
+    if tandem_core.build_info()["isa"] != EXPECTED_ISA:
+        raise RuntimeError(f"expected the {EXPECTED_ISA} kernels, got {tandem_core.build_info()}")
+
 if SANITIZED:
     import tandem_core
 

@@ -15,10 +15,12 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 #include "../core/parallel.h"
 #include "../render/tile_renderer.h"
 #include "../scene/scene.h"
+#include "../scene/trace_kernels.h"
 #include "arrays.h"
 
 namespace nb = nanobind;
@@ -50,6 +52,7 @@ struct LastTrace {
     unsigned bundle_size = kDefaultBundleSide;
     double seconds = 0.0;
     TraceStats stats;
+    std::string isa;  // the kernels that traced it
 };
 
 // Python-facing scene: the native scene (shared with render jobs) and the stats of the
@@ -121,7 +124,8 @@ void timed_query(PyScene& self, const char* query, const std::string& tree, cons
         fn(tree_kind, trace_mode, stats);
         t1 = std::chrono::steady_clock::now();
     }
-    self.last = {query, tree, mode, rays, threads, bundle_size, std::chrono::duration<double>(t1 - t0).count(), stats};
+    self.last = {query, tree, mode, rays, threads, bundle_size, std::chrono::duration<double>(t1 - t0).count(), stats,
+                 active_trace_kernels().isa};
 }
 
 nb::dict intersect(PyScene& self, nb::handle origins, nb::handle directions, nb::handle tmin, nb::handle tmax,
@@ -161,6 +165,7 @@ nb::dict last_stats(const PyScene& self) {
     d["mode"] = l.mode;
     d["threads"] = l.threads;
     d["bundle_size"] = l.bundle_size;
+    d["isa"] = l.isa;
     d["rays"] = l.rays;
     d["traced_rays"] = l.stats.rays;
     d["box_tests"] = l.stats.box_tests;
@@ -643,6 +648,7 @@ nb::dict render_stats(const RenderJob& job) {
     const double seconds = s.render_seconds;
     const std::uint64_t rays = s.rays.total_rays();
     nb::dict d;
+    d["isa"] = active_trace_kernels().isa;
     d["primary_rays"] = s.rays.of(RayType::Primary).total_rays();
     d["shadow_rays"] = s.rays.of(RayType::Shadow).total_rays();
     d["rays"] = rays;
@@ -705,15 +711,19 @@ NB_MODULE(tandem_core, m) {
 #else
         d["compiler"] = "unknown";
 #endif
-#if defined(__AVX512F__)
-        d["simd"] = "AVX-512";
-#elif defined(__AVX2__)
-        d["simd"] = "AVX2";
-#elif defined(__SSE4_1__)
-        d["simd"] = "SSE4.1 (x86-64-v2)";
-#else
-        d["simd"] = "portable scalar";
-#endif
+        // The trace kernels in use, chosen at run time (TANDEM_ISA or use_isa() override).
+        const IsaChoice isa = isa_choice();
+        d["isa"] = isa.active;
+        d["isa_requested"] = isa.requested;
+        d["isa_compiled"] = isa.compiled;
+        d["isa_supported"] = isa.supported;
+        d["isa_note"] = isa.note;
+        static constexpr std::pair<const char*, const char*> kNames[] = {
+            {"sse42", "SSE4.2 (x86-64-v2)"}, {"avx2", "AVX2 (x86-64-v3)"}, {"avx512", "AVX-512 (x86-64-v4)"},
+            {"generic", "portable scalar"}};
+        for (const auto& [key, name] : kNames) {
+            if (isa.active == key) d["simd"] = name;
+        }
 #if defined(__SANITIZE_ADDRESS__)
         d["sanitized"] = true;
 #else
@@ -728,6 +738,20 @@ NB_MODULE(tandem_core, m) {
         m.attr("LIGHT_KEYS") = nb::tuple(keys);
     }
     m.def("hardware_threads", &hardware_threads, "Number of hardware threads the renderer uses by default.");
+    m.def(
+        "use_isa",
+        [](const std::string& isa) {
+            try {
+                use_isa(isa);
+            } catch (const std::invalid_argument& e) {
+                fail(e.what());
+            }
+            return isa_choice().active;
+        },
+        "isa"_a,
+        "Traces with the kernels of `isa` ('sse42', 'avx2', 'avx512', or 'auto' for the widest this CPU runs) "
+        "from now on; returns the ISA in use. ValueError for one not compiled in or not supported here. "
+        "The TANDEM_ISA environment variable sets the same at import.");
 
     nb::class_<PyScene>(m, "Scene", "An indexed triangle mesh with lazily built acceleration trees.")
         .def("__init__",

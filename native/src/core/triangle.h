@@ -4,6 +4,8 @@
 // values, so a ray can never slip through a shared edge or vertex.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <algorithm>
 #include <cmath>
 #include <utility>
@@ -13,6 +15,7 @@
 #include "vec.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // Per-ray constants of the shear transform, computed once per ray.
 struct RayShear {
@@ -101,4 +104,5 @@ inline bool intersect_triangle(const Vec3f& origin, const RayShear& sh, const Ve
     return true;
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

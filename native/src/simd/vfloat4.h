@@ -7,7 +7,20 @@
 // answers exactly.
 #pragma once
 
+#include "../core/float_bounds.h"
+#include "../core/vec.h"
+#include "isa.h"
+
 #include <cstdint>
+
+// One-instruction wrappers are always inlined: the kernels are written in them, and a
+// call per lane operation would cost more than the operation (GCC left some broadcasts as
+// calls in the AVX2 kernels, which made them slower than the SSE4.2 ones).
+#if defined(__GNUC__) || defined(__clang__)
+#define TANDEM_SIMD_INLINE [[gnu::always_inline]] inline
+#else
+#define TANDEM_SIMD_INLINE inline
+#endif
 
 #if defined(__SSE4_1__)
 #include <smmintrin.h>
@@ -19,6 +32,15 @@
 #endif
 
 namespace tandem {
+TANDEM_ISA_BEGIN
+
+// The scalar and Vec3f overloads of the names below live in tandem:: (shared with the
+// rest of the module); these make them visible beside the vfloat4 ones declared here,
+// which would otherwise hide them inside the kernels' namespace.
+using tandem::vabs;
+using tandem::vmax;
+using tandem::vmin;
+using tandem::widen_far;
 
 constexpr int kPacketWidth = 4;
 
@@ -27,59 +49,59 @@ constexpr int kPacketWidth = 4;
 struct vbool4 {
     __m128 m;
     vbool4() = default;
-    explicit vbool4(__m128 v) : m(v) {}
-    explicit vbool4(bool b) : m(_mm_castsi128_ps(_mm_set1_epi32(b ? -1 : 0))) {}
-    static vbool4 from_bits(int bits) {
+    TANDEM_SIMD_INLINE explicit vbool4(__m128 v) : m(v) {}
+    TANDEM_SIMD_INLINE explicit vbool4(bool b) : m(_mm_castsi128_ps(_mm_set1_epi32(b ? -1 : 0))) {}
+    TANDEM_SIMD_INLINE static vbool4 from_bits(int bits) {
         const __m128i lanes = _mm_set_epi32(8, 4, 2, 1);
         const __m128i set = _mm_and_si128(_mm_set1_epi32(bits), lanes);
         return vbool4(_mm_castsi128_ps(_mm_cmpeq_epi32(set, lanes)));
     }
-    int bits() const { return _mm_movemask_ps(m); }
-    bool any() const { return bits() != 0; }
-    bool all() const { return bits() == 0xF; }
-    bool none() const { return bits() == 0; }
-    bool operator[](int i) const { return (bits() >> i) & 1; }
-    friend vbool4 operator&(vbool4 a, vbool4 b) { return vbool4(_mm_and_ps(a.m, b.m)); }
-    friend vbool4 operator|(vbool4 a, vbool4 b) { return vbool4(_mm_or_ps(a.m, b.m)); }
-    friend vbool4 operator^(vbool4 a, vbool4 b) { return vbool4(_mm_xor_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE int bits() const { return _mm_movemask_ps(m); }
+    TANDEM_SIMD_INLINE bool any() const { return bits() != 0; }
+    TANDEM_SIMD_INLINE bool all() const { return bits() == 0xF; }
+    TANDEM_SIMD_INLINE bool none() const { return bits() == 0; }
+    TANDEM_SIMD_INLINE bool operator[](int i) const { return (bits() >> i) & 1; }
+    TANDEM_SIMD_INLINE friend vbool4 operator&(vbool4 a, vbool4 b) { return vbool4(_mm_and_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 operator|(vbool4 a, vbool4 b) { return vbool4(_mm_or_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 operator^(vbool4 a, vbool4 b) { return vbool4(_mm_xor_ps(a.m, b.m)); }
     // a & ~b
-    friend vbool4 andnot(vbool4 a, vbool4 b) { return vbool4(_mm_andnot_ps(b.m, a.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 andnot(vbool4 a, vbool4 b) { return vbool4(_mm_andnot_ps(b.m, a.m)); }
 };
 
 struct vfloat4 {
     __m128 m;
     vfloat4() = default;
-    explicit vfloat4(__m128 v) : m(v) {}
-    vfloat4(float s) : m(_mm_set1_ps(s)) {}  // NOLINT: broadcast is the natural conversion
-    vfloat4(float a, float b, float c, float d) : m(_mm_setr_ps(a, b, c, d)) {}
-    static vfloat4 load(const float* p) { return vfloat4(_mm_loadu_ps(p)); }
-    void store(float* p) const { _mm_storeu_ps(p, m); }
-    float operator[](int i) const {
+    TANDEM_SIMD_INLINE explicit vfloat4(__m128 v) : m(v) {}
+    TANDEM_SIMD_INLINE vfloat4(float s) : m(_mm_set1_ps(s)) {}  // NOLINT: broadcast is the natural conversion
+    TANDEM_SIMD_INLINE vfloat4(float a, float b, float c, float d) : m(_mm_setr_ps(a, b, c, d)) {}
+    TANDEM_SIMD_INLINE static vfloat4 load(const float* p) { return vfloat4(_mm_loadu_ps(p)); }
+    TANDEM_SIMD_INLINE void store(float* p) const { _mm_storeu_ps(p, m); }
+    TANDEM_SIMD_INLINE float operator[](int i) const {
         alignas(16) float v[4];
         _mm_store_ps(v, m);
         return v[i];
     }
 
-    friend vfloat4 operator+(vfloat4 a, vfloat4 b) { return vfloat4(_mm_add_ps(a.m, b.m)); }
-    friend vfloat4 operator-(vfloat4 a, vfloat4 b) { return vfloat4(_mm_sub_ps(a.m, b.m)); }
-    friend vfloat4 operator*(vfloat4 a, vfloat4 b) { return vfloat4(_mm_mul_ps(a.m, b.m)); }
-    friend vfloat4 operator/(vfloat4 a, vfloat4 b) { return vfloat4(_mm_div_ps(a.m, b.m)); }
-    friend vfloat4 operator-(vfloat4 a) { return vfloat4(_mm_xor_ps(a.m, _mm_set1_ps(-0.0f))); }
-    friend vbool4 operator<(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmplt_ps(a.m, b.m)); }
-    friend vbool4 operator<=(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmple_ps(a.m, b.m)); }
-    friend vbool4 operator>(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmpgt_ps(a.m, b.m)); }
-    friend vbool4 operator>=(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmpge_ps(a.m, b.m)); }
-    friend vbool4 operator==(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmpeq_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vfloat4 operator+(vfloat4 a, vfloat4 b) { return vfloat4(_mm_add_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vfloat4 operator-(vfloat4 a, vfloat4 b) { return vfloat4(_mm_sub_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vfloat4 operator*(vfloat4 a, vfloat4 b) { return vfloat4(_mm_mul_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vfloat4 operator/(vfloat4 a, vfloat4 b) { return vfloat4(_mm_div_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vfloat4 operator-(vfloat4 a) { return vfloat4(_mm_xor_ps(a.m, _mm_set1_ps(-0.0f))); }
+    TANDEM_SIMD_INLINE friend vbool4 operator<(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmplt_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 operator<=(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmple_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 operator>(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmpgt_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 operator>=(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmpge_ps(a.m, b.m)); }
+    TANDEM_SIMD_INLINE friend vbool4 operator==(vfloat4 a, vfloat4 b) { return vbool4(_mm_cmpeq_ps(a.m, b.m)); }
 };
 
 // mask ? a : b per lane
-inline vfloat4 select(vbool4 mask, vfloat4 a, vfloat4 b) { return vfloat4(_mm_blendv_ps(b.m, a.m, mask.m)); }
+TANDEM_SIMD_INLINE vfloat4 select(vbool4 mask, vfloat4 a, vfloat4 b) { return vfloat4(_mm_blendv_ps(b.m, a.m, mask.m)); }
 // a < b ? a : b and a > b ? a : b per lane (so a NaN in `a` yields b)
-inline vfloat4 vmin(vfloat4 a, vfloat4 b) { return vfloat4(_mm_min_ps(b.m, a.m)); }
-inline vfloat4 vmax(vfloat4 a, vfloat4 b) { return vfloat4(_mm_max_ps(b.m, a.m)); }
-inline vbool4 select(vbool4 mask, vbool4 a, vbool4 b) { return vbool4(_mm_blendv_ps(b.m, a.m, mask.m)); }
-inline vbool4 signbit(vfloat4 a) { return vbool4(_mm_castsi128_ps(_mm_srai_epi32(_mm_castps_si128(a.m), 31))); }
-inline vfloat4 vabs(vfloat4 a) { return vfloat4(_mm_andnot_ps(_mm_set1_ps(-0.0f), a.m)); }
+TANDEM_SIMD_INLINE vfloat4 vmin(vfloat4 a, vfloat4 b) { return vfloat4(_mm_min_ps(b.m, a.m)); }
+TANDEM_SIMD_INLINE vfloat4 vmax(vfloat4 a, vfloat4 b) { return vfloat4(_mm_max_ps(b.m, a.m)); }
+TANDEM_SIMD_INLINE vbool4 select(vbool4 mask, vbool4 a, vbool4 b) { return vbool4(_mm_blendv_ps(b.m, a.m, mask.m)); }
+TANDEM_SIMD_INLINE vbool4 signbit(vfloat4 a) { return vbool4(_mm_castsi128_ps(_mm_srai_epi32(_mm_castps_si128(a.m), 31))); }
+TANDEM_SIMD_INLINE vfloat4 vabs(vfloat4 a) { return vfloat4(_mm_andnot_ps(_mm_set1_ps(-0.0f), a.m)); }
 
 #else  // portable fallback: plain per-lane arithmetic with the same semantics
 
@@ -155,15 +177,16 @@ inline vfloat4 vabs(vfloat4 a) { return {std::fabs(a.v[0]), std::fabs(a.v[1]), s
 #endif
 
 // Horizontal reductions (NaN lanes are skipped unless lane 0 is NaN).
-inline float reduce_min(vfloat4 a) {
+TANDEM_SIMD_INLINE float reduce_min(vfloat4 a) {
     const vfloat4 pairs = vmin(a, vfloat4(a[2], a[3], a[0], a[1]));
     return pairs[0] < pairs[1] ? pairs[0] : pairs[1];
 }
-inline float reduce_max(vfloat4 a) {
+TANDEM_SIMD_INLINE float reduce_max(vfloat4 a) {
     const vfloat4 pairs = vmax(a, vfloat4(a[2], a[3], a[0], a[1]));
     return pairs[0] > pairs[1] ? pairs[0] : pairs[1];
 }
 // Index of the lowest set lane; the mask must not be empty.
-inline int first_lane(int bits) { return __builtin_ctz(static_cast<unsigned>(bits)); }
+TANDEM_SIMD_INLINE int first_lane(int bits) { return __builtin_ctz(static_cast<unsigned>(bits)); }
 
+TANDEM_ISA_END
 }  // namespace tandem

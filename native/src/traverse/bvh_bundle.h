@@ -11,6 +11,8 @@
 // traced packet by packet; answers never depend on the rays being coherent.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <algorithm>
 #include <array>
 #include <cstdint>
@@ -27,6 +29,7 @@
 #include "triangle_packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 constexpr int kBundlePackets = 16;  // 8x8 rays as 4x4 packets of 2x2: the paper's bundle
 constexpr int kBundleRays = kBundlePackets * kPacketWidth;
@@ -197,4 +200,5 @@ void trace_bvh_bundle(const Bvh& bvh, const RayPacket4* packets, int count, Bund
     }
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -8,6 +8,8 @@
 // enter it. That keeps every lane's answer identical to the single-ray answer.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <array>
 
 #include "../accel/bvh_build.h"
@@ -20,6 +22,7 @@
 #include "triangle_packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // Counting convention: one box test per packet/box test and one triangle test per
 // lane of a packet/triangle test (the work the SIMD unit does), summed over the call.
@@ -96,4 +99,5 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket4& packet, PacketHits& best
     }
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -7,6 +7,8 @@
 // same primitive.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <algorithm>
 #include <array>
 
@@ -19,6 +21,7 @@
 #include "slab.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 template <Query kQuery>
 bool trace_bvh_single(const Bvh& bvh, const Ray& ray, Hit& hit, TraceStats& stats) {
@@ -89,4 +92,5 @@ bool trace_bvh_single(const Bvh& bvh, const Ray& ray, Hit& hit, TraceStats& stat
     return found;
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -5,6 +5,8 @@
 // finite reciprocals; other bundles are traced packet by packet.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <cmath>
 
 #include "../core/bbox.h"
@@ -14,6 +16,7 @@
 #include "packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 struct IntervalFrustum {
     bool valid = false;
@@ -91,4 +94,5 @@ struct IntervalFrustum {
     }
 };
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -2,6 +2,8 @@
 // single-ray kernel: smaller t wins, and on equal t the lower primitive id.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <cstdint>
 
 #include "../simd/vfloat4.h"
@@ -10,6 +12,7 @@
 #include "triangle_packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // Starts a packet's search: nothing found, culling at each ray's own tmax.
 inline void begin_packet_search(const RayPacket4& packet, PacketHits& best) {
@@ -37,4 +40,5 @@ inline void merge_packet_hits(const RayPacket4& packet, vbool4 hit, const Packet
     for (int bits = take; bits; bits &= bits - 1) best.prim[first_lane(bits)] = static_cast<std::int32_t>(prim);
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

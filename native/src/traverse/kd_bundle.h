@@ -13,6 +13,8 @@
 // origin are traced as packets.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <array>
 #include <cstdint>
 
@@ -29,6 +31,7 @@
 #include "triangle_packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 template <Query kQuery>
 void trace_kd_bundle(const KdTree& kd, const RayPacket4* packets, int count, BundleResult& result,
@@ -128,4 +131,5 @@ void trace_kd_bundle(const KdTree& kd, const RayPacket4* packets, int count, Bun
     }
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -9,6 +9,8 @@
 // lane performs the single-ray kernel's arithmetic (kd_single.h) and so gets its answer.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <array>
 
 #include "../accel/kd_node.h"
@@ -22,6 +24,7 @@
 #include "triangle_packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 namespace detail {
 
@@ -258,4 +261,5 @@ void trace_kd_packet(const KdTree& kd, const RayPacket4& packet, PacketHits& bes
     }
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

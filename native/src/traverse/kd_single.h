@@ -13,6 +13,8 @@
 // as the BVH kernels, hence the same answers.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -26,6 +28,7 @@
 #include "slab.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // The last few triangles a ray (or packet) tested. 8 entries: big triangles are repeated in
 // the leaves a ray crosses one after another, so a short memory catches nearly all repeats.
@@ -150,4 +153,5 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
     return found;
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -2,6 +2,8 @@
 // triangle tests need. Lanes whose ray is invalid (see ray_is_valid) start inactive.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <cmath>
 #include <cstdint>
 
@@ -10,6 +12,7 @@
 #include "../simd/vfloat4.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // What an unused lane holds: finite, non-zero, and an empty interval.
 inline constexpr Ray kInactiveRay{{0.0f, 0.0f, 0.0f}, {0.0f, 0.0f, 1.0f}, 0.0f, -1.0f};
@@ -105,6 +108,9 @@ struct RayPacket4 {
 
 // Closest-hit results of one packet, and the distance each lane still searches to.
 struct PacketHits {
+    // User-provided, not implicit: GCC compiles implicit members without the kernels'
+    // target pragma (trace_kernels.cpp), so their vfloat4 broadcasts could not inline.
+    PacketHits() {}  // NOLINT(modernize-use-equals-default)
     vfloat4 cull{kInfinity};  // the ray's tmax, then just beyond its best hit (query.h)
     vfloat4 t{kInfinity};
     vfloat4 u{0.0f};
@@ -112,4 +118,5 @@ struct PacketHits {
     std::int32_t prim[4] = {kNoHit, kNoHit, kNoHit, kNoHit};
 };
 
+TANDEM_ISA_END
 }  // namespace tandem

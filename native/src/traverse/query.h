@@ -1,11 +1,14 @@
 // What a traversal looks for.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <cstdint>
 
 #include "../core/ray.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 enum class Query {
     Closest,  // the nearest hit (smallest t, then smallest primitive id)
@@ -30,4 +33,5 @@ inline bool improves_closest(bool found, const Hit& best, float t, std::uint32_t
     return !found || t < best.t || (t == best.t && prim < static_cast<std::uint32_t>(best.prim));
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -1,6 +1,8 @@
 // Robust ray/box slab test shared by every BVH kernel.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include <cmath>
 
 #include "../accel/bvh_node.h"
@@ -9,6 +11,7 @@
 #include "../core/vec.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // Per-ray data for box tests: reciprocal direction and which box side is entered first.
 // A zero direction component gives an infinite reciprocal of the same sign, which the
@@ -54,4 +57,5 @@ inline bool slab_test(const BvhNode& node, const SlabRay& ray, float tmin, float
     return slab_interval(node.lower, node.upper, ray, tmin, tmax, t_entry, t_exit);
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -1,12 +1,15 @@
 // The robust slab test of slab.h for a 2x2 packet against one box.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include "../accel/bvh_node.h"
 #include "../core/float_bounds.h"
 #include "../simd/vfloat4.h"
 #include "packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 // Lane-wise widen_far() (core/float_bounds.h).
 inline vfloat4 widen_far(vfloat4 t) {
@@ -45,4 +48,5 @@ inline vbool4 slab_test_packet(const BvhNode& node, const RayPacket4& p, vfloat4
     return slab_test_packet(node.lower, node.upper, p, tmax, t_entry);
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -3,11 +3,14 @@
 // so a lane's answer is bit for bit the single-ray answer.
 #pragma once
 
+#include "../simd/isa.h"
+
 #include "../accel/bvh_node.h"
 #include "../simd/vfloat4.h"
 #include "packet.h"
 
 namespace tandem {
+TANDEM_ISA_BEGIN
 
 struct PacketTriangleHit {
     vfloat4 t, u, v;
@@ -93,4 +96,5 @@ inline vbool4 intersect_triangle_packet(const RayPacket4& p, const LeafTriangle&
     return hit;
 }
 
+TANDEM_ISA_END
 }  // namespace tandem

@@ -1,0 +1,44 @@
+// The batch trace entry points of one instruction set, and the choice among them at run
+// time: the best ISA this CPU supports, or the one TANDEM_ISA (sse42|avx2|avx512) names.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "../accel/stats.h"
+#include "../core/ray.h"
+#include "scene.h"
+
+namespace tandem {
+
+struct TraceKernels {
+    const char* isa;  // "sse42", "avx2", "avx512" or "generic"
+    void (*intersect_span)(const Scene&, std::span<const Ray>, std::span<Hit>, TreeKind, TraceMode, unsigned,
+                           TraceStats&, unsigned);
+    void (*occluded_span)(const Scene&, std::span<const Ray>, std::span<std::uint8_t>, TreeKind, TraceMode, unsigned,
+                          TraceStats&, unsigned);
+    void (*intersect_arrays)(const Scene&, const RayArrays&, const HitArrays&, TreeKind, TraceMode, unsigned,
+                             TraceStats&, unsigned);
+    void (*occluded_arrays)(const Scene&, const RayArrays&, bool*, TreeKind, TraceMode, unsigned, TraceStats&,
+                            unsigned);
+};
+
+// What the process traces with, and why.
+struct IsaChoice {
+    std::string active;                 // the kernels in use
+    std::string requested;              // TANDEM_ISA or use_isa(), empty for automatic
+    std::vector<std::string> compiled;  // kernels in this build, baseline first
+    std::vector<std::string> supported; // those this CPU can run
+    std::string note;                   // why the request was not honoured, if it was not
+};
+
+// The kernels in use (chosen on first call from the CPU and TANDEM_ISA).
+const TraceKernels& active_trace_kernels();
+IsaChoice isa_choice();
+// Switches every later trace to `isa` ("auto" for the best supported); throws
+// std::invalid_argument for an ISA that is not compiled in or that this CPU lacks.
+void use_isa(const std::string& isa);
+
+}  // namespace tandem
