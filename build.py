@@ -15,12 +15,48 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
-VENV = ROOT / ".venv"
-REQUIREMENTS = ROOT / "requirements.txt"
 NATIVE = ROOT / "native"
 BUILD_DIR = ROOT / "build" / "native"
-# Blender 4.2 to 5.0 embed Python 3.11; bpy 5.0.x wheels exist only for it.
-PYTHON_VERSION = (3, 11)
+# The Pythons Tandem runs and is tested under, each with its own virtual environment,
+# pinned requirements and native build folder: Blender 4.2 to 5.0 embed Python 3.11
+# (bpy 5.0.x wheels exist only for it), Blender 5.1+ embeds 3.13 (bpy 5.1.x).
+PYTHONS = {
+    (3, 11): (".venv", "requirements.txt", "release"),
+    (3, 13): (".venv-py313", "requirements-py313.txt", "release-py313"),
+}
+DEFAULT_PYTHON = (3, 11)
+# `build.py test --python 3.13` sets this, so the build.py commands its tests run use the
+# same environment.
+PYTHON_ENV_VAR = "TANDEM_PYTHON"
+
+
+def parse_python_version(text):
+    try:
+        version = tuple(int(part) for part in text.split("."))
+    except ValueError:
+        version = ()
+    if version not in PYTHONS:
+        known = ", ".join("{}.{}".format(*v) for v in PYTHONS)
+        sys.exit(f"build.py: --python must be one of {known}, got '{text}'")
+    return version
+
+
+def select_python(version):
+    """Makes `version`'s environment the one every command uses (and hands it on to the
+    build.py commands that tests start)."""
+    global PYTHON_VERSION, VENV, REQUIREMENTS, NATIVE_BUILD_DIR
+    folder, requirements, build = PYTHONS[version]
+    PYTHON_VERSION = version
+    VENV = ROOT / folder
+    REQUIREMENTS = ROOT / requirements
+    NATIVE_BUILD_DIR = BUILD_DIR / build
+    if version == DEFAULT_PYTHON:
+        os.environ.pop(PYTHON_ENV_VAR, None)
+    else:
+        os.environ[PYTHON_ENV_VAR] = "{}.{}".format(*version)
+
+
+select_python(parse_python_version(os.environ[PYTHON_ENV_VAR]) if os.environ.get(PYTHON_ENV_VAR) else DEFAULT_PYTHON)
 
 
 def log(message):
@@ -37,14 +73,17 @@ def venv_python():
 
 
 def find_base_python():
-    """A Python 3.11 to create the virtual environment with."""
+    """A Python of the selected version to create the virtual environment with."""
     if sys.version_info[:2] == PYTHON_VERSION:
         return sys.executable
     found = find_python(PYTHON_VERSION)
     if found is None:
+        bpy_line = next(
+            (line.strip() for line in REQUIREMENTS.read_text().splitlines() if line.startswith("bpy")), "bpy"
+        )
         sys.exit(
-            "build.py: Python {}.{} is needed for bpy 5.0 (Blender's Python); install it and retry".format(
-                *PYTHON_VERSION
+            "build.py: Python {}.{} is needed for {} (Blender's Python); install it (e.g. with pyenv) and retry".format(
+                *PYTHON_VERSION, bpy_line
             )
         )
     return found
@@ -104,7 +143,7 @@ def cmd_build(_args=None):
         "--no-deps",
         "--quiet",
         NATIVE,
-        f"-Cbuild-dir={BUILD_DIR / 'release'}",
+        f"-Cbuild-dir={NATIVE_BUILD_DIR}",
     ]
     if run(command) != 0:
         sys.exit("build.py: building the native module failed")
@@ -125,8 +164,9 @@ def cmd_bench(args):
     return tool("bench.py", args.rest)
 
 
-# Blender 5.1+ embeds Python 3.13: a second wheel makes the extension work there too.
-EXTRA_WHEEL_PYTHONS = ((3, 13),)
+# The package's wheels: 3.11 (Blender 4.2-5.0) always; 3.13 (Blender 5.1+) where a Python
+# 3.13 is installed.
+PACKAGE_PYTHONS = ((3, 11), (3, 13))
 # What building a wheel needs, pinned as in requirements.txt.
 WHEEL_BUILD_REQUIREMENTS = ("nanobind==3.1.0", "scikit-build-core==1.2.0")
 
@@ -149,12 +189,16 @@ def find_python(version):
 
 
 def wheel_builder(version):
-    """A small virtual environment of Python `version` that can build the native wheel."""
-    base = find_python(version)
+    """A virtual environment of Python `version` that can build the native wheel: the
+    version's own environment (made small here if it does not exist yet; `build.py test
+    --python` fills it up later)."""
+    if version == PYTHON_VERSION:
+        return venv_python()
+    folder = ROOT / PYTHONS[version][0]
+    python = folder / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    base = python if python.exists() else find_python(version)
     if base is None:
         return None
-    folder = ROOT / ".venv-py{}{}".format(*version)
-    python = folder / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
     if not python.exists() and run([base, "-m", "venv", folder]) != 0:
         sys.exit(f"build.py: could not create {folder}")
     wanted = ",".join(WHEEL_BUILD_REQUIREMENTS)
@@ -219,14 +263,16 @@ def cmd_package(_args=None):
     if wheel_dir.exists():
         shutil.rmtree(wheel_dir)
     wheel_dir.mkdir(parents=True)
-    # The release build folder is reused: the 3.11 wheel costs no recompilation.
-    wheels = [build_wheel(venv_python(), BUILD_DIR / "release", wheel_dir)]
-    for version in EXTRA_WHEEL_PYTHONS:
+    # Each version's release build folder is reused: its wheel costs no recompilation.
+    wheels = []
+    for version in PACKAGE_PYTHONS:
         python = wheel_builder(version)
         if python is None:
+            if version == DEFAULT_PYTHON:
+                sys.exit("build.py: the package needs Python {}.{} for its main wheel".format(*version))
             log("no Python {}.{} here: the package has no wheel for it".format(*version))
             continue
-        wheels.append(build_wheel(python, BUILD_DIR / "release-py{}{}".format(*version), wheel_dir))
+        wheels.append(build_wheel(python, BUILD_DIR / PYTHONS[version][2], wheel_dir))
     stage = dist / "stage" / "tandem"
     if stage.exists():
         shutil.rmtree(stage)
@@ -274,7 +320,7 @@ def build_sanitized():
     """The native module with AddressSanitizer and UBSan, in its own folder (never
     installed into .venv, so the normal build stays as it is)."""
     cmd_setup()
-    folder = BUILD_DIR / "sanitize"
+    folder = NATIVE_BUILD_DIR.with_name(NATIVE_BUILD_DIR.name.replace("release", "sanitize"))
     configure = [
         "cmake",
         "-S",
@@ -308,8 +354,25 @@ def sanitizer_runtime():
     sys.exit("build.py: libasan.so not found (install gcc's AddressSanitizer runtime)")
 
 
+def take_option(rest, name):
+    """Removes `--name VALUE` or `--name=VALUE` from `rest`; returns VALUE or None."""
+    for k, arg in enumerate(rest):
+        if arg == name and k + 1 < len(rest):
+            value = rest[k + 1]
+            del rest[k : k + 2]
+            return value
+        if arg.startswith(name + "="):
+            del rest[k]
+            return arg.split("=", 1)[1]
+    return None
+
+
 def cmd_test(args):
     rest = list(args.rest)
+    python = take_option(rest, "--python")
+    if python is not None:
+        select_python(parse_python_version(python))
+        log("testing under Python {}.{} ({})".format(*PYTHON_VERSION, VENV.name))
     if "--sanitize" in rest:
         rest.remove("--sanitize")
         folder = build_sanitized()

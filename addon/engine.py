@@ -4,7 +4,7 @@ import traceback
 
 import bpy
 
-from . import session
+from . import passes, session
 from .export import ExportError
 
 
@@ -29,6 +29,9 @@ class TandemRenderEngine(bpy.types.RenderEngine):
             # A bug in Tandem ends in an error report (and its traceback), not a render that just stops.
             traceback.print_exc()
             session.report(self, "ERROR", f"Tandem internal error: {type(error).__name__}: {error} (see the console)")
+
+    def update_render_passes(self, scene=None, renderlayer=None):
+        passes.register(self, scene, renderlayer)
 
 
 def register():

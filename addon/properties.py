@@ -65,7 +65,7 @@ class TandemRenderSettings(bpy.types.PropertyGroup):
     )
     ao_distance: bpy.props.FloatProperty(
         name="AO Distance",
-        description="Length of the ambient occlusion rays",
+        description="Length of the ambient occlusion rays, of the shading and of the AO pass",
         default=10.0,
         min=1e-6,
         soft_max=1000.0,

@@ -2,8 +2,11 @@
 
 import time
 
+import numpy as np
+
 import tandem_core
 
+from . import passes
 from .export import export_scene
 
 # How long one wait for tiles may block: bounds the delay between Esc and cancellation.
@@ -30,9 +33,26 @@ def cancel_requested(engine):
 
 
 def resolution(scene):
+    """The image size, as Blender computes it: size * percentage / 100 in integers."""
     render = scene.render
-    scale = render.resolution_percentage / 100.0
-    return max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))
+    percentage = render.resolution_percentage
+    return max(1, render.resolution_x * percentage // 100), max(1, render.resolution_y * percentage // 100)
+
+
+def border_region(scene, width, height):
+    """The pixels a border render traces, (x, y, w, h) with rows bottom-up, or None for the
+    whole image. Blender computes its render result's rectangle the same way (float border
+    times image size, truncated), and begin_result's coordinates are relative to it."""
+    render = scene.render
+    if not render.use_border:
+        return None
+    x0, x1 = (int(np.float32(v) * np.float32(width)) for v in (render.border_min_x, render.border_max_x))
+    y0, y1 = (int(np.float32(v) * np.float32(height)) for v in (render.border_min_y, render.border_max_y))
+    x0, y0 = min(max(x0, 0), width - 1), min(max(y0, 0), height - 1)
+    x1, y1 = min(max(x1, x0 + 1), width), min(max(y1, y0 + 1), height)
+    if (x0, y0, x1, y1) == (0, 0, width, height):
+        return None
+    return x0, y0, x1 - x0, y1 - y0
 
 
 def _threads(scene):
@@ -46,6 +66,9 @@ def render_frame(engine, depsgraph):
     scene = depsgraph.scene
     settings = scene.tandem
     width, height = resolution(scene)
+    region = border_region(scene, width, height)
+    view_layer = depsgraph.view_layer
+    layer_passes = passes.enabled(view_layer)
 
     t_export = time.perf_counter()
     exported = export_scene(depsgraph, width, height)
@@ -76,6 +99,8 @@ def render_frame(engine, depsgraph):
         ao_samples=settings.ao_samples,
         ao_distance=settings.ao_distance,
         gi_bounces=settings.gi_bounces,
+        passes=[p.native for p in layer_passes],
+        region=region,
     )
     scene_stats = {
         "triangles": exported.mesh.triangle_count,
@@ -89,14 +114,14 @@ def render_frame(engine, depsgraph):
     # The native scene and job hold their own copies now: dropping the exported arrays
     # (about 60 B per triangle) lowers the peak memory of a large scene while its trees build.
     del exported
-    layer_name = depsgraph.view_layer.name
     triangles = scene_stats["triangles"]
     engine.update_stats(
         "", f"Tandem | {triangles:,} triangles, {scene_stats['export_bytes'] / 2**20:.0f} MiB | building trees"
     )
+    passes.add_to_result(engine, view_layer)
     job.start()
     try:
-        _stream_tiles(engine, job, layer_name, triangles)
+        _stream_tiles(engine, job, view_layer.name, triangles, region[:2] if region else (0, 0))
     finally:
         job.cancel()
         job.join()
@@ -160,13 +185,18 @@ def describe_progress(stats):
     )
 
 
-def _stream_tiles(engine, job, layer_name, triangles):
+def _stream_tiles(engine, job, layer_name, triangles, origin):
+    """Hands each finished tile to Blender. `origin`: the border region's corner, which is
+    (0, 0) of Blender's render result in a border render."""
     cancelled = False
     while True:
         tiles = job.wait_tiles(POLL_SECONDS)
-        for x, y, w, h, rgba, _samples in tiles:
-            result = engine.begin_result(x, y, w, h, layer=layer_name)
-            result.layers[0].passes["Combined"].rect.foreach_set(rgba.reshape(-1))
+        for x, y, w, h, rgba, _samples, tile_passes in tiles:
+            result = engine.begin_result(x - origin[0], y - origin[1], w, h, layer=layer_name)
+            layer = result.layers[0]
+            layer.passes["Combined"].rect.foreach_set(rgba.reshape(-1))
+            for native_name, values in tile_passes.items():
+                layer.passes[passes.BY_NATIVE_NAME[native_name].name].rect.foreach_set(values.reshape(-1))
             engine.end_result(result)
         stats = job.stats()
         engine.update_progress(stats["progress"])

@@ -20,6 +20,8 @@ STOCK_PANELS = (
     "RENDER_PT_format",
     "RENDER_PT_frame_range",
     "RENDER_PT_output",
+    "VIEWLAYER_PT_context_layer",
+    "VIEWLAYER_PT_layer",
 )
 
 
@@ -58,7 +60,7 @@ class RENDER_PT_tandem_light_paths(TandemPanel, bpy.types.Panel):
         layout.prop(settings, "gi_bounces")
         layout.prop(settings, "ao_samples")
         row = layout.row()
-        row.enabled = settings.ao_samples > 0
+        row.enabled = settings.ao_samples > 0 or context.view_layer.use_pass_ambient_occlusion
         row.prop(settings, "ao_distance")
 
 
@@ -77,7 +79,31 @@ class RENDER_PT_tandem_performance(TandemPanel, bpy.types.Panel):
         row.prop(context.scene.render, "threads")
 
 
-CLASSES = (RENDER_PT_tandem_sampling, RENDER_PT_tandem_light_paths, RENDER_PT_tandem_performance)
+class VIEWLAYER_PT_tandem_passes(TandemPanel, bpy.types.Panel):
+    bl_label = "Passes"
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        view_layer = context.view_layer
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        column = layout.column(heading="Include")
+        column.prop(view_layer, "use_pass_combined")
+        column.prop(view_layer, "use_pass_z")
+        column.prop(view_layer, "use_pass_normal")
+        column.prop(view_layer, "use_pass_ambient_occlusion", text="Ambient Occlusion")
+        row = layout.row()
+        row.active = view_layer.use_pass_ambient_occlusion
+        row.prop(context.scene.tandem, "ao_distance")
+
+
+CLASSES = (
+    RENDER_PT_tandem_sampling,
+    RENDER_PT_tandem_light_paths,
+    RENDER_PT_tandem_performance,
+    VIEWLAYER_PT_tandem_passes,
+)
 
 
 def _stock_panels():

@@ -66,15 +66,26 @@ def make_job(
 
 def render_image(job, width, height):
     """Runs a job to completion and assembles its tiles; also returns how often each pixel came."""
+    image, _, coverage = render_with_passes(job, width, height)
+    return image, coverage
+
+
+def render_with_passes(job, width, height):
+    """As render_image, plus the whole-image buffers of the passes the job computes
+    (name -> (height, width, channels)); pixels outside a border region stay 0."""
     job.start()
     image = np.zeros((height, width, 4), np.float32)
+    passes = {}
     coverage = np.zeros((height, width), np.int32)
     while True:
         tiles = job.wait_tiles(0.05)
-        for x, y, w, h, rgba, _samples in tiles:
+        for x, y, w, h, rgba, _samples, tile_passes in tiles:
             image[y : y + h, x : x + w] = rgba
             coverage[y : y + h, x : x + w] += 1
+            for name, values in tile_passes.items():
+                whole = passes.setdefault(name, np.zeros((height, width, values.shape[2]), np.float32))
+                whole[y : y + h, x : x + w] = values
         if job.stats()["finished"] and not tiles:
             break
     job.join()
-    return image, coverage
+    return image, passes, coverage

@@ -53,7 +53,7 @@ def render_passes(job, width, height):
     snapshots = []
     while True:
         tiles = job.wait_tiles(0.05)
-        for x, y, w, h, rgba, samples in tiles:
+        for x, y, w, h, rgba, samples, _passes in tiles:
             image[y : y + h, x : x + w] = rgba
             tile_samples[(x, y)] = samples
         stats = job.stats()

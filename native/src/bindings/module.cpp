@@ -436,12 +436,58 @@ std::vector<Light> read_lights(nb::handle obj) {
     return lights;
 }
 
+// The render passes RenderJob can compute besides Combined, by their Python names.
+constexpr const char* kPassNames[] = {"depth", "normal", "ao"};
+
+PassSet read_passes(nb::handle obj) {
+    PassSet passes;
+    if (obj.is_none()) return passes;
+    if (nb::isinstance<nb::str>(obj)) fail("passes must be a sequence of pass names, e.g. ('depth', 'normal', 'ao')");
+    for (nb::handle item : nb::iter(obj)) {
+        if (!nb::isinstance<nb::str>(item)) fail("passes must be a sequence of pass names (strings)");
+        const std::string name = nb::cast<std::string>(item);
+        if (name == "depth") {
+            passes.depth = true;
+        } else if (name == "normal") {
+            passes.normal = true;
+        } else if (name == "ao") {
+            passes.ao = true;
+        } else {
+            fail("passes: unknown pass '" + name + "' (known: 'depth', 'normal', 'ao')");
+        }
+    }
+    return passes;
+}
+
+// The region of a border render: None for the whole image, else (x, y, w, h) in pixels,
+// rows bottom-up, inside the image.
+void read_region(nb::handle obj, RenderSettings& settings) {
+    if (obj.is_none()) return;
+    std::vector<long long> v;
+    for (nb::handle item : nb::iter(obj)) {
+        if (!nb::isinstance<nb::int_>(item)) fail("region must be None or (x, y, w, h) in whole pixels");
+        v.push_back(nb::cast<long long>(item));
+    }
+    if (v.size() != 4) fail("region must be None or (x, y, w, h) in whole pixels");
+    const long long width = settings.width, height = settings.height;
+    if (v[0] < 0 || v[1] < 0 || v[2] < 1 || v[3] < 1 || v[0] + v[2] > width || v[1] + v[3] > height) {
+        fail("region (" + std::to_string(v[0]) + ", " + std::to_string(v[1]) + ", " + std::to_string(v[2]) + ", " +
+             std::to_string(v[3]) + ") must have w, h >= 1 and lie inside the " + std::to_string(width) + "x" +
+             std::to_string(height) + " image");
+    }
+    settings.region_x = static_cast<std::uint32_t>(v[0]);
+    settings.region_y = static_cast<std::uint32_t>(v[1]);
+    settings.region_w = static_cast<std::uint32_t>(v[2]);
+    settings.region_h = static_cast<std::uint32_t>(v[3]);
+}
+
 RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::uint32_t height,
                               const nb::dict& camera, nb::handle base_colors, const MaterialInputs& material_inputs,
                               nb::handle triangle_material, nb::handle lights, nb::handle world_color,
                               nb::handle corner_normals,
                               std::uint32_t samples, std::uint32_t seed, unsigned threads, std::uint32_t tile_size,
-                              bool transparent_background, const TraceOptions& trace_options) {
+                              bool transparent_background, const TraceOptions& trace_options, nb::handle passes,
+                              nb::handle region) {
     if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
         fail("image size must be between 1 and " + std::to_string(kMaxImageSide) + " pixels per side, got " +
              std::to_string(width) + "x" + std::to_string(height));
@@ -494,6 +540,8 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
     settings.tile_size = tile_size;
     settings.transparent_background = transparent_background;
     apply_trace_options(trace_options, settings);
+    settings.passes = read_passes(passes);
+    read_region(region, settings);
     return {scene.scene, std::move(shading), make_camera(camera), settings};
 }
 
@@ -505,8 +553,16 @@ nb::list wait_tiles(RenderJob& job, double timeout) {
     }
     nb::list out;
     for (RenderedTile& t : tiles) {
+        nb::dict passes;
+        if (!t.depth.empty()) passes["depth"] = to_numpy_image(std::move(t.depth), t.rect.h, t.rect.w, 1);
+        if (!t.normal.empty()) passes["normal"] = to_numpy_image(std::move(t.normal), t.rect.h, t.rect.w, 3);
+        if (!t.ao.empty()) {
+            std::vector<float> grey(3 * t.ao.size());  // AO as grey RGB, as Cycles' AO pass
+            for (std::size_t i = 0; i < t.ao.size(); ++i) grey[3 * i] = grey[3 * i + 1] = grey[3 * i + 2] = t.ao[i];
+            passes["ao"] = to_numpy_image(std::move(grey), t.rect.h, t.rect.w, 3);
+        }
         out.append(nb::make_tuple(t.rect.x, t.rect.y, t.rect.w, t.rect.h,
-                                  to_numpy_image(std::move(t.rgba), t.rect.h, t.rect.w, 4), t.samples));
+                                  to_numpy_image(std::move(t.rgba), t.rect.h, t.rect.w, 4), t.samples, passes));
     }
     return out;
 }
@@ -592,6 +648,16 @@ nb::dict render_stats(const RenderJob& job) {
     }
     d["passes"] = passes;
     d["strategy"] = strategy_name(job.settings().strategy);
+    nb::list computed;
+    computed.append("combined");
+    const PassSet& on = job.settings().passes;
+    const bool flags[] = {on.depth, on.normal, on.ao};
+    for (std::size_t k = 0; k < std::size(kPassNames); ++k) {
+        if (flags[k]) computed.append(kPassNames[k]);
+    }
+    d["passes_computed"] = computed;
+    const RenderSettings& rs = job.settings();
+    d["region"] = nb::make_tuple(rs.region_x, rs.region_y, rs.region_w, rs.region_h);
     nb::dict trees;
     for (const TreeKind tree : {TreeKind::Bvh, TreeKind::Bsp}) trees[tree_name(tree)] = tree_report(job.scene(), tree);
     d["trees"] = trees;
@@ -645,6 +711,9 @@ NB_MODULE(tandem_core, m) {
         nb::list keys;
         for (const char* key : kLightKeys) keys.append(key);
         m.attr("LIGHT_KEYS") = nb::tuple(keys);
+        nb::list passes;
+        for (const char* name : kPassNames) passes.append(name);
+        m.attr("PASS_NAMES") = nb::tuple(passes);
     }
     m.def("hardware_threads", &hardware_threads, "Number of hardware threads the renderer uses by default.");
 
@@ -686,12 +755,14 @@ NB_MODULE(tandem_core, m) {
                 nb::handle emission, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
-                std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces) {
+                std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
+                nb::handle passes, nb::handle region) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors, {metallic, transmission, ior, emission},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
-                     {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces});
+                     {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
+                     region);
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
              },
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
@@ -700,17 +771,22 @@ NB_MODULE(tandem_core, m) {
              "ior"_a = nb::none(), "emission"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
-             "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u,
+             "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
+             "region"_a = nb::none(),
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior (M,) and "
              "emission (M, 3). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
              "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "
-             "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow'. strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays).")
+             "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow'. strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays). "
+             "passes: the render passes to compute besides Combined, any of 'depth' (along the view axis, 1e10 on the "
+             "background), 'normal' (world-space shading normal) and 'ao' (unoccluded fraction within ao_distance); "
+             "region: None or (x, y, w, h), the only pixels traced (a border render).")
         .def("start", &RenderJob::start)
         .def("wait_tiles", &wait_tiles, "timeout"_a = 0.05,
-             "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4], samples), ...]: the tiles a pass "
-             "updated since the last call, each with its mean over `samples` samples per pixel.")
+             "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4], samples, passes), ...]: the tiles a "
+             "pass updated since the last call (x, y in the whole image), each with its mean over `samples` samples per "
+             "pixel; passes: dict of the passes asked for, 'depth' [h, w, 1], 'normal' [h, w, 3], 'ao' [h, w, 3].")
         .def("cancel", &RenderJob::cancel)
         .def("join", &RenderJob::join, nb::call_guard<nb::gil_scoped_release>())
         .def("stats", &render_stats);

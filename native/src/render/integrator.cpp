@@ -96,10 +96,11 @@ void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_ind
 }
 
 void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
-                                 TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
+                                 PassSums& passes, TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
     make_camera_wave(tile, sample_index, s);
     s.camera.hits.resize(s.camera.size());
     dispatcher.intersect(RayType::Primary, s.camera.rays, s.camera.coherent, s.camera.hits, counts);
+    add_camera_passes(tile, sample_index, passes, s, dispatcher, counts);
 
     // Level 0 is the camera wave; level n > 0 holds the secondary and GI rays of level n - 1.
     std::array<const Wave*, 2> level = {&s.camera, nullptr};
@@ -113,7 +114,10 @@ void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_inde
             spawn_specular(*wave, s);
         }
         light_points(tile, sample_index, accum, s, dispatcher, counts);
-        occlude_points(tile, sample_index, accum, s, dispatcher, counts);
+        // At level 0 the points are the camera's diffuse hits: their shading AO rays serve the AO pass too.
+        const bool camera_level = level[0] == &s.camera;
+        occlude_points(tile, sample_index, accum, s, dispatcher, counts,
+                       camera_level && !passes.ao.empty() ? &passes.ao : nullptr);
         spawn_bounces(tile, sample_index, s);
         if (s.next_secondary.size() == 0 && s.next_bounce.size() == 0) break;
         std::swap(s.secondary, s.next_secondary);
@@ -126,12 +130,69 @@ void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_inde
     }
 }
 
+// The passes besides Combined from the camera wave just traced: depth (first sample),
+// shading normal and ambient occlusion of each camera ray's hit. The AO pass reuses the
+// shading's AO rays of diffuse hits (occlude_points) and traces kAoPassRays of its own
+// from every other hit, from the camera vertex's AO stream, which the shading leaves
+// unused there; they only feed the pass, so Combined is the same with the pass on or off.
+void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes,
+                                   TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
+    const Wave& wave = s.camera;
+    const bool depth = !passes.depth.empty() && sample_index == 0;
+    const bool normal = !passes.normal.empty();
+    const bool ao = !passes.ao.empty();
+    if (!depth && !normal && !ao) return;
+    s.ao_rays.clear();
+    s.ao_pass_pixel.clear();
+    for (std::size_t i = 0; i < wave.size(); ++i) {
+        const std::uint32_t pixel = wave.paths[i].pixel;
+        const Hit& hit = wave.hits[i];
+        if (!hit.found()) {
+            if (depth) passes.depth[pixel] = kBackgroundDepth;
+            if (ao) passes.ao[pixel] += 1.0f;  // nothing occludes the sky
+            continue;
+        }
+        const Ray& ray = wave.rays[i];
+        if (depth) passes.depth[pixel] = hit.t * dot(ray.dir, -camera_.back);
+        const auto prim = static_cast<std::uint32_t>(hit.prim);
+        Vec3f n = normalize(scene_.geometric_normal(prim));
+        if (dot(n, ray.dir) > 0.0f) n = -n;  // the side the camera sees
+        const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
+        if (normal) {
+            float* out = &passes.normal[3 * static_cast<std::size_t>(pixel)];
+            out[0] += ns.x;
+            out[1] += ns.y;
+            out[2] += ns.z;
+        }
+        if (!ao || (plan_.shading_ao && shading_.materials[shading_.triangle_material[prim]].is_diffuse())) continue;
+        const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
+        const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
+                                  stream_key(wave.paths[i].key, SampleUse::AmbientOcclusion));
+        for (std::uint32_t j = 0; j < kAoPassRays; ++j) {
+            float u1, u2;
+            stream.sample(sample_index * kAoPassRays + j, u1, u2);
+            s.ao_rays.push_back({origin, cosine_hemisphere(u1, u2, ns, n), 0.0f, settings_.ao_distance});
+        }
+        s.ao_pass_pixel.push_back(pixel);
+    }
+    if (s.ao_rays.empty()) return;
+    s.ao_coherent.assign(s.ao_rays.size(), 0);
+    s.ao_blocked.resize(s.ao_rays.size());
+    dispatcher.occluded(RayType::AmbientOcclusion, s.ao_rays, s.ao_coherent, s.ao_blocked, counts);
+    constexpr float kPerRay = 1.0f / static_cast<float>(kAoPassRays);
+    for (std::size_t k = 0; k < s.ao_pass_pixel.size(); ++k) {
+        std::uint32_t open = 0;
+        for (std::uint32_t j = 0; j < kAoPassRays; ++j) open += s.ao_blocked[k * kAoPassRays + j] == 0;
+        passes.ao[s.ao_pass_pixel[k]] += static_cast<float>(open) * kPerRay;
+    }
+}
+
 // Background, emission, and the diffuse points of a traced wave.
 void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const {
     const bool camera = wave.type == RayType::Primary;
     // With AO on, AO rays stand for the world's light on diffuse surfaces, so a GI ray
     // that escapes adds nothing (it would count that light twice).
-    const bool bounce_sees_world = !(wave.type == RayType::DiffuseBounce && plan_.has(RayType::AmbientOcclusion));
+    const bool bounce_sees_world = !(wave.type == RayType::DiffuseBounce && plan_.shading_ao);
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const PathVertex& path = wave.paths[i];
         const Hit& hit = wave.hits[i];
@@ -291,10 +352,12 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
 }
 
 // Ambient occlusion: the world's light on a diffuse point, seen through N cosine-weighted
-// rays of length ao_distance: albedo * world * (unblocked fraction).
+// rays of length ao_distance: albedo * world * (unblocked fraction). With `ao_pass` (the
+// camera's points), the unblocked fraction is added to the AO pass too.
 void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
-                                TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
-    if (!plan_.has(RayType::AmbientOcclusion) || s.points.empty()) return;
+                                TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts,
+                                std::vector<float>* ao_pass) const {
+    if (!plan_.shading_ao || s.points.empty()) return;
     const std::uint32_t n = settings_.ao_samples;
     s.ao_rays.clear();
     for (const ShadePoint& point : s.points) {
@@ -314,6 +377,7 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     for (std::size_t k = 0; k < s.points.size(); ++k) {
         std::uint32_t open = 0;
         for (std::uint32_t j = 0; j < n; ++j) open += s.ao_blocked[k * n + j] == 0;
+        if (ao_pass) (*ao_pass)[s.points[k].path.pixel] += static_cast<float>(open) * per_ray;
         if (open) {
             add_rgb(accum, s.points[k].path.pixel,
                     s.points[k].weight * shading_.world_color * (static_cast<float>(open) * per_ray));

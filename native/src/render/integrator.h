@@ -64,6 +64,14 @@ struct ShadePoint {
     std::uint8_t coherent = 0;  // the ray that found it was coherent
 };
 
+// A tile's sums of the render passes besides Combined (rows bottom-up, as the tile's
+// RGBA); a pass that is off has an empty buffer and is not computed.
+struct PassSums {
+    std::vector<float> depth;   // 1 per pixel: the first sample's depth (set, not summed)
+    std::vector<float> normal;  // 3 per pixel: sum of the first hits' shading normals
+    std::vector<float> ao;      // 1 per pixel: sum of the first hits' unoccluded fractions
+};
+
 // Buffers a worker reuses from one tile pass to the next.
 struct TileScratch {
     TileRect order_rect;                   // the tile size ray_pixel was made for
@@ -77,6 +85,7 @@ struct TileScratch {
     std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
     std::vector<Ray> ao_rays;
     std::vector<std::uint8_t> ao_coherent, ao_blocked;
+    std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
 };
 
 class Integrator {
@@ -85,9 +94,9 @@ public:
                const RenderPlan& plan);
 
     // Adds sample `sample_index` of every pixel of `tile` to `accum` (RGBA per pixel,
-    // rows bottom-up within the tile).
+    // rows bottom-up within the tile) and to the pass sums whose buffers are not empty.
     void add_sample_pass(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
-                         TileScratch& scratch, RayDispatcher& dispatcher, RayCounts& counts) const;
+                         PassSums& passes, TileScratch& scratch, RayDispatcher& dispatcher, RayCounts& counts) const;
 
 private:
     void make_camera_wave(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;
@@ -97,7 +106,9 @@ private:
     void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                       RayDispatcher& dispatcher, RayCounts& counts) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
-                        RayDispatcher& dispatcher, RayCounts& counts) const;
+                        RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
+    void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,
+                           RayDispatcher& dispatcher, RayCounts& counts) const;
     void spawn_bounces(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;
     std::uint32_t image_pixel(const TileRect& tile, std::uint32_t local) const;
 

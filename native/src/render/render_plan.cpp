@@ -19,7 +19,9 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     set(RayType::Primary, true);
     set(RayType::Shadow, diffuse && shadowed_light);
     set(RayType::Secondary, specular && settings.max_depth > 0);
-    set(RayType::AmbientOcclusion, diffuse && settings.ao_samples > 0);
+    plan.shading_ao = diffuse && settings.ao_samples > 0;
+    // The AO pass traces AO rays from every camera hit, whatever its material.
+    set(RayType::AmbientOcclusion, plan.shading_ao || settings.passes.ao);
     set(RayType::DiffuseBounce, diffuse && settings.gi_bounces > 0);
 
     auto& out = plan.left_out;
@@ -35,16 +37,22 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     } else if (settings.max_depth == 0) {
         out.push_back("secondary rays: max depth is 0");
     }
-    if (settings.ao_samples == 0) {
-        out.push_back("AO rays: ambient occlusion is off");
-    } else if (!diffuse) {
-        out.push_back("AO rays: no diffuse surface");
+    if (!plan.has(RayType::AmbientOcclusion)) {
+        if (settings.ao_samples == 0) {
+            out.push_back("AO rays: ambient occlusion is off and so is the AO pass");
+        } else {
+            out.push_back("AO rays: no diffuse surface, and the AO pass is off");
+        }
     }
     if (settings.gi_bounces == 0) {
         out.push_back("GI rays: diffuse bounces are off");
     } else if (!diffuse) {
         out.push_back("GI rays: no diffuse surface");
     }
+
+    if (!settings.passes.depth) out.push_back("depth pass: off");
+    if (!settings.passes.normal) out.push_back("normal pass: off");
+    if (!settings.passes.ao) out.push_back("AO pass: off (no AO rays are traced for it)");
 
     plan.primary_tree = route(settings.strategy, RayType::Primary, true).tree;
     // Shading points are coherent when their ray was (camera rays, coherent secondary

@@ -15,8 +15,35 @@ constexpr std::uint32_t kMaxDiffuseBounces = 16;
 // Most AO rays per shading point and sample.
 constexpr std::uint32_t kMaxAoSamples = 256;
 
+// The render passes besides Combined, as Cycles defines them; a pass that is off is not
+// computed (no buffers, no rays).
+struct PassSet {
+    // Distance along the camera's view axis to the first surface a pixel's first sample
+    // sees (kBackgroundDepth where it sees none).
+    bool depth = false;
+    // World-space shading normal of the first hit, on the side the camera sees, averaged
+    // over the samples (zero where a sample sees no surface).
+    bool normal = false;
+    // Ambient occlusion of the first hit: the unoccluded fraction of cosine-weighted rays
+    // of length ao_distance, averaged over the samples (1 where a sample sees no surface).
+    bool ao = false;
+
+    bool any() const { return depth || normal || ao; }
+};
+
+// Depth of a pixel whose first sample hits nothing: Cycles' value.
+constexpr float kBackgroundDepth = 1e10f;
+// AO rays per camera hit and sample for the AO pass, where the shading traces none there
+// (AO samples 0, or a surface that is not diffuse).
+constexpr std::uint32_t kAoPassRays = 2;
+
 struct RenderSettings {
     std::uint32_t width = 0, height = 0;
+    // The part of the image to trace (a border render): pixels [x, x + w) x [y, y + h),
+    // rows bottom-up; w = 0 means the whole image. Pixels keep their place in the whole
+    // image (camera, sample pattern), so the region matches the whole render there.
+    std::uint32_t region_x = 0, region_y = 0, region_w = 0, region_h = 0;
+    PassSet passes;
     // Stopping rules, as in Cycles: the render ends at `samples` per pixel, or when
     // `time_limit` seconds of rendering have passed (0 = none), or after a pass whose
     // estimated relative error is at most `noise_threshold` (0 = none).

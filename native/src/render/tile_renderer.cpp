@@ -40,11 +40,19 @@ RenderJob::RenderJob(std::shared_ptr<const Scene> scene, ShadingInputs shading, 
       camera_(camera),
       settings_(settings),
       plan_(plan_render(shading_, settings_)) {
+    // Tiles cover the region to trace (the whole image unless it is a border render).
+    if (settings_.region_w == 0 || settings_.region_h == 0) {
+        settings_.region_x = settings_.region_y = 0;
+        settings_.region_w = settings_.width;
+        settings_.region_h = settings_.height;
+    }
     const std::uint32_t ts = std::max<std::uint32_t>(settings_.tile_size, 1);
-    for (std::uint32_t y = 0; y < settings_.height; y += ts) {
-        for (std::uint32_t x = 0; x < settings_.width; x += ts) {
+    const std::uint32_t x_end = settings_.region_x + settings_.region_w;
+    const std::uint32_t y_end = settings_.region_y + settings_.region_h;
+    for (std::uint32_t y = settings_.region_y; y < y_end; y += ts) {
+        for (std::uint32_t x = settings_.region_x; x < x_end; x += ts) {
             TileState tile;
-            tile.rect = {x, y, std::min(ts, settings_.width - x), std::min(ts, settings_.height - y)};
+            tile.rect = {x, y, std::min(ts, x_end - x), std::min(ts, y_end - y)};
             tiles_.push_back(std::move(tile));
         }
     }
@@ -191,9 +199,12 @@ void RenderJob::work(std::uint32_t first_sample, std::uint32_t end_sample) {
         const std::uint32_t index = next_tile_.fetch_add(1);
         if (index >= tiles_.size()) break;
         TileState& tile = tiles_[index];  // this worker's alone until the pass ends
-        const std::size_t values = 4 * static_cast<std::size_t>(tile.rect.w) * tile.rect.h;
-        tile.even.resize(values, 0.0f);
-        tile.odd.resize(values, 0.0f);
+        const std::size_t pixels = static_cast<std::size_t>(tile.rect.w) * tile.rect.h;
+        tile.even.resize(4 * pixels, 0.0f);
+        tile.odd.resize(4 * pixels, 0.0f);
+        if (settings_.passes.depth) tile.passes.depth.resize(pixels, kBackgroundDepth);
+        if (settings_.passes.normal) tile.passes.normal.resize(3 * pixels, 0.0f);
+        if (settings_.passes.ao) tile.passes.ao.resize(pixels, 0.0f);
         RayCounts counts;
         const std::uint32_t before = tile.samples;
         for (std::uint32_t s = first_sample; s < end_sample; ++s) {
@@ -205,11 +216,12 @@ void RenderJob::work(std::uint32_t first_sample, std::uint32_t end_sample) {
                 stop_pass_.store(true);
                 break;
             }
-            integrator.add_sample_pass(tile.rect, s, s % 2 == 0 ? tile.even : tile.odd, scratch, dispatcher, counts);
+            integrator.add_sample_pass(tile.rect, s, s % 2 == 0 ? tile.even : tile.odd, tile.passes, scratch,
+                                       dispatcher, counts);
             tile.samples = s + 1;
         }
         RenderedTile update;
-        if (tile.samples > before) update = {tile.rect, tile_mean(tile), tile.samples};
+        if (tile.samples > before) update = tile_update(tile);
         {
             const std::lock_guard<std::mutex> lock(mutex_);
             stats_.rays += counts;
@@ -226,6 +238,21 @@ std::vector<float> RenderJob::tile_mean(const TileState& tile) {
     const auto n = static_cast<float>(std::max<std::uint32_t>(tile.samples, 1));
     for (std::size_t i = 0; i < mean.size(); ++i) mean[i] = (tile.even[i] + tile.odd[i]) / n;
     return mean;
+}
+
+// A tile's means so far: RGBA and the passes that are on (the depth is the first sample's).
+RenderedTile RenderJob::tile_update(const TileState& tile) {
+    RenderedTile update;
+    update.rect = tile.rect;
+    update.rgba = tile_mean(tile);
+    update.samples = tile.samples;
+    const auto n = static_cast<float>(std::max<std::uint32_t>(tile.samples, 1));
+    update.depth = tile.passes.depth;
+    update.normal.resize(tile.passes.normal.size());
+    for (std::size_t i = 0; i < update.normal.size(); ++i) update.normal[i] = tile.passes.normal[i] / n;
+    update.ao.resize(tile.passes.ao.size());
+    for (std::size_t i = 0; i < update.ao.size(); ++i) update.ao[i] = tile.passes.ao[i] / n;
+    return update;
 }
 
 // The image's error without a reference: per RGB value, the half difference of the even-

@@ -25,9 +25,11 @@
 namespace tandem {
 
 struct RenderedTile {
-    TileRect rect;
+    TileRect rect;            // in the whole image's pixels
     std::vector<float> rgba;  // rect.w * rect.h pixels, rows bottom-up: the mean so far
     std::uint32_t samples = 0;
+    // The passes that are on, per pixel like rgba: depth (1 value), normal (3), AO (1, grey).
+    std::vector<float> depth, normal, ao;
 };
 
 // Sums behind the image's estimated error (see estimate_noise).
@@ -102,6 +104,7 @@ private:
     struct TileState {
         TileRect rect;
         std::vector<float> even, odd;  // RGBA sums, rows bottom-up
+        PassSums passes;
         std::uint32_t samples = 0;
     };
     using Clock = std::chrono::steady_clock;
@@ -113,6 +116,7 @@ private:
     bool out_of_time() const;
     NoiseSums estimate_noise() const;
     static std::vector<float> tile_mean(const TileState& tile);
+    static RenderedTile tile_update(const TileState& tile);
     void record_error(const char* what);
 
     std::shared_ptr<const Scene> scene_;
