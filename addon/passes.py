@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 class RenderPass(NamedTuple):
     toggle: str  # the ViewLayer property that turns it on
-    name: str  # Blender's pass name, as Cycles registers it
+    name: str  # Blender's pass name, as Cycles 5.x registers it (so compositor setups carry over)
     channels: int
     chan_id: str
     type: str
@@ -16,7 +16,7 @@ class RenderPass(NamedTuple):
 PASSES = (
     RenderPass("use_pass_z", "Depth", 1, "Z", "VALUE", "depth"),
     RenderPass("use_pass_normal", "Normal", 3, "XYZ", "VECTOR", "normal"),
-    RenderPass("use_pass_ambient_occlusion", "AO", 3, "RGB", "COLOR", "ao"),
+    RenderPass("use_pass_ambient_occlusion", "Ambient Occlusion", 3, "RGB", "COLOR", "ao"),
 )
 BY_NATIVE_NAME = {p.native: p for p in PASSES}
 

@@ -3,7 +3,7 @@
 import bpy
 import numpy as np
 
-from tools import blender_scenes
+from tools import blender_scenes, exr
 
 # The world colour of the test scenes (the background and, with AO or GI, the sky).
 WORLD = (0.1, 0.2, 0.3)
@@ -46,6 +46,31 @@ def render_to_pixels(scene, where):
     finally:
         bpy.data.images.remove(image)
     return pixels.reshape(height, width, 4)
+
+
+def render_to_layers(scene, path):
+    """Renders with write_still into a multilayer EXR (every pass of every view layer) and
+    reads it back: {'Layer.Pass.Channel': (H, W) float32}, rows bottom-up like Blender's
+    pixels."""
+    image = scene.render.image_settings
+    if "media_type" in image.bl_rna.properties:  # Blender 5.0+
+        image.media_type = "MULTI_LAYER_IMAGE"
+    else:
+        image.file_format = "OPEN_EXR_MULTILAYER"
+    image.color_depth = "32"
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    try:
+        bpy.ops.render.render(write_still=True)
+    finally:
+        if "media_type" in image.bl_rna.properties:
+            image.media_type = "IMAGE"
+    return {name: np.flipud(values) for name, values in exr.read_exr(path).items()}
+
+
+def layer_pass(channels, name, chan_ids, layer="ViewLayer"):
+    """One pass of render_to_layers' result as (H, W, len(chan_ids))."""
+    return exr.read_pass(channels, layer, name, chan_ids)
 
 
 def use_cycles(scene, samples, max_bounces=0, glossy_bounces=0):

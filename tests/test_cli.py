@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -98,6 +99,72 @@ def test_render_of_a_blend_file_leaves_it_untouched(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert out.stat().st_size > 0 and "64x36" in result.stdout
     assert hashlib.sha256(blend.read_bytes()).hexdigest() == before and blend.stat().st_mtime_ns == mtime
+
+
+def test_render_passes_into_a_multilayer_exr(tmp_path):
+    from tools.exr import read_exr, read_pass
+
+    out, stats_path = tmp_path / "demo.exr", tmp_path / "stats.json"
+    result = build_py(
+        "render", "--resolution", "64x36", "--samples", "1", "--passes", "depth,normal,ao",
+        "-o", str(out), "--stats-json", str(stats_path),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "passes: combined, depth, normal, ao" in result.stdout
+    channels = read_exr(out)
+    depth = read_pass(channels, "ViewLayer", "Depth", "Z")
+    normal = read_pass(channels, "ViewLayer", "Normal", "XYZ")
+    ao = read_pass(channels, "ViewLayer", "Ambient Occlusion", "RGB")
+    assert depth.shape == (36, 64, 1) and normal.shape == ao.shape == (36, 64, 3)
+    # The demo room: surfaces a few metres away with unit normals, a little sky far away.
+    surface = depth[..., 0] < 1e9
+    assert surface.mean() > 0.8 and np.all(depth[~surface] == 1e10)
+    assert depth[surface].min() > 1.0 and depth[surface].max() < 20.0
+    length = np.linalg.norm(normal, axis=-1)
+    assert np.median(length[surface]) == pytest.approx(1.0, abs=1e-5) and np.all(length[~surface] == 0.0)
+    assert ao.min() >= 0.0 and ao.max() <= 1.0 and ao.mean() < 0.99
+    stats = json.loads(stats_path.read_text())
+    assert stats["passes_computed"] == ["combined", "depth", "normal", "ao"]
+    assert not any("pass: off" in reason for reason in stats["left_out"])
+    result = build_py("render", "--resolution", "16x16", "--passes", "depth,albedo", "-o", str(out))
+    assert result.returncode != 0 and "depth, normal, ao" in result.stderr
+
+
+ANIMATED_BLEND = (
+    "import sys; sys.path.insert(0, sys.argv[1]);"
+    "import bpy, addon; addon.register();"
+    "from blender_helpers import plane_under_light;"
+    "s = plane_under_light(); s.tandem.samples = 1;"
+    "bpy.ops.mesh.primitive_cube_add(size=0.8, location=(-1.5, 0.0, 0.4)); c = bpy.context.active_object;"
+    "c.keyframe_insert('location', frame=1); c.location.x = 1.5; c.keyframe_insert('location', frame=7);"
+    "s.frame_start, s.frame_end = 1, 7;"
+    "bpy.ops.wm.save_as_mainfile(filepath=sys.argv[2])"
+)
+
+
+def test_render_frames_of_an_animated_blend_to_numbered_files(tmp_path):
+    blend = tmp_path / "anim.blend"
+    subprocess.run(
+        [sys.executable, "-c", ANIMATED_BLEND, str(ROOT / "tests"), str(blend)],
+        check=True,
+        capture_output=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    before = hashlib.sha256(blend.read_bytes()).hexdigest()
+    result = build_py("render", str(blend), "--frames", "1-3", "-o", str(tmp_path / "out_####.png"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    images = [read_png(tmp_path / f"out_{f:04d}.png") for f in (1, 2, 3)]
+    assert all(image.shape == (32, 32, 4) for image in images)
+    # The cube moves by 0.5 per frame: every frame differs from the one before.
+    assert not np.array_equal(images[0], images[1]) and not np.array_equal(images[1], images[2])
+    assert "frame 3:" in result.stdout
+    result = build_py("render", str(blend), "--frames", "1,4,7", "-o", str(tmp_path / "f_##.exr"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(p.name for p in tmp_path.glob("f_*")) == ["f_01.exr", "f_04.exr", "f_07.exr"]
+    assert hashlib.sha256(blend.read_bytes()).hexdigest() == before
+    result = build_py("render", str(blend), "--frames", "3-1")
+    assert result.returncode != 0 and "frames must look like" in result.stderr
 
 
 def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
