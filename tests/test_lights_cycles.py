@@ -237,7 +237,10 @@ def test_export_warns_once_about_what_is_not_modelled():
         _add_light("AREA", (k, 0, 2), spread=math.radians(90), size=1.0, energy=10.0)
     _add_light("SPOT", (0, 0, 3), use_square=True)
     sun = _add_light("SUN", (0, 0, 5), energy=2.0, normalize=False, angle=0.0)
-    sun.data.use_nodes = True
+    if sun.data.node_tree is None:  # Blender 5.0 makes light node trees on demand, 5.1 always
+        sun.data.use_nodes = True
+    emission = next(n for n in sun.data.node_tree.nodes if n.bl_idname == "ShaderNodeEmission")
+    emission.inputs["Strength"].default_value = 2.0  # a tree that changes the light
     warnings = []
     exported = export_lights(bpy.context.evaluated_depsgraph_get(), warnings)
     assert exported.types == ["area", "area", "spot", "sun"]

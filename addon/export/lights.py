@@ -16,6 +16,7 @@ With 'normalize' off the power no longer spreads over the light's size (Cycles' 
 """
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,9 +78,43 @@ def light_power(light):
     return color * (light.energy * 2.0 ** getattr(light, "exposure", 0.0))
 
 
+def _is_default_light_tree(tree):
+    """Whether a light's node tree is the one Blender makes (a white Emission of strength 1
+    into the Light Output), which changes nothing: Blender 5.1 gives every light one."""
+    nodes = list(tree.nodes)
+    if sorted(n.bl_idname for n in nodes) != ["ShaderNodeEmission", "ShaderNodeOutputLight"]:
+        return False
+    emission = next(n for n in nodes if n.bl_idname == "ShaderNodeEmission")
+    if any(socket.is_linked for socket in emission.inputs):
+        return False
+    color = tuple(emission.inputs["Color"].default_value)[:3]
+    links = list(tree.links)
+    return (
+        color == (1.0, 1.0, 1.0)
+        and emission.inputs["Strength"].default_value == 1.0
+        and len(links) == 1
+        and links[0].from_node == emission
+        and links[0].to_node.bl_idname == "ShaderNodeOutputLight"
+        and links[0].to_socket.name == "Surface"
+    )
+
+
+def _uses_light_nodes(light):
+    """Whether the light's node tree changes its light (Blender 5.0: only with use_nodes on;
+    5.1 deprecates use_nodes, every light has a tree)."""
+    tree = getattr(light, "node_tree", None)
+    if tree is None:
+        return False
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        if not getattr(light, "use_nodes", True):
+            return False
+    return not _is_default_light_tree(tree)
+
+
 def _notes(light, obj, notes):
     """What a light sets that Tandem leaves out, as (what, light name) pairs."""
-    if getattr(light, "use_nodes", False):
+    if _uses_light_nodes(light):
         notes.append(("light node trees (using colour and power only)", light.name))
     linking = getattr(obj, "light_linking", None)
     if linking is not None and (linking.receiver_collection is not None or linking.blocker_collection is not None):
