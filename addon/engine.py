@@ -6,6 +6,8 @@ import bpy
 
 from . import passes, session
 from .export import ExportError
+from .viewport import view_draw as draw_viewport
+from .viewport import view_update as update_viewport
 
 
 class TandemRenderEngine(bpy.types.RenderEngine):
@@ -14,6 +16,13 @@ class TandemRenderEngine(bpy.types.RenderEngine):
     # Material previews would need their own scene export path; Blender falls back to
     # its own preview renderer for engines that opt out.
     bl_use_preview = False
+
+    # Rendered viewport shading (addon/viewport.py): export what changed, draw the progressive image.
+    def view_update(self, context, depsgraph):
+        update_viewport(self, context, depsgraph)
+
+    def view_draw(self, context, depsgraph):
+        draw_viewport(self, context, depsgraph)
 
     def render(self, depsgraph):
         try:
