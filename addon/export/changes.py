@@ -8,7 +8,8 @@ geometry and shading. Measured on Blender 5.0, an edit sends:
 - editing its mesh or adding a modifier: its Object and its Mesh, geometry (and shading);
 - a material input: the Material, its node tree, and every Object and Mesh using it with
   shading only;
-- a light's power or colour: its Object (geometry, shading) and the Light data-block;
+- a light's power or colour: its Object (geometry, shading) and the Light data-block
+  (Blender 5.1, where every light has a node tree: that node tree too);
 - the world's background: the World and its node tree;
 - an image's pixels (painting, or ``update_tag()``): the Image, and the materials, node
   trees, objects and meshes using it, shading only;
@@ -129,8 +130,9 @@ def classify_updates(updates):
             changes.scene = True
         elif kind == "NODETREE":
             node_trees = True
-    if node_trees and not changes.materials and not changes.world:
-        # A node group edited on its own: every material and the world may use it.
+    if node_trees and not changes.materials and not changes.world and not changes.lights:
+        # A node group edited on its own: every material and the world may use it. (With
+        # a light in the batch, the node tree is that light's own, as Blender 5.1 sends.)
         changes.all_materials = True
         changes.world = True
     return changes
