@@ -312,6 +312,7 @@ SANITIZED_TESTS = (
     "test_bsp.py",
     "test_render_job.py",
     "test_coupled.py",
+    "test_render_passes.py",
     "test_robustness.py",
 )
 
