@@ -242,6 +242,32 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert (tmp_path / "bench-walkthrough.png").stat().st_size > 0
 
 
+def test_bench_coupled_routes_per_isa_and_thread_count(tmp_path):
+    """--trees coupled traces each ray type on the coupled dispatcher's route (the same one
+    the renderer reports), once per ISA and thread count, with Embree on the same rays."""
+    import tandem_core
+
+    out = tmp_path / "bench.json"
+    result = build_py(
+        "bench", "--quick", "--scene", "demo", "--json", str(out), "--trees", "coupled,embree",
+        "--threads", "1,2", "--isa", "all",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    records = json.loads(out.read_text())
+    coupled = [r for r in records if r["kind"] == "trace" and r["tree"] == "coupled"]
+    isas = tandem_core.build_info()["isa_supported"]
+    assert {(r["ray_type"], r["isa"], r["threads"]) for r in coupled} == {
+        (ray, isa, n) for ray in ("primary", "shadow", "secondary", "ao") for isa in isas for n in (1, 2)
+    }
+    routes = {r["ray_type"]: r["route"] for r in coupled}
+    assert routes == {"primary": "bvh bundle", "shadow": "bvh bundle", "secondary": "bsp simd", "ao": "bsp simd"}
+    assert all(r["agree_vs_embree"] >= 0.9999 for r in coupled)
+    summary = (tmp_path / "bench.md").read_text()
+    assert "| route | isa | threads |" in summary and "vs 1 thread" in summary
+    if len(isas) > 1:
+        assert f"{isas[1]} vs {isas[0]}" in summary
+
+
 @pytest.mark.parametrize("paths", [["addon", "tools", "tests", "build.py"]])
 def test_python_is_ruff_clean(paths):
     result = subprocess.run(

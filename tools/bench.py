@@ -52,7 +52,7 @@ from tools.scenes import SCENES, load_scene  # noqa: E402
 from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_markdown  # noqa: E402
 
 RAY_TYPES = ("primary", "shadow", "secondary", "ao")
-TANDEM_TREES = ("bvh", "bsp")
+TANDEM_TREES = ("bvh", "bsp", "coupled")
 TANDEM_MODES = ("single", "simd", "bundle")
 # AO rays reach 10 % of the scene diagonal: local occlusion, as in the paper's AO setup.
 AO_LENGTH_FRACTION = 0.1
@@ -156,7 +156,9 @@ def bench_scene(name, args, records):
         return
     triangles = mesh.triangle_count
     scene = tandem_core.Scene(mesh.vertices, mesh.indices)
-    for tree in args.tandem_trees:
+    # "coupled" uses both trees.
+    built = ("bvh", "bsp") if "coupled" in args.tandem_trees else args.tandem_trees
+    for tree in dict.fromkeys(t for t in built if t != "coupled"):
         record = {"kind": "build", "scene": spec.name, "triangles": triangles, **scene.tree_stats(tree)}
         records.append(record)
     oracle = EmbreeOracle(mesh.vertices, mesh.indices)
@@ -186,23 +188,46 @@ def bench_scene(name, args, records):
             records.append(
                 trace_record(spec.name, triangles, ray_type, "embree-fast", "single", 1, rays, seconds, None, agree)
             )
-        for tree in args.tandem_trees:
-            for mode in args.modes:
-                query = scene.intersect if rays.query == "intersect" else scene.occluded
+        query = scene.intersect if rays.query == "intersect" else scene.occluded
+        for isa in args.isas:
+            tandem_core.use_isa(isa)
+            for threads in args.thread_counts:
+                for tree, mode, label in tandem_routes(args, ray_type):
 
-                def call(q=query, r=rays, t=tree, m=mode):
-                    return q(r.origins, r.directions, tmax=r.tmax, tree=t, mode=m, threads=args.threads)
+                    def call(q=query, r=rays, t=tree, m=mode, n=threads):
+                        return q(r.origins, r.directions, tmax=r.tmax, tree=t, mode=m, threads=n)
 
-                seconds, result = best_time(call, args.repeat)
-                stats = scene.last_stats()
-                agree = agreement(result, reference, rays.query)
-                records.append(
-                    trace_record(spec.name, triangles, ray_type, tree, mode, args.threads, rays, seconds, stats, agree)
-                )
+                    seconds, result = best_time(call, args.repeat)
+                    stats = scene.last_stats()
+                    agree = agreement(result, reference, rays.query)
+                    record = trace_record(
+                        spec.name, triangles, ray_type, label, mode, threads, rays, seconds, stats, agree
+                    )
+                    records.append(record | {"isa": isa, "route": f"{tree} {mode}"})
+    tandem_core.use_isa("auto")
+
+
+# The coupled renderer's route per ray type (tandem_core.route, the paper's Fig. 5): shadow
+# rays from primary hits come in coherent bundles; the benchmark's reflection rays are
+# taken as incoherent, as the dispatcher treats every bundle that does not hit one
+# homogeneous surface.
+COHERENT_RAY_SETS = {"primary": True, "shadow": True, "secondary": False, "ao": False}
+
+
+def tandem_routes(args, ray_type):
+    """(tree, mode, record tree) of each Tandem measurement of a ray set: every tree and
+    mode asked for, and with --trees coupled the one route the coupled dispatcher takes."""
+    routes = [(tree, mode, tree) for tree in args.tandem_trees if tree != "coupled" for mode in args.modes]
+    if "coupled" in args.trees:
+        tree, mode = tandem_core.route("coupled", ray_type, COHERENT_RAY_SETS[ray_type])
+        routes.append((tree, mode, "coupled"))
+    return routes
 
 
 def trace_record(scene, triangles, ray_type, tree, mode, threads, rays, seconds, stats, agree):
+    isa = stats["isa"] if stats else None
     return {
+        "isa": isa,
         "kind": "trace",
         "scene": scene,
         "triangles": triangles,
@@ -232,48 +257,41 @@ def markdown(records):
             f"{machine['date']}\n"
         )
     lines.append(
-        "| scene | triangles | tree | build s | MB | nodes (K) | tri refs (K) | max depth | mean leaf depth "
-        "| tris / non-empty leaf |"
+        "| scene | triangles | tree | build s | MB | bytes / tri | nodes (K) | tri refs (K) | max depth "
+        "| mean leaf depth | tris / non-empty leaf |"
     )
-    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def number(r, key, fmt):
         return fmt.format(r[key]) if r.get(key) is not None else "n/a"
 
     for r in (r for r in records if r["kind"] == "build"):
         mb = f"{r['bytes'] / 2**20:.1f}" if r.get("bytes") else "n/a"
+        per_tri = f"{r['bytes'] / r['triangles']:.0f}" if r.get("bytes") and r.get("triangles") else "n/a"
         nodes = f"{r['nodes'] / 1000:,.0f}" if r.get("nodes") else "n/a"
         refs = f"{r['tri_refs'] / 1000:,.0f}" if r.get("tri_refs") else "n/a"
         lines.append(
-            f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r['seconds']:.3f} | {mb} | {nodes} | {refs} "
+            f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r['seconds']:.3f} | {mb} | {per_tri} "
+            f"| {nodes} | {refs} "
             f"| {number(r, 'max_depth', '{}')} | {number(r, 'mean_leaf_depth', '{:.1f}')} "
             f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} |"
         )
     lines.append("")
     lines.append(
-        "| scene | rays | tree | mode | threads | Mrays/s | vs single | vs embree | box tests/ray | tri tests/ray "
-        "| bundles fallen back | agree | agree (ties) |"
+        "| scene | rays | tree | mode | isa | threads | Mrays/s | vs single | vs embree | box tests/ray "
+        "| tri tests/ray | bundles fallen back | agree | agree (ties) |"
     )
-    lines.append("|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     traces = [r for r in records if r["kind"] == "trace"]
     for r in traces:
-        embree = next(
-            (
-                e
-                for e in traces
-                if e["tree"] == "embree" and e["scene"] == r["scene"] and e["ray_type"] == r["ray_type"]
-            ),
-            None,
-        )
+        embree = _embree_of(traces, r)
         ratio = f"{r['mrays_per_s'] / embree['mrays_per_s']:.2f}x" if embree else "n/a"
         single = next(
             (
                 e
                 for e in traces
-                if e["tree"] == r["tree"]
-                and e["mode"] == "single"
-                and e["scene"] == r["scene"]
-                and e["ray_type"] == r["ray_type"]
+                if (e["tree"], e["mode"], e["scene"], e["ray_type"], e["threads"], e.get("isa"))
+                == (r["tree"], "single", r["scene"], r["ray_type"], r["threads"], r.get("isa"))
             ),
             None,
         )
@@ -284,11 +302,78 @@ def markdown(records):
         box = f"{r['box_tests_per_ray']:.1f}" if r["box_tests_per_ray"] is not None else "n/a"
         tri = f"{r['tri_tests_per_ray']:.1f}" if r["tri_tests_per_ray"] is not None else "n/a"
         lines.append(
-            f"| {r['scene']} | {r['ray_type']} | {r['tree']} | {r['mode']} | {r['threads']} | "
+            f"| {r['scene']} | {r['ray_type']} | {r['tree']} | {r['mode']} | {r.get('isa') or ''} | {r['threads']} | "
             f"{r['mrays_per_s']:.2f} | {vs_single} | {ratio} | {box} | {tri} | {fallen} | {r['agree_vs_embree']:.5f} "
             f"| {r['agree_vs_embree_with_ties']:.5f} |"
         )
+    lines += ["", *coupled_markdown(traces), "", *isa_markdown(traces)]
     return "\n".join(lines) + "\n"
+
+
+def _embree_of(traces, r):
+    """The robust Embree record of r's scene and ray type (one thread)."""
+    return next(
+        (e for e in traces if e["tree"] == "embree" and (e["scene"], e["ray_type"]) == (r["scene"], r["ray_type"])),
+        None,
+    )
+
+
+def coupled_markdown(traces):
+    """The coupled dispatcher's route per ray type against Embree, per ISA and thread count,
+    with the speedup over one thread (issue: wide SIMD, all cores, ahead of Embree)."""
+    rows = [r for r in traces if r["tree"] == "coupled"]
+    if not rows:
+        return []
+    lines = [
+        "| scene | rays | route | isa | threads | Mrays/s | vs embree (1 thread) | vs 1 thread |",
+        "|---|---|---|---|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        embree = _embree_of(traces, r)
+        one = next(
+            (
+                e
+                for e in rows
+                if (e["scene"], e["ray_type"], e.get("isa"), e["threads"])
+                == (r["scene"], r["ray_type"], r.get("isa"), 1)
+            ),
+            None,
+        )
+        vs_embree = f"{r['mrays_per_s'] / embree['mrays_per_s']:.2f}x" if embree else "n/a"
+        scaling = f"{r['mrays_per_s'] / one['mrays_per_s']:.2f}x" if one and r["threads"] != 1 else ""
+        lines.append(
+            f"| {r['scene']} | {r['ray_type']} | {r['route']} | {r.get('isa')} | {r['threads']} | "
+            f"{r['mrays_per_s']:.2f} | {vs_embree} | {scaling} |"
+        )
+    return lines
+
+
+def isa_markdown(traces):
+    """Mrays/s of every Tandem measurement per ISA, and each ISA against the first."""
+    isas = list(dict.fromkeys(r.get("isa") for r in traces if r.get("isa")))
+    if len(isas) < 2:
+        return []
+    header = " | ".join(f"{isa} Mrays/s" for isa in isas)
+    ratios = " | ".join(f"{isa} vs {isas[0]}" for isa in isas[1:])
+    lines = [
+        f"| scene | rays | tree | mode | threads | {header} | {ratios} |",
+        "|---|---|---|---|---:|" + "---:|" * (2 * len(isas) - 1),
+    ]
+    keys = dict.fromkeys(
+        (r["scene"], r["ray_type"], r["tree"], r["mode"], r["threads"]) for r in traces if r.get("isa")
+    )
+    for key in keys:
+        by = {
+            r["isa"]: r["mrays_per_s"]
+            for r in traces
+            if r.get("isa") and (r["scene"], r["ray_type"], r["tree"], r["mode"], r["threads"]) == key
+        }
+        if len(by) != len(isas):
+            continue
+        speeds = " | ".join(f"{by[isa]:.2f}" for isa in isas)
+        rel = " | ".join(f"{by[isa] / by[isas[0]]:.2f}x" for isa in isas[1:])
+        lines.append(f"| {' | '.join(str(k) for k in key)} | {speeds} | {rel} |")
+    return lines
 
 
 def parse_list(allowed):
@@ -300,6 +385,16 @@ def parse_list(allowed):
         return items
 
     return parse
+
+
+def parse_counts(text):
+    try:
+        counts = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected thread counts like 1,2; got '{text}'") from None
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError("thread counts must be at least 1")
+    return counts
 
 
 def parse_resolution(text):
@@ -321,9 +416,24 @@ def main(argv=None):
         help=f"built-in name ({', '.join(SCENES)}) or .obj path; repeatable (default: all built-ins)",
     )
     parser.add_argument("--rays", type=parse_list(RAY_TYPES), default=list(RAY_TYPES))
-    parser.add_argument("--trees", type=parse_list((*TANDEM_TREES, "embree")), default=["bsp", "bvh", "embree"])
+    parser.add_argument(
+        "--trees",
+        type=parse_list((*TANDEM_TREES, "embree")),
+        default=["bsp", "bvh", "embree"],
+        help="bsp, bvh, coupled (each ray type on the coupled dispatcher's route), embree",
+    )
     parser.add_argument("--modes", type=parse_list(TANDEM_MODES), default=list(TANDEM_MODES))
-    parser.add_argument("--threads", type=int, default=1, help="threads for Tandem's trees (Embree: always 1)")
+    parser.add_argument(
+        "--threads",
+        type=parse_counts,
+        default=[1],
+        help="threads for Tandem's trees, a comma list (e.g. 1,2); Embree always 1",
+    )
+    parser.add_argument(
+        "--isa",
+        default=None,
+        help="trace kernels, a comma list or 'all' supported (default: the one in use, see TANDEM_ISA)",
+    )
     parser.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default 1024x1024)")
     parser.add_argument("--repeat", type=int, default=None, help="calls per measurement; the best is kept")
     parser.add_argument("--json", default=str(ROOT / "results" / "bench.json"))
@@ -369,9 +479,23 @@ def main(argv=None):
     args.resolution = args.resolution or ((256, 256) if args.quick else (1024, 1024))
     args.repeat = args.repeat or (1 if args.quick else 3)
     args.tandem_trees = [t for t in args.trees if t in TANDEM_TREES]
+    args.thread_counts = args.threads
+    args.threads = args.threads[0]  # the walkthrough, error and packet-size parts use the first
+    info = tandem_core.build_info()
+    if args.isa in (None, ""):
+        args.isas = [info["isa"]]
+    elif args.isa == "all":
+        args.isas = list(info["isa_supported"])
+    else:
+        args.isas = [i.strip() for i in args.isa.split(",") if i.strip()]
+        unsupported = [i for i in args.isas if i not in info["isa_supported"]]
+        if unsupported:
+            parser.error(
+                f"--isa: {', '.join(unsupported)} not supported here (have {', '.join(info['isa_supported'])})"
+            )
     scenes = args.scenes or list(SCENES)
 
-    records = [machine_record() | {"threads": args.threads}]
+    records = [machine_record() | {"threads": args.thread_counts, "isas": args.isas}]
     for name in [] if args.no_trace else scenes:
         t0 = time.perf_counter()
         bench_scene(name, args, records)

@@ -808,6 +808,28 @@ NB_MODULE(tandem_core, m) {
     }
     m.def("hardware_threads", &hardware_threads, "Number of hardware threads the renderer uses by default.");
     m.def(
+        "route",
+        [](const std::string& strategy, const std::string& ray_type, bool coherent) {
+            Strategy parsed;
+            try {
+                parsed = parse_strategy(strategy);
+            } catch (const std::invalid_argument& e) {
+                fail(e.what());
+            }
+            for (const RayType type : {RayType::Primary, RayType::Shadow, RayType::Secondary,
+                                       RayType::AmbientOcclusion, RayType::DiffuseBounce}) {
+                if (ray_type == ray_type_name(type)) {
+                    const TraceRoute r = route(parsed, type, coherent);
+                    static constexpr const char* kModes[] = {"single", "simd", "bundle"};
+                    return nb::make_tuple(tree_name(r.tree), kModes[static_cast<int>(r.mode)]);
+                }
+            }
+            fail("unknown ray type '" + ray_type + "' (primary, shadow, secondary, ao, gi)");
+        },
+        "strategy"_a, "ray_type"_a, "coherent"_a = false,
+        "(tree, mode) the renderer's dispatcher sends `ray_type` rays to under `strategy` (the paper's Fig. 5 "
+        "for 'coupled'); `coherent`: a shadow or secondary bundle whose rays are coherent.");
+    m.def(
         "use_isa",
         [](const std::string& isa) {
             try {
