@@ -169,3 +169,21 @@ def test_scene_without_textures_exports_no_uvs():
         material.node_tree.links.remove(link)
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), SIZE, SIZE)
     assert exported.mesh.corner_uvs is None and "textures" not in exported.materials.arrays()
+
+
+def test_material_without_a_principled_bsdf_uses_its_viewport_colour_and_metallic():
+    from addon.export.materials import surface_of
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    material = bpy.data.materials.new("Viewport only")
+    material.node_tree.nodes.clear()  # no output, no BSDF: only the viewport display settings
+    material.diffuse_color = (0.2, 0.4, 0.6, 1.0)
+    material.metallic = 0.7
+    material.roughness = 0.0
+    warnings = []
+    surface = surface_of(material, warnings)
+    assert surface.base_color == pytest.approx((0.2, 0.4, 0.6)) and surface.metallic == pytest.approx(0.7)
+    assert not warnings
+    material.roughness = 0.5
+    surface_of(material, warnings)
+    assert warnings == ["material 'Viewport only': not modelled, left out: roughness of its viewport metal"]

@@ -71,7 +71,13 @@ def surface_of(material, warnings, textures=None):
             warnings.append(
                 f"material '{material.name}': only the Principled BSDF is supported so far, using its viewport colour"
             )
-        return SurfaceModel(base_color=tuple(material.diffuse_color[:3]))
+        # No Principled BSDF to read: the material's viewport display settings, as
+        # Blender's Workbench shows it (colour and metallic; roughness, as everywhere, only
+        # shapes rough metal, which Tandem renders as a mirror).
+        metallic = min(max(float(material.metallic), 0.0), 1.0)
+        if metallic > 0.0 and material.roughness > 0.0:
+            warnings.append(f"material '{material.name}': not modelled, left out: roughness of its viewport metal")
+        return SurfaceModel(base_color=tuple(material.diffuse_color[:3]), metallic=metallic)
     notes = [label for name, neutral, label in UNMODELLED_INPUTS if _differs(node.inputs.get(name), neutral)]
     linked = [name for name in VALUE_INPUTS if node.inputs[name].is_linked]
     values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
