@@ -81,32 +81,142 @@ bool lane_hits_triangle(const RayPacket4& p, int lane, const LeafTriangle& tri, 
     return true;
 }
 
-// Traverses the lanes in `subset`, whatever their direction signs.
+// A lane that is the only one left in a subtree walks it alone, with the single-ray
+// kernel's step (kd_single.h), which costs about half a packet step: incoherent packets
+// (AO rays from one point, reflections off curved surfaces) spend most of their steps
+// with one lane. The walk shares the packet's mailbox and culling distance, so the
+// lane visits what it would visit in the packet loop, and tests each triangle with the
+// scalar watertight test, bit for bit the packet test's lane.
 template <Query kQuery>
-void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, PacketHits& best, vbool4& occluded,
-                     vbool4& active, TraceStats& stats) {
-    vfloat4 t0, t1;
-    ++stats.box_tests;
-    vbool4 lanes = subset & clip_packet_to_box(kd.bounds, p, t0, t1);
-    if (lanes.none()) return;
-    // Per axis: the child order (that of most lanes; the others get their own intervals
-    // right, only their early exit suffers), and whether any lane is parallel to the planes.
-    const int lane_count = __builtin_popcount(static_cast<unsigned>(lanes.bits()));
-    bool positive[3], any_parallel[3], any_swapped[3];
-    vbool4 swapped[3];  // non-parallel lanes whose near child is the packet's second one
-    vfloat4 axis_reach[3];
-    const vfloat4 zero(0.0f);
+void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uint32_t root, float t0, float t1,
+                       const vfloat4 axis_reach_packet[3], PacketHits& best, vbool4& occluded, vbool4& active,
+                       PacketMailbox& mailbox, std::uint64_t& steps, std::uint64_t& tri_tests) {
+    float org[3], inv_dir[3], axis_reach[3];
+    bool parallel[3];
+    std::uint32_t near_side[3];  // child the lane enters first on a split of this axis: 0 below, 1 above
     for (int a = 0; a < 3; ++a) {
-        const int negative = __builtin_popcount(static_cast<unsigned>((lanes & p.negative[a]).bits()));
-        positive[a] = 2 * negative <= lane_count;
-        const vbool4 parallel = lanes & (p.dir[a] == zero);
-        any_parallel[a] = parallel.any();
-        swapped[a] = andnot(positive[a] ? lanes & p.negative[a] : andnot(lanes, p.negative[a]), parallel);
-        any_swapped[a] = swapped[a].any();
-        axis_reach[a] = vabs(p.org[a] * p.inv_dir[a]);
+        org[a] = p.org[a][lane];
+        inv_dir[a] = p.inv_dir[a][lane];
+        axis_reach[a] = axis_reach_packet[a][lane];
+        const float d = p.dir[a][lane];
+        parallel[a] = d == 0.0f;
+        near_side[a] = d > 0.0f ? 0u : 1u;
     }
-    std::uint64_t steps = 0, tri_tests = 0;  // counted locally, added to stats once
+    RayShear shear(Vec3f{0.0f, 0.0f, 1.0f});
+    shear.kx = p.kx[lane];
+    shear.ky = p.ky[lane];
+    shear.kz = p.kz[lane];
+    shear.sx = p.sx[lane];
+    shear.sy = p.sy[lane];
+    shear.sz = p.sz[lane];
+    const Vec3f origin{org[0], org[1], org[2]};
+    const float tmin = p.tmin[lane], tmax = p.tmax[lane], reach = p.reach[lane];
+    const int bit = 1 << lane;
+    float cull = best.cull[lane];
+    // The lane's best hit, kept in scalars and stored back at the end.
+    float best_t = best.t[lane], best_u = 0.0f, best_v = 0.0f;
+    std::uint32_t best_prim = static_cast<std::uint32_t>(best.prim[lane]);
+    bool improved = false;
 
+    struct Entry {
+        std::uint32_t node;
+        float t0, t1;
+    };
+    std::array<Entry, kKdMaxDepth + 1> stack;
+    int top = 0;
+    std::uint32_t current = root;
+    while (true) {
+        const KdNode& node = kd.nodes[current];
+        t1 = t1 < cull ? t1 : cull;
+        if (t0 <= t1 && !node.is_leaf()) {
+            ++steps;
+            const int a = node.axis();
+            const float split = node.split();
+            const std::uint32_t below = node.below_child();
+            if (parallel[a]) {
+                if (org[a] == split) stack[top++] = {below + 1, t0, t1};
+                current = org[a] <= split ? below : below + 1;
+                continue;
+            }
+            const float t_split = (split - org[a]) * inv_dir[a];
+            const float slack = kTieSlack * (std::fabs(t_split) + axis_reach[a]);
+            // Child indices by arithmetic: a branch on the side would follow the axis, which
+            // changes from node to node unpredictably.
+            const std::uint32_t first = below + near_side[a];
+            const std::uint32_t second = below + (near_side[a] ^ 1u);
+            const float near_limit = t_split + slack;
+            const float far_limit = t_split - slack;
+            const bool need_first = !(near_limit < t0);
+            const bool need_second = !(far_limit > t1);
+            if (need_first) {
+                if (need_second) stack[top++] = {second, std::max(t0, far_limit), t1};
+                current = first;
+                t1 = std::min(t1, near_limit);
+                continue;
+            }
+            if (need_second) {
+                current = second;
+                t0 = std::max(t0, far_limit);
+                continue;
+            }
+        } else if (t0 <= t1) {
+            for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
+                if (mailbox.seen(kd.refs[i], bit)) continue;
+                const LeafTriangle& tri = kd.tris[kd.refs[i]];
+                ++tri_tests;
+                TriangleHit th;
+                if (!intersect_triangle(origin, shear, tri.p0, tri.p1, tri.p2, tmin, cull, th)) continue;
+                if constexpr (kQuery == Query::Any) {
+                    const vbool4 hit = vbool4::from_bits(bit);
+                    occluded = occluded | hit;
+                    active = andnot(active, hit);
+                    return;
+                } else {
+                    if (th.t < best_t || (th.t == best_t && tri.prim < best_prim)) {
+                        best_t = th.t;
+                        best_u = th.u;
+                        best_v = th.v;
+                        best_prim = tri.prim;
+                        improved = true;
+                        const float slack_end = th.t + kTieSlack * (th.t + reach);
+                        cull = slack_end < tmax ? slack_end : tmax;
+                    }
+                }
+            }
+        }
+        while (top > 0 && stack[top - 1].t0 > cull) --top;
+        if (top == 0) break;
+        --top;
+        current = stack[top].node;
+        t0 = stack[top].t0;
+        t1 = stack[top].t1;
+    }
+    if (improved) {
+        const vbool4 mask = vbool4::from_bits(bit);
+        best.t = select(mask, vfloat4(best_t), best.t);
+        best.cull = select(mask, vfloat4(cull), best.cull);
+        best.u = select(mask, vfloat4(best_u), best.u);
+        best.v = select(mask, vfloat4(best_v), best.v);
+        best.prim[lane] = static_cast<std::int32_t>(best_prim);
+    }
+}
+
+// Per-axis constants of a packet's traversal.
+struct PacketAxes {
+    bool positive[3];       // the packet's child order: that of most of its lanes
+    bool any_parallel[3];   // some lane parallel to this axis' planes
+    vbool4 swapped[3];      // non-parallel lanes whose near child is the packet's second one
+    vfloat4 axis_reach[3];  // |origin / direction| per lane, scales the tie slack
+};
+
+// The packet loop. kMixed: some lane is swapped or parallel on some axis; without, every
+// lane takes the children in the packet's order, so the step needs no per-lane swap.
+// Closest hit: every lane of `lanes` is active throughout; any hit: `active` loses the
+// lanes that hit, and the culling distance stays each ray's tmax.
+template <Query kQuery, bool kMixed>
+void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfloat4 t0, vfloat4 t1,
+                        const PacketAxes& axes, PacketHits& best, vbool4& occluded, vbool4& active,
+                        std::uint64_t& steps, std::uint64_t& tri_tests) {
     struct Entry {
         std::uint32_t node;
         vfloat4 t0, t1;
@@ -116,64 +226,81 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
     int top = 0;
     std::uint32_t current = 0;
     PacketMailbox mailbox;
+    const vfloat4 zero(0.0f);
+    // Any hit: the culling distance never moves, so one clip here keeps every interval
+    // below it (the closest-hit loop clips at each node instead).
+    if constexpr (kQuery == Query::Any) t1 = vmin(t1, best.cull);
 
     while (true) {
         const KdNode& node = kd.nodes[current];
-        t1 = vmin(t1, best.cull);
-        lanes = lanes & active & (t0 <= t1);
-        if (lanes.any() && !node.is_leaf()) {
-            ++steps;
-            const int a = node.axis();
-            const vfloat4 split(node.split());
-            const std::uint32_t below = node.below_child();
-            const vfloat4 t_split = (split - p.org[a]) * p.inv_dir[a];
-            const vfloat4 slack = vfloat4(kTieSlack) * (vabs(t_split) + axis_reach[a]);
-            // The packet takes the children in the order of most of its lanes; a lane of the
-            // other direction sign (`swapped`) enters the second child first, so its near and
-            // far intervals trade places.
-            const std::uint32_t first = positive[a] ? below : below + 1;
-            const std::uint32_t second = first == below ? below + 1 : below;
-            vfloat4 first_t0 = t0, first_t1 = vmin(t1, t_split + slack);
-            vfloat4 second_t0 = vmax(t0, t_split - slack), second_t1 = t1;
-            if (any_swapped[a]) {
-                const vfloat4 near_end = first_t1, far_start = second_t0;
-                first_t0 = select(swapped[a], far_start, t0);
-                first_t1 = select(swapped[a], t1, near_end);
-                second_t0 = select(swapped[a], t0, far_start);
-                second_t1 = select(swapped[a], near_end, t1);
+        if constexpr (kQuery == Query::Closest) {
+            t1 = vmin(t1, best.cull);
+            lanes = lanes & (t0 <= t1);
+        }
+        const int lane_bits = lanes.bits();
+        if (lane_bits != 0 && !node.is_leaf()) {
+            if (!(lane_bits & (lane_bits - 1))) {
+                const int lane = first_lane(lane_bits);
+                walk_lane_subtree<kQuery>(kd, p, lane, current, t0[lane], t1[lane], axes.axis_reach, best, occluded,
+                                          active, mailbox, steps, tri_tests);
+            } else {
+                ++steps;
+                const int a = node.axis();
+                const vfloat4 split(node.split());
+                const std::uint32_t below = node.below_child();
+                const vfloat4 t_split = (split - p.org[a]) * p.inv_dir[a];
+                const vfloat4 slack = vfloat4(kTieSlack) * (vabs(t_split) + axes.axis_reach[a]);
+                const std::uint32_t first = axes.positive[a] ? below : below + 1;
+                const std::uint32_t second = axes.positive[a] ? below + 1 : below;
+                const vfloat4 near_end = vmin(t1, t_split + slack), far_start = vmax(t0, t_split - slack);
+                vfloat4 first_t0 = t0, first_t1 = near_end, second_t0 = far_start, second_t1 = t1;
+                vbool4 need_first, need_second;
+                if constexpr (kMixed) {
+                    // A lane of the other direction sign (`swapped`) enters the second child
+                    // first, so its near and far intervals trade places; always blended, as
+                    // whether a lane is swapped changes with the axis from node to node.
+                    const vbool4 swapped = axes.swapped[a];
+                    first_t0 = select(swapped, far_start, t0);
+                    first_t1 = select(swapped, t1, near_end);
+                    second_t0 = select(swapped, t0, far_start);
+                    second_t1 = select(swapped, near_end, t1);
+                    need_first = lanes & (first_t0 <= first_t1);
+                    need_second = lanes & (second_t0 <= second_t1);
+                    // Lanes parallel to the plane: the side of their origin, or both when in the plane.
+                    if (axes.any_parallel[a]) {
+                        const vbool4 parallel = lanes & (p.dir[a] == zero);
+                        const vbool4 on_below = parallel & (p.org[a] <= split);
+                        const vbool4 on_above = parallel & (p.org[a] >= split);
+                        need_first = select(parallel, first == below ? on_below : on_above, need_first);
+                        need_second = select(parallel, first == below ? on_above : on_below, need_second);
+                        first_t0 = select(parallel, t0, first_t0);
+                        first_t1 = select(parallel, t1, first_t1);
+                        second_t0 = select(parallel, t0, second_t0);
+                        second_t1 = select(parallel, t1, second_t1);
+                    }
+                } else {
+                    need_first = lanes & (t0 <= near_end);
+                    need_second = lanes & (far_start <= t1);
+                }
+                if (need_first.any()) {
+                    if (need_second.any()) stack[top++] = {second, second_t0, second_t1, need_second};
+                    current = first;
+                    t0 = first_t0;
+                    t1 = first_t1;
+                    lanes = need_first;
+                    continue;
+                }
+                if (need_second.any()) {
+                    current = second;
+                    t0 = second_t0;
+                    t1 = second_t1;
+                    lanes = need_second;
+                    continue;
+                }
             }
-            vbool4 need_first = lanes & (first_t0 <= first_t1);
-            vbool4 need_second = lanes & (second_t0 <= second_t1);
-            // Lanes parallel to the plane: the side of their origin, or both when in the plane.
-            if (any_parallel[a]) {
-                const vbool4 parallel = lanes & (p.dir[a] == zero);
-                const vbool4 on_below = parallel & (p.org[a] <= split);
-                const vbool4 on_above = parallel & (p.org[a] >= split);
-                need_first = select(parallel, first == below ? on_below : on_above, need_first);
-                need_second = select(parallel, first == below ? on_above : on_below, need_second);
-                first_t0 = select(parallel, t0, first_t0);
-                first_t1 = select(parallel, t1, first_t1);
-                second_t0 = select(parallel, t0, second_t0);
-                second_t1 = select(parallel, t1, second_t1);
-            }
-            if (need_first.any()) {
-                if (need_second.any()) stack[top++] = {second, second_t0, second_t1, need_second};
-                current = first;
-                t0 = first_t0;
-                t1 = first_t1;
-                lanes = need_first;
-                continue;
-            }
-            if (need_second.any()) {
-                current = second;
-                t0 = second_t0;
-                t1 = second_t1;
-                lanes = need_second;
-                continue;
-            }
-        } else if (lanes.any()) {
+        } else if (lane_bits != 0) {
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
-                const int testing = (lanes & active).bits();
+                const int testing = lanes.bits();
                 if (mailbox.seen(kd.refs[i], testing)) continue;
                 const LeafTriangle& tri = kd.tris[kd.refs[i]];
                 if (!(testing & (testing - 1))) {
@@ -193,7 +320,7 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
                 }
                 tri_tests += kPacketWidth;
                 PacketTriangleHit th;
-                const vbool4 hit = intersect_triangle_packet(p, tri, lanes & active, best.cull, th);
+                const vbool4 hit = intersect_triangle_packet(p, tri, lanes, best.cull, th);
                 if (hit.none()) continue;
                 if constexpr (kQuery == Query::Any) {
                     occluded = occluded | hit;
@@ -205,14 +332,52 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
                 }
             }
         }
-        // Pop the nearest pending subtree that some lane can still reach before its culling distance.
-        while (top > 0 && (stack[top - 1].lanes & active & (stack[top - 1].t0 <= best.cull)).none()) --top;
+        // Pop the nearest pending subtree that some lane can still reach before its culling
+        // distance (any hit: some lane still searching; its interval lies below the cull).
+        if constexpr (kQuery == Query::Any) {
+            while (top > 0 && (stack[top - 1].lanes & active).none()) --top;
+        } else {
+            while (top > 0 && (stack[top - 1].lanes & (stack[top - 1].t0 <= best.cull)).none()) --top;
+        }
         if (top == 0) break;
         --top;
         current = stack[top].node;
         t0 = stack[top].t0;
         t1 = stack[top].t1;
         lanes = stack[top].lanes;
+        if constexpr (kQuery == Query::Any) lanes = lanes & active;
+    }
+}
+
+// Traverses the lanes in `subset`, whatever their direction signs.
+template <Query kQuery>
+void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, PacketHits& best, vbool4& occluded,
+                     vbool4& active, TraceStats& stats) {
+    vfloat4 t0, t1;
+    ++stats.box_tests;
+    const vbool4 lanes = subset & clip_packet_to_box(kd.bounds, p, t0, t1);
+    if (lanes.none()) return;
+    // Per axis: the child order (that of most lanes; the others get their own intervals
+    // right, only their early exit suffers), and whether any lane is parallel to the planes.
+    const int lane_count = __builtin_popcount(static_cast<unsigned>(lanes.bits()));
+    PacketAxes axes;
+    bool mixed = false;
+    const vfloat4 zero(0.0f);
+    for (int a = 0; a < 3; ++a) {
+        const int negative = __builtin_popcount(static_cast<unsigned>((lanes & p.negative[a]).bits()));
+        axes.positive[a] = 2 * negative <= lane_count;
+        const vbool4 parallel = lanes & (p.dir[a] == zero);
+        axes.any_parallel[a] = parallel.any();
+        axes.swapped[a] =
+            andnot(axes.positive[a] ? lanes & p.negative[a] : andnot(lanes, p.negative[a]), parallel);
+        axes.axis_reach[a] = vabs(p.org[a] * p.inv_dir[a]);
+        mixed = mixed || axes.any_parallel[a] || axes.swapped[a].any();
+    }
+    std::uint64_t steps = 0, tri_tests = 0;  // counted locally, added to stats once
+    if (mixed) {
+        traverse_kd_packet<kQuery, true>(kd, p, lanes, t0, t1, axes, best, occluded, active, steps, tri_tests);
+    } else {
+        traverse_kd_packet<kQuery, false>(kd, p, lanes, t0, t1, axes, best, occluded, active, steps, tri_tests);
     }
     stats.box_tests += steps;
     stats.tri_tests += tri_tests;
