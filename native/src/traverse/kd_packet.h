@@ -204,6 +204,8 @@ void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uin
 // Per-axis constants of a packet's traversal.
 struct PacketAxes {
     bool positive[3];       // the packet's child order: that of most of its lanes
+    float org_ref[3];       // mixed packets: the origin whose side of a plane is visited first
+    vbool4 toward_above[3], toward_below[3];  // non-parallel lanes by direction sign
     bool any_parallel[3];   // some lane parallel to this axis' planes
     vbool4 swapped[3];      // non-parallel lanes whose near child is the packet's second one
     vfloat4 axis_reach[3];  // |origin / direction| per lane, scales the tie slack
@@ -250,16 +252,21 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
                 const std::uint32_t below = node.below_child();
                 const vfloat4 t_split = (split - p.org[a]) * p.inv_dir[a];
                 const vfloat4 slack = vfloat4(kTieSlack) * (vabs(t_split) + axes.axis_reach[a]);
-                const std::uint32_t first = axes.positive[a] ? below : below + 1;
-                const std::uint32_t second = axes.positive[a] ? below + 1 : below;
+                // Mixed packets take first the child on the side of the (first lane's) origin:
+                // every lane starting there needs it, so the lanes stay together on the way
+                // down to the origin's leaf, and an occluder near the origin ends an any-hit
+                // search soonest. Packets of one direction sign take the lanes' near child.
+                bool below_first = axes.positive[a];
+                if constexpr (kMixed) below_first = !(axes.org_ref[a] > node.split());
+                const std::uint32_t first = below_first ? below : below + 1;
+                const std::uint32_t second = below_first ? below + 1 : below;
                 const vfloat4 near_end = vmin(t1, t_split + slack), far_start = vmax(t0, t_split - slack);
                 vfloat4 first_t0 = t0, first_t1 = near_end, second_t0 = far_start, second_t1 = t1;
                 vbool4 need_first, need_second;
                 if constexpr (kMixed) {
-                    // A lane of the other direction sign (`swapped`) enters the second child
-                    // first, so its near and far intervals trade places; always blended, as
-                    // whether a lane is swapped changes with the axis from node to node.
-                    const vbool4 swapped = axes.swapped[a];
+                    // A lane whose near child by its direction sign is the packet's second one
+                    // (`swapped`) gets its near and far intervals traded; always blended.
+                    const vbool4 swapped = select(vbool4(below_first), axes.toward_below[a], axes.toward_above[a]);
                     first_t0 = select(swapped, far_start, t0);
                     first_t1 = select(swapped, t1, near_end);
                     second_t0 = select(swapped, t0, far_start);
@@ -371,6 +378,9 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
         axes.swapped[a] =
             andnot(axes.positive[a] ? lanes & p.negative[a] : andnot(lanes, p.negative[a]), parallel);
         axes.axis_reach[a] = vabs(p.org[a] * p.inv_dir[a]);
+        axes.toward_below[a] = andnot(lanes & p.negative[a], parallel);
+        axes.toward_above[a] = andnot(andnot(lanes, p.negative[a]), parallel);
+        axes.org_ref[a] = p.org[a][first_lane(lanes.bits())];
         mixed = mixed || axes.any_parallel[a] || axes.swapped[a].any();
     }
     std::uint64_t steps = 0, tri_tests = 0;  // counted locally, added to stats once
