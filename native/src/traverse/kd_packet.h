@@ -125,10 +125,12 @@ void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uin
     std::array<Entry, kKdMaxDepth + 1> stack;
     int top = 0;
     std::uint32_t current = root;
+    // As in the single-ray kernel, only the start and the pops need the interval checks.
+    t1 = t1 < cull ? t1 : cull;
+    if (!(t0 <= t1)) return;
     while (true) {
         const KdNode& node = kd.nodes[current];
-        t1 = t1 < cull ? t1 : cull;
-        if (t0 <= t1 && !node.is_leaf()) {
+        if (!node.is_leaf()) {
             ++steps;
             const int a = node.axis();
             const float split = node.split();
@@ -159,7 +161,7 @@ void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uin
                 t0 = std::max(t0, far_limit);
                 continue;
             }
-        } else if (t0 <= t1) {
+        } else {
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
                 if (mailbox.seen(kd.refs[i], bit)) continue;
                 const LeafTriangle& tri = kd.tris[kd.refs[i]];
@@ -189,7 +191,7 @@ void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uin
         --top;
         current = stack[top].node;
         t0 = stack[top].t0;
-        t1 = stack[top].t1;
+        t1 = stack[top].t1 < cull ? stack[top].t1 : cull;
     }
     if (improved) {
         const vbool4 mask = vbool4::from_bits(bit);
@@ -229,16 +231,14 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
     std::uint32_t current = 0;
     PacketMailbox mailbox;
     const vfloat4 zero(0.0f);
-    // Any hit: the culling distance never moves, so one clip here keeps every interval
-    // below it (the closest-hit loop clips at each node instead).
-    if constexpr (kQuery == Query::Any) t1 = vmin(t1, best.cull);
+    // A lane's interval is clipped to its culling distance here and at each pop: a child's
+    // interval is a non-empty part of its parent's, and the cull shrinks only in leaves, so
+    // the nodes in between need no check (any hit: the cull never moves at all).
+    t1 = vmin(t1, best.cull);
+    lanes = lanes & (t0 <= t1);
 
     while (true) {
         const KdNode& node = kd.nodes[current];
-        if constexpr (kQuery == Query::Closest) {
-            t1 = vmin(t1, best.cull);
-            lanes = lanes & (t0 <= t1);
-        }
         const int lane_bits = lanes.bits();
         if (lane_bits != 0 && !node.is_leaf()) {
             if (!(lane_bits & (lane_bits - 1))) {
@@ -352,7 +352,12 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
         t0 = stack[top].t0;
         t1 = stack[top].t1;
         lanes = stack[top].lanes;
-        if constexpr (kQuery == Query::Any) lanes = lanes & active;
+        if constexpr (kQuery == Query::Any) {
+            lanes = lanes & active;
+        } else {
+            t1 = vmin(t1, best.cull);
+            lanes = lanes & (t0 <= t1);
+        }
     }
 }
 

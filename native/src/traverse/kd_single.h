@@ -86,10 +86,15 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
     std::uint32_t current = 0;
     Mailbox mailbox;
 
+    // Every interval entered below is non-empty and ends before the culling distance: the
+    // root's is clipped here, a child's is a part of its parent's (a child is entered only
+    // if its part is non-empty, NaN limits keeping the whole), and the cull shrinks only in
+    // leaves, after which a popped interval is clipped again. So no node needs the check.
+    t1 = t1 < cull ? t1 : cull;
+    if (!(t0 <= t1)) return false;
     while (true) {
         const KdNode& node = kd.nodes[current];
-        t1 = t1 < cull ? t1 : cull;
-        if (t0 <= t1 && !node.is_leaf()) {
+        if (!node.is_leaf()) {
             ++stats.box_tests;
             const int a = node.axis();
             const float split = node.split();
@@ -123,7 +128,7 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
                 t0 = std::max(t0, far_limit);
                 continue;
             }
-        } else if (t0 <= t1) {
+        } else {
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
                 if (mailbox.seen(kd.refs[i])) continue;
                 const LeafTriangle& tri = kd.tris[kd.refs[i]];
@@ -145,7 +150,7 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
         --top;
         current = stack[top].node;
         t0 = stack[top].t0;
-        t1 = stack[top].t1;
+        t1 = stack[top].t1 < cull ? stack[top].t1 : cull;
     }
     return found;
 }
