@@ -45,12 +45,12 @@ struct Mailbox {
     }
 };
 
-// Counting convention: one box test per interior node visited (a split-plane step) plus
-// one for the root box; one triangle test per reference tested.
-template <Query kQuery>
-bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& stats) {
-    if (kd.tris.empty() || !ray_is_valid(ray)) return false;
-    ++stats.rays;
+namespace detail {
+
+// kParallel: the ray has a zero direction component, so a node's plane may be parallel
+// to it (most rays have none, and their loop goes without the test).
+template <Query kQuery, bool kParallel>
+bool trace_kd_single_ray(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& stats) {
     const SlabRay slab(ray);
     // Per-axis ray data in arrays: indexing a Vec3f by the node's axis is a chain of
     // comparisons, which the branch predictor cannot follow from node to node.
@@ -99,7 +99,7 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
             const int a = node.axis();
             const float split = node.split();
             const std::uint32_t below = node.below_child();
-            if (parallel[a]) {
+            if (kParallel && parallel[a]) {
                 // Parallel to the plane: on one side, or in it (then both children).
                 if (org[a] == split) stack[top++] = {below + 1, t0, t1};
                 current = org[a] <= split ? below : below + 1;
@@ -153,6 +153,19 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
         t1 = stack[top].t1 < cull ? stack[top].t1 : cull;
     }
     return found;
+}
+
+}  // namespace detail
+
+// Counting convention: one box test per interior node visited (a split-plane step) plus
+// one for the root box; one triangle test per reference tested.
+template <Query kQuery>
+bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& stats) {
+    if (kd.tris.empty() || !ray_is_valid(ray)) return false;
+    ++stats.rays;
+    if (ray.dir.x == 0.0f || ray.dir.y == 0.0f || ray.dir.z == 0.0f)
+        return detail::trace_kd_single_ray<kQuery, true>(kd, ray, hit, stats);
+    return detail::trace_kd_single_ray<kQuery, false>(kd, ray, hit, stats);
 }
 
 }  // namespace tandem
