@@ -48,12 +48,12 @@ struct Mailbox {
     }
 };
 
-// Counting convention: one box test per interior node visited (a split-plane step) plus
-// one for the root box; one triangle test per reference tested.
-template <Query kQuery>
-bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& stats) {
-    if (kd.tris.empty() || !ray_is_valid(ray)) return false;
-    ++stats.rays;
+namespace detail {
+
+// kParallel: the ray has a zero direction component, so a node's plane may be parallel
+// to it (most rays have none, and their loop goes without the test).
+template <Query kQuery, bool kParallel>
+bool trace_kd_single_ray(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& stats) {
     const SlabRay slab(ray);
     // Per-axis ray data in arrays: indexing a Vec3f by the node's axis is a chain of
     // comparisons, which the branch predictor cannot follow from node to node.
@@ -89,15 +89,20 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
     std::uint32_t current = 0;
     Mailbox mailbox;
 
+    // Every interval entered below is non-empty and ends before the culling distance: the
+    // root's is clipped here, a child's is a part of its parent's (a child is entered only
+    // if its part is non-empty, NaN limits keeping the whole), and the cull shrinks only in
+    // leaves, after which a popped interval is clipped again. So no node needs the check.
+    t1 = t1 < cull ? t1 : cull;
+    if (!(t0 <= t1)) return false;
     while (true) {
         const KdNode& node = kd.nodes[current];
-        t1 = t1 < cull ? t1 : cull;
-        if (t0 <= t1 && !node.is_leaf()) {
+        if (!node.is_leaf()) {
             ++stats.box_tests;
             const int a = node.axis();
             const float split = node.split();
             const std::uint32_t below = node.below_child();
-            if (parallel[a]) {
+            if (kParallel && parallel[a]) {
                 // Parallel to the plane: on one side, or in it (then both children).
                 if (org[a] == split) stack[top++] = {below + 1, t0, t1};
                 current = org[a] <= split ? below : below + 1;
@@ -126,7 +131,7 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
                 t0 = std::max(t0, far_limit);
                 continue;
             }
-        } else if (t0 <= t1) {
+        } else {
             for (std::uint32_t i = node.first_ref(), end = i + node.ref_count(); i < end; ++i) {
                 if (mailbox.seen(kd.refs[i])) continue;
                 const LeafTriangle& tri = kd.tris[kd.refs[i]];
@@ -148,9 +153,22 @@ bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& sta
         --top;
         current = stack[top].node;
         t0 = stack[top].t0;
-        t1 = stack[top].t1;
+        t1 = stack[top].t1 < cull ? stack[top].t1 : cull;
     }
     return found;
+}
+
+}  // namespace detail
+
+// Counting convention: one box test per interior node visited (a split-plane step) plus
+// one for the root box; one triangle test per reference tested.
+template <Query kQuery>
+bool trace_kd_single(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats& stats) {
+    if (kd.tris.empty() || !ray_is_valid(ray)) return false;
+    ++stats.rays;
+    if (ray.dir.x == 0.0f || ray.dir.y == 0.0f || ray.dir.z == 0.0f)
+        return detail::trace_kd_single_ray<kQuery, true>(kd, ray, hit, stats);
+    return detail::trace_kd_single_ray<kQuery, false>(kd, ray, hit, stats);
 }
 
 TANDEM_ISA_END
