@@ -54,9 +54,11 @@ F triangle_t_error(F max_x, F max_y, F max_z, F max_e, F abs_inv_det) {
 // bound), so a ray leaving a surface never re-hits it at a rounded t of about zero.
 inline bool intersect_triangle(const Vec3f& origin, const RayShear& sh, const Vec3f& p0, const Vec3f& p1,
                                const Vec3f& p2, float tmin, float tmax, TriangleHit& out) {
-    const Vec3f a = p0 - origin;
-    const Vec3f b = p1 - origin;
-    const Vec3f c = p2 - origin;
+    // The vertices relative to the origin in arrays: Vec3f's operator[] is a chain of
+    // comparisons, an array is one indexed load per component.
+    const float a[3] = {p0.x - origin.x, p0.y - origin.y, p0.z - origin.z};
+    const float b[3] = {p1.x - origin.x, p1.y - origin.y, p1.z - origin.z};
+    const float c[3] = {p2.x - origin.x, p2.y - origin.y, p2.z - origin.z};
 
     const float ax = a[sh.kx] - sh.sx * a[sh.kz];
     const float ay = a[sh.ky] - sh.sy * a[sh.kz];
@@ -70,8 +72,9 @@ inline bool intersect_triangle(const Vec3f& origin, const RayShear& sh, const Ve
     float ew = bx * ay - by * ax;
 
     // An edge value of exactly zero may be a rounding artefact; re-evaluate all three in
-    // double precision, where the products of floats are exact.
-    if (eu == 0.0f || ev == 0.0f || ew == 0.0f) {
+    // double precision, where the products of floats are exact. (| rather than ||: one
+    // branch for the three comparisons, which are rarely true.)
+    if ((eu == 0.0f) | (ev == 0.0f) | (ew == 0.0f)) {
         eu = static_cast<float>(static_cast<double>(cx) * by - static_cast<double>(cy) * bx);
         ev = static_cast<float>(static_cast<double>(ax) * cy - static_cast<double>(ay) * cx);
         ew = static_cast<float>(static_cast<double>(bx) * ay - static_cast<double>(by) * ax);

@@ -34,7 +34,7 @@ inline vbool4 clip_packet_to_box(const BBox& box, const RayPacket4& p, vfloat4& 
 // Packet mailbox: a triangle is skipped if it was already tested with every lane that
 // would test it now.
 struct PacketMailbox {
-    static constexpr int kSize = 8;
+    static constexpr int kSize = 8;  // a power of two
     std::uint32_t prims[kSize] = {~0u, ~0u, ~0u, ~0u, ~0u, ~0u, ~0u, ~0u};
     int masks[kSize] = {};
     int next = 0;
@@ -45,7 +45,7 @@ struct PacketMailbox {
         }
         prims[next] = prim;
         masks[next] = lanes;
-        next = (next + 1) % kSize;
+        next = (next + 1) & (kSize - 1);
         return false;
     }
 };

@@ -30,7 +30,7 @@ namespace tandem {
 // The last few triangles a ray (or packet) tested. 8 entries: big triangles are repeated in
 // the leaves a ray crosses one after another, so a short memory catches nearly all repeats.
 struct Mailbox {
-    static constexpr int kSize = 8;
+    static constexpr int kSize = 8;  // a power of two
     std::uint32_t prims[kSize] = {~0u, ~0u, ~0u, ~0u, ~0u, ~0u, ~0u, ~0u};
     int next = 0;
 
@@ -40,7 +40,7 @@ struct Mailbox {
             if (p == prim) return true;
         }
         prims[next] = prim;
-        next = (next + 1) % kSize;
+        next = (next + 1) & (kSize - 1);
         return false;
     }
 };
