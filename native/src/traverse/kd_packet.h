@@ -53,12 +53,8 @@ struct PacketMailbox {
     }
 };
 
-// Lane `lane` of the packet against one triangle with the scalar watertight test: the
-// packet's shear constants are those RayShear computes for the lane's ray, so the test,
-// and the closest-hit merge below (merge_packet_hits' rule), give that lane of the packet
-// test exactly. Returns whether the lane hit (a closest hit is merged into `best`).
-template <Query kQuery>
-bool lane_hits_triangle(const RayPacket4& p, int lane, const LeafTriangle& tri, PacketHits& best) {
+// The shear constants of lane `lane`: those RayShear computes for the lane's ray.
+inline RayShear lane_shear(const RayPacket4& p, int lane) {
     RayShear shear(Vec3f{0.0f, 0.0f, 1.0f});
     shear.kx = p.kx[lane];
     shear.ky = p.ky[lane];
@@ -66,6 +62,16 @@ bool lane_hits_triangle(const RayPacket4& p, int lane, const LeafTriangle& tri, 
     shear.sx = p.sx[lane];
     shear.sy = p.sy[lane];
     shear.sz = p.sz[lane];
+    return shear;
+}
+
+// Lane `lane` of the packet against one triangle with the scalar watertight test: the
+// packet's shear constants are those RayShear computes for the lane's ray, so the test,
+// and the closest-hit merge below (merge_packet_hits' rule), give that lane of the packet
+// test exactly. Returns whether the lane hit (a closest hit is merged into `best`).
+template <Query kQuery>
+bool lane_hits_triangle(const RayPacket4& p, int lane, const LeafTriangle& tri, PacketHits& best) {
+    const RayShear shear = lane_shear(p, lane);
     const Vec3f origin{p.org[0][lane], p.org[1][lane], p.org[2][lane]};
     TriangleHit th;
     if (!intersect_triangle(origin, shear, tri.p0, tri.p1, tri.p2, p.tmin[lane], best.cull[lane], th)) return false;
@@ -105,13 +111,7 @@ void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uin
         parallel[a] = d == 0.0f;
         near_side[a] = d > 0.0f ? 0u : 1u;
     }
-    RayShear shear(Vec3f{0.0f, 0.0f, 1.0f});
-    shear.kx = p.kx[lane];
-    shear.ky = p.ky[lane];
-    shear.kz = p.kz[lane];
-    shear.sx = p.sx[lane];
-    shear.sy = p.sy[lane];
-    shear.sz = p.sz[lane];
+    const RayShear shear = lane_shear(p, lane);
     const Vec3f origin{org[0], org[1], org[2]};
     const float tmin = p.tmin[lane], tmax = p.tmax[lane], reach = p.reach[lane];
     const int bit = 1 << lane;
