@@ -14,8 +14,10 @@ inline vfloat4 widen_far(vfloat4 t) {
 }
 
 // Lane-wise slab_interval() (slab.h): entry and exit distances through a box, clipped to
-// [tmin, tmax], and the lanes whose interval is non-empty.
-inline vbool4 slab_interval_packet(const float lower[3], const float upper[3], const RayPacket4& p, vfloat4 tmin,
+// [tmin, tmax], and the lanes whose interval is non-empty. Always inlined: the bundle
+// kernels call it in their innermost loops, where the compiler's size limits stopped
+// inlining it as the packet kernels inlined beside it grew (a call per packet and leaf).
+[[gnu::always_inline]] inline vbool4 slab_interval_packet(const float lower[3], const float upper[3], const RayPacket4& p, vfloat4 tmin,
                                    vfloat4 tmax, vfloat4& t0, vfloat4& t1) {
     vfloat4 t_near = tmin;
     vfloat4 t_far = tmax;
