@@ -29,23 +29,8 @@ def plane_under_light(watts=100.0, height=2.0, albedo=0.5, ortho_half=2.0):
     return scene
 
 
-def render_to_pixels(scene, where):
-    """Renders with write_still into a linear EXR and reads it back as (H, W, 4). `where`:
-    the .exr to write, or a folder for render.exr."""
-    path = where if where.suffix == ".exr" else where / "render.exr"
-    scene.render.image_settings.file_format = "OPEN_EXR"
-    scene.render.image_settings.color_depth = "32"
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
-    bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    try:
-        width, height = image.size
-        pixels = np.empty(width * height * 4, np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    return pixels.reshape(height, width, 4)
+# The EXR round trip lives with the scene builders, where the benchmarks use it too.
+render_to_pixels = blender_scenes.render_to_pixels
 
 
 def render_to_layers(scene, path):

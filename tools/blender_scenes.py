@@ -90,6 +90,25 @@ def shade_smooth(obj):
     obj.data.update()
 
 
+def render_to_pixels(scene, where):
+    """Renders with write_still into a linear EXR and reads it back as (H, W, 4). `where`:
+    the .exr to write, or a folder for render.exr."""
+    path = where if where.suffix == ".exr" else where / "render.exr"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    try:
+        width, height = image.size
+        pixels = np.empty(width * height * 4, np.float32)
+        image.pixels.foreach_get(pixels)
+    finally:
+        bpy.data.images.remove(image)
+    return pixels.reshape(height, width, 4)
+
+
 def _box(lower, upper):
     (x0, y0, z0), (x1, y1, z1) = lower, upper
     vertices = [(x, y, z) for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)]

@@ -106,24 +106,12 @@ def _render(scene, folder):
     """One timed render through Blender; returns (seconds, (H, W, 3) linear float64 image)."""
     import time
 
-    import bpy
+    from tools.blender_scenes import render_to_pixels
 
-    path = Path(folder) / "render.exr"
-    scene.render.image_settings.file_format = "OPEN_EXR"
-    scene.render.image_settings.color_depth = "32"
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
     t0 = time.perf_counter()
-    bpy.ops.render.render(write_still=True)
+    pixels = render_to_pixels(scene, Path(folder) / "render.exr")
     seconds = time.perf_counter() - t0
-    image = bpy.data.images.load(str(path))
-    try:
-        width, height = image.size
-        pixels = np.empty(width * height * 4, np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    return seconds, pixels.reshape(height, width, 4)[..., :3].astype(np.float64)
+    return seconds, pixels[..., :3].astype(np.float64)
 
 
 def _engines(scene, threads):

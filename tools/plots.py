@@ -23,6 +23,15 @@ def _footer(fig, machine):
         )
 
 
+def _save(fig, path, machine):
+    """Footer, layout and PNG of a finished figure."""
+    _footer(fig, machine)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
 def error_vs_time_plot(records, path, machine=None):
     rows = [r for r in records if r["kind"] == "error_vs_time"]
     if not rows:
@@ -43,11 +52,7 @@ def error_vs_time_plot(records, path, machine=None):
         ax.set_ylabel("relative RMS error")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    _footer(fig, machine)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, machine)
 
 
 def walkthrough_plot(records, path, machine=None):
@@ -77,11 +82,7 @@ def walkthrough_plot(records, path, machine=None):
         ax.set_title(f"{scene} walkthrough")
         ax.set_ylabel("Mrays/s (one thread)")
         ax.legend(fontsize=7)
-    _footer(fig, machine)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, machine)
 
 
 def packet_size_plot(records, path, machine=None):
@@ -113,8 +114,4 @@ def packet_size_plot(records, path, machine=None):
         ax.set_title(f"{scene}: primary rays by packet size")
         ax.set_ylabel("Mrays/s (one thread)")
         ax.legend(fontsize=7)
-    _footer(fig, machine)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, machine)
