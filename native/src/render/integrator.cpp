@@ -6,6 +6,7 @@
 #include <numbers>
 
 #include "../core/float_bounds.h"
+#include "rough_lobes.h"
 #include "sampler.h"
 #include "scatter.h"
 
@@ -23,7 +24,16 @@ constexpr float kCoplanarNormalCos = 0.99999f;
 constexpr float kCoplanarSlope = 1.0f / 256.0f;
 
 // Children of a path vertex, for path_child_key.
-constexpr std::uint32_t kReflectionChild = 0, kRefractionChild = 1, kBounceChild = 2;
+constexpr std::uint32_t kReflectionChild = 0, kRefractionChild = 1, kBounceChild = 2, kPassThroughChild = 3;
+
+// The film coverage a camera-line path carries: its throughput, which is grey there.
+float film_weight(const PathVertex& path) { return path.throughput.x; }
+
+// A ray continued past a hit at distance t: the same ray with its interval starting just
+// after t (what Cycles does for transparent bounces). The hit triangle, and any other at
+// exactly t, computes the same t again and is skipped; no origin offset, so nothing depends
+// on the scene's scale, and the camera's clip end still holds.
+Ray continued_past(const Ray& ray, float t) { return {ray.origin, ray.dir, std::nextafter(t, kInfinity), ray.tmax}; }
 
 // Pixels of a w x h tile in bundle order: 8x8 blocks row by row, 2x2 packets inside a
 // block row by row, pixels inside a packet row by row (see Scene::intersect's grouping).
@@ -87,7 +97,11 @@ void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_ind
         jitter.sample(sample_index, jx, jy);
         const Ray ray = camera_.generate((static_cast<float>(px) + jx) / static_cast<float>(settings_.width),
                                          (static_cast<float>(py) + jy) / static_cast<float>(settings_.height));
-        wave.push(ray, {Vec3f(1.0f), local, 0, 0, 0});
+        PathVertex path;
+        path.throughput = Vec3f(1.0f);
+        path.pixel = local;
+        path.camera_line = 1;
+        wave.push(ray, path);
     }
     // Camera rays come in bundles: all coherent, and each full 64-ray block is an 8x8
     // bundle whose reflections may stay one.
@@ -106,12 +120,13 @@ void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_inde
     std::array<const Wave*, 2> level = {&s.camera, nullptr};
     for (;;) {
         s.points.clear();
+        s.glossy_points.clear();
         s.next_secondary.clear(RayType::Secondary);
         s.next_bounce.clear(RayType::DiffuseBounce);
         for (const Wave* wave : level) {
             if (!wave) continue;
             shade_wave(*wave, accum, s);
-            spawn_specular(*wave, s);
+            spawn_secondary(tile, sample_index, *wave, s);
         }
         light_points(tile, sample_index, accum, s, dispatcher, counts);
         // At level 0 the points are the camera's diffuse hits: their shading AO rays serve the AO pass too.
@@ -188,35 +203,60 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
     }
 }
 
-// Background, emission, and the diffuse points of a traced wave.
+// Background, emission, film coverage, and the diffuse and rough points of a traced wave.
 void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const {
-    const bool camera = wave.type == RayType::Primary;
     // With AO on, AO rays stand for the world's light on diffuse surfaces, so a GI ray
     // that escapes adds nothing (it would count that light twice).
     const bool bounce_sees_world = !(wave.type == RayType::DiffuseBounce && plan_.shading_ao);
+    const bool transparent_film = settings_.transparent_background;
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const PathVertex& path = wave.paths[i];
+        float* pixel_alpha = &accum[4 * static_cast<std::size_t>(path.pixel) + 3];
         const Hit& hit = wave.hits[i];
         if (!hit.found()) {
-            if (bounce_sees_world) add_rgb(accum, path.pixel, path.throughput * shading_.world_color);
-            if (camera && !settings_.transparent_background) accum[4 * static_cast<std::size_t>(path.pixel) + 3] += 1.0f;
+            // A transparent film leaves out the sky the camera sees (through alpha
+            // surfaces too), as Cycles does: no colour, no coverage.
+            const bool film_sky = path.camera_line && transparent_film;
+            if (bounce_sees_world && !film_sky) add_rgb(accum, path.pixel, path.throughput * shading_.world_color);
+            if (path.camera_line && !transparent_film) *pixel_alpha += film_weight(path);
             continue;
         }
-        if (camera) accum[4 * static_cast<std::size_t>(path.pixel) + 3] += 1.0f;
         const auto prim = static_cast<std::uint32_t>(hit.prim);
         const Material& m = shading_.materials[shading_.triangle_material[prim]];
-        if (m.is_emissive()) add_rgb(accum, path.pixel, path.throughput * m.emission);
-        if (!m.is_diffuse()) continue;
+        if (path.camera_line) {
+            // The surface covers the film by its alpha; where the path may not pass
+            // through any more, what lies beyond is lost and the surface covers it all.
+            const bool passes = m.is_transparent() && path.transparent_depth < kMaxTransparentBounces;
+            *pixel_alpha += passes ? film_weight(path) * m.alpha : film_weight(path);
+        }
+        if (m.is_emissive()) add_rgb(accum, path.pixel, path.throughput * m.emitted());
+        const bool diffuse = m.is_diffuse(), rough = m.is_rough();
+        if (!diffuse && !rough) continue;
+        const Vec3f d = wave.rays[i].dir;
         Vec3f n = normalize(scene_.geometric_normal(prim));
-        if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the ray arrives from
-        ShadePoint point;
-        point.origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
-        point.normal = n;
-        point.shading_normal = shading_.shading_normal(prim, hit.u, hit.v, n);
-        point.weight = path.throughput * shading_.base_color(m, prim, hit.u, hit.v) * m.diffuse_weight();
-        point.path = path;
-        point.coherent = wave.coherent[i];
-        s.points.push_back(point);
+        const bool from_back = dot(n, d) > 0.0f;
+        if (from_back) n = -n;  // the side the ray arrives from
+        const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
+        const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
+        const Vec3f base = shading_.base_color(m, prim, hit.u, hit.v);
+        if (diffuse) {
+            ShadePoint point;
+            point.origin = offset_ray_origin(p, n);
+            point.normal = n;
+            point.shading_normal = ns;
+            point.weight = path.throughput * base * m.diffuse_weight();
+            point.path = path;
+            point.coherent = wave.coherent[i];
+            s.points.push_back(point);
+        }
+        if (rough) {
+            GlossyPoint point;
+            point.position = p;
+            point.lobes = RoughLobes::at(m, base, normalize(d), n, ns, !from_back);
+            point.path = path;
+            point.coherent = wave.coherent[i];
+            s.glossy_points.push_back(point);
+        }
     }
 }
 
@@ -243,10 +283,15 @@ bool Integrator::bundle_is_homogeneous(const Wave& wave, std::uint32_t start) co
     return true;
 }
 
-// Ideal reflection and refraction children of the wave's specular hits: first every
-// reflection child, then every refraction child, each in the wave's order. The children
-// of a homogeneous coherent bundle are then 64 consecutive rays: a coherent bundle again.
-void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
+// The secondary children of a wave's hits: reflection, refraction (ideal, or sampled
+// about a GGX normal on rough metal and glass) and pass-through (alpha), first every
+// reflection child, then every refraction child, then every pass-through child, each in
+// the wave's order. The ideal and pass-through children of a homogeneous coherent bundle
+// are then 64 consecutive rays: a coherent bundle again. Rough children scatter, so they
+// never are. Pass-through children of GI rays stay GI rays (with AO on, one that escapes
+// must add nothing, like its parent).
+void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_index, const Wave& wave,
+                                 TileScratch& s) const {
     if (!plan_.has(RayType::Secondary)) return;
     s.bundle_homogeneous.assign(wave.size(), 0);
     for (const std::uint32_t start : wave.bundle_starts) {
@@ -254,52 +299,22 @@ void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
             std::fill_n(s.bundle_homogeneous.begin() + start, kBundleRays, std::uint8_t{1});
         }
     }
-    Wave& next = s.next_secondary;
-    for (const std::uint32_t child : {kReflectionChild, kRefractionChild}) {
+    for (const std::uint32_t child : {kReflectionChild, kRefractionChild, kPassThroughChild}) {
+        const bool pass_through = child == kPassThroughChild;
+        Wave& next = pass_through && wave.type == RayType::DiffuseBounce ? s.next_bounce : s.next_secondary;
         std::size_t bundle = 0;        // next entry of wave.bundle_starts
         std::size_t bundle_first = 0;  // first child made by the current bundle's rays
         for (std::size_t i = 0; i < wave.size(); ++i) {
             const bool starts_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] == i;
             if (starts_bundle) bundle_first = next.size();
-            const PathVertex& path = wave.paths[i];
-            const Hit& hit = wave.hits[i];
-            if (hit.found() && path.specular_depth < settings_.max_depth) {
-                const auto prim = static_cast<std::uint32_t>(hit.prim);
-                const Material& m = shading_.materials[shading_.triangle_material[prim]];
-                if (m.is_specular()) {
-                    const Vec3f d = normalize(wave.rays[i].dir);
-                    const Vec3f ng_outward = normalize(scene_.geometric_normal(prim));
-                    const bool entering = dot(d, ng_outward) < 0.0f;
-                    const Vec3f ng = entering ? ng_outward : -ng_outward;  // faces the ray
-                    const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, ng);
-                    const float eta = entering ? 1.0f / m.ior : m.ior;
-                    const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
-                    const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
-                    const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
-                    const Vec3f tint = shading_.base_color(m, prim, hit.u, hit.v);
-                    PathVertex c = path;
-                    c.specular_depth = static_cast<std::uint8_t>(path.specular_depth + 1);
-                    c.key = path_child_key(path.key, child);
-                    if (child == kReflectionChild) {
-                        // Metal reflects tinted, glass reflects white with the Fresnel weight.
-                        c.throughput = path.throughput * (tint * m.metallic + Vec3f(m.glass_weight() * fresnel));
-                        Vec3f r = reflect(d, ns);
-                        if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
-                        if (max_component(c.throughput) > 0.0f) next.push({offset_ray_origin(p, ng), r, 0.0f, kInfinity}, c);
-                    } else {
-                        Vec3f t;
-                        bool refracted = refract(d, ns, eta, t) && dot(t, ng) < 0.0f;
-                        if (!refracted) refracted = refract(d, ng, eta, t);
-                        c.throughput = path.throughput * tint * (m.glass_weight() * (1.0f - fresnel));
-                        if (refracted && max_component(c.throughput) > 0.0f) {
-                            next.push({offset_ray_origin(p, -ng), t, 0.0f, kInfinity}, c);
-                        }
-                    }
-                }
-            }
+            Ray ray;
+            PathVertex path;
+            if (wave.hits[i].found() && make_child(tile, sample_index, wave, i, child, ray, path)) next.push(ray, path);
             const bool ends_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] + kBundleRays - 1 == i;
             if (ends_bundle) {
-                if (s.bundle_homogeneous[i] && next.size() - bundle_first == kBundleRays) {
+                const bool stays_bundle = s.bundle_homogeneous[i] && (pass_through || !bundle_is_rough(wave, i)) &&
+                                          next.size() - bundle_first == kBundleRays;
+                if (stays_bundle) {
                     std::fill_n(next.coherent.begin() + static_cast<std::ptrdiff_t>(bundle_first), kBundleRays,
                                 std::uint8_t{1});
                     next.bundle_starts.push_back(static_cast<std::uint32_t>(bundle_first));
@@ -310,46 +325,193 @@ void Integrator::spawn_specular(const Wave& wave, TileScratch& s) const {
     }
 }
 
-// Direct light from the lights at every diffuse point: one sample and, for a light that
-// casts shadows, one shadow ray per point and light. Lights in the outer loop, so the
-// shadow rays of one light from one bundle's points stay together. A soft light (with a
-// size) samples a point on it from its own stream of the path vertex, so the image
-// stays independent of tiles, threads and strategy.
+// Whether the homogeneous bundle that ray i belongs to hit a rough material (one
+// material, so any of its rays tells).
+bool Integrator::bundle_is_rough(const Wave& wave, std::size_t i) const {
+    const auto prim = static_cast<std::uint32_t>(wave.hits[i].prim);
+    return shading_.materials[shading_.triangle_material[prim]].is_rough();
+}
+
+// Child `child` of ray i of the wave (which hit something), if its material and the
+// path's depths make one.
+bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, const Wave& wave, std::size_t i,
+                            std::uint32_t child, Ray& ray, PathVertex& c) const {
+    const PathVertex& path = wave.paths[i];
+    const Hit& hit = wave.hits[i];
+    const auto prim = static_cast<std::uint32_t>(hit.prim);
+    const Material& m = shading_.materials[shading_.triangle_material[prim]];
+    c = path;
+    c.key = path_child_key(path.key, child);
+    if (child == kPassThroughChild) {
+        // Straight on with the transparent part, 1 - alpha.
+        if (!m.is_transparent() || path.transparent_depth >= kMaxTransparentBounces) return false;
+        c.throughput = path.throughput * m.transparency();
+        c.transparent_depth = static_cast<std::uint8_t>(path.transparent_depth + 1);
+        ray = continued_past(wave.rays[i], hit.t);
+        return max_component(c.throughput) > 0.0f;
+    }
+    if (!m.is_specular() || path.specular_depth >= settings_.max_depth) return false;
+    c.camera_line = 0;
+    c.specular_depth = static_cast<std::uint8_t>(path.specular_depth + 1);
+    const Vec3f d = normalize(wave.rays[i].dir);
+    const Vec3f ng_outward = normalize(scene_.geometric_normal(prim));
+    const bool entering = dot(d, ng_outward) < 0.0f;
+    const Vec3f ng = entering ? ng_outward : -ng_outward;  // faces the ray
+    const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, ng);
+    const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
+    const Vec3f tint = shading_.base_color(m, prim, hit.u, hit.v);
+    if (m.is_rough()) {
+        // One GGX normal per hit, from the vertex's own stream, for both children.
+        const RoughLobes lobes = RoughLobes::at(m, tint, d, ng, ns, entering);
+        const SampleStream stream(settings_.seed, image_pixel(tile, path.pixel),
+                                  stream_key(path.key, SampleUse::MicrofacetNormal));
+        float u1, u2;
+        stream.sample(sample_index, u1, u2);
+        const Vec3f h = lobes.sample_normal(u1, u2);
+        Vec3f dir, weight;
+        const bool made = child == kReflectionChild ? lobes.reflect_about(h, dir, weight) : lobes.refract_about(h, dir, weight);
+        if (!made) return false;
+        c.throughput = path.throughput * weight;
+        ray = {offset_ray_origin(p, child == kReflectionChild ? ng : -ng), dir, 0.0f, kInfinity};
+        return max_component(c.throughput) > 0.0f;
+    }
+    const float eta = entering ? 1.0f / m.ior : m.ior;
+    const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
+    const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
+    if (child == kReflectionChild) {
+        // Metal reflects tinted, glass reflects white with the Fresnel weight.
+        c.throughput = path.throughput * (tint * m.metal_weight() + Vec3f(m.glass_weight() * fresnel));
+        Vec3f r = reflect(d, ns);
+        if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
+        ray = {offset_ray_origin(p, ng), r, 0.0f, kInfinity};
+        return max_component(c.throughput) > 0.0f;
+    }
+    Vec3f t;
+    bool refracted = refract(d, ns, eta, t) && dot(t, ng) < 0.0f;
+    if (!refracted) refracted = refract(d, ng, eta, t);
+    c.throughput = path.throughput * tint * (m.glass_weight() * (1.0f - fresnel));
+    ray = {offset_ray_origin(p, -ng), t, 0.0f, kInfinity};
+    return refracted && max_component(c.throughput) > 0.0f;
+}
+
+// Direct light from the lights at every diffuse and rough point: one sample and, for a
+// light that casts shadows, one shadow ray per point and light (at a rough glass point, one
+// per side of the surface that the sample lies on). Lights in the outer loop, so the shadow
+// rays of one light from one bundle's points stay together. A soft light (with a size)
+// samples a point on it from its own stream of the path vertex, so the image stays
+// independent of tiles, threads and strategy. Rays sampled off rough surfaces never see
+// these lights (they are not geometry), so this is their only light: no double counting.
 void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                               TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
     s.shadow_rays.clear();
     s.shadow_coherent.clear();
     s.shadow_pixel.clear();
     s.shadow_radiance.clear();
+    s.shadow_crossings.clear();
     constexpr float kInvPi = std::numbers::inv_pi_v<float>;
     for (std::size_t l = 0; l < shading_.lights.size(); ++l) {
         const Light& light = shading_.lights[l];
         const bool soft = light.is_soft();
+        auto sample_point = [&](const PathVertex& path, float& u1, float& u2) {
+            u1 = u2 = 0.5f;
+            if (!soft) return;
+            const SampleStream stream(settings_.seed, image_pixel(tile, path.pixel),
+                                      light_stream_key(path.key, static_cast<std::uint32_t>(l)));
+            stream.sample(sample_index, u1, u2);
+        };
         for (const ShadePoint& point : s.points) {
-            float u1 = 0.5f, u2 = 0.5f;
-            if (soft) {
-                const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
-                                          light_stream_key(point.path.key, static_cast<std::uint32_t>(l)));
-                stream.sample(sample_index, u1, u2);
-            }
+            float u1, u2;
+            sample_point(point.path, u1, u2);
             LightSample sample;
             if (!sample_light(light, point.origin, point.shading_normal, point.normal, u1, u2, sample)) continue;
             const Vec3f radiance = point.weight * light.emission * (kInvPi * sample.scale);
-            if (!light.cast_shadow) {
-                add_rgb(accum, point.path.pixel, radiance);
-                continue;
+            add_shadow_ray({point.origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
+                           accum, light.cast_shadow, s);
+        }
+        for (const GlossyPoint& point : s.glossy_points) {
+            float u1, u2;
+            sample_point(point.path, u1, u2);
+            const RoughLobes& lobes = point.lobes;
+            // The side the ray came from (reflection) and, for glass, the far side (refraction).
+            const int sides = lobes.glass > 0.0f ? 2 : 1;
+            for (int side = 0; side < sides; ++side) {
+                const Vec3f ns = side == 0 ? lobes.n : -lobes.n;
+                const Vec3f ng = side == 0 ? lobes.ng : -lobes.ng;
+                const Vec3f origin = offset_ray_origin(point.position, ng);
+                LightSample sample;
+                if (!sample_light(light, origin, ns, ng, u1, u2, sample)) continue;
+                // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
+                const Vec3f f = lobes.eval(normalize(sample.to_light));
+                if (!(max_component(f) > 0.0f)) continue;
+                const Vec3f radiance = point.path.throughput * f * light.emission * sample.scale;
+                add_shadow_ray({origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
+                               accum, light.cast_shadow, s);
             }
-            s.shadow_rays.push_back({point.origin, sample.to_light, 0.0f, sample.tmax});
-            s.shadow_coherent.push_back(point.coherent);
-            s.shadow_pixel.push_back(point.path.pixel);
-            s.shadow_radiance.push_back(radiance);
         }
     }
     if (s.shadow_rays.empty()) return;
-    s.shadow_blocked.resize(s.shadow_rays.size());
-    dispatcher.occluded(RayType::Shadow, s.shadow_rays, s.shadow_coherent, s.shadow_blocked, counts);
+    trace_shadows(s, dispatcher, counts);
     for (std::size_t r = 0; r < s.shadow_rays.size(); ++r) {
         if (!s.shadow_blocked[r]) add_rgb(accum, s.shadow_pixel[r], s.shadow_radiance[r]);
+    }
+}
+
+// Queues a shadow ray that adds `radiance` if it reaches the light, or adds it at once for
+// a light that casts no shadows.
+void Integrator::add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,
+                                std::vector<float>& accum, bool casts_shadow, TileScratch& s) const {
+    if (!casts_shadow) {
+        add_rgb(accum, path.pixel, radiance);
+        return;
+    }
+    s.shadow_rays.push_back(ray);
+    s.shadow_coherent.push_back(coherent);
+    s.shadow_pixel.push_back(path.pixel);
+    s.shadow_radiance.push_back(radiance);
+    // Cycles' transparent shadows cross what the path's transparent bounces left over.
+    s.shadow_crossings.push_back(static_cast<std::uint8_t>(kMaxTransparentBounces - path.transparent_depth));
+}
+
+// Traces the queued shadow rays (any-hit). With transparent shadows (a material with alpha
+// below 1), each blocked ray is then followed from its first blocker on: an alpha surface
+// lets 1 - alpha of the light through and the ray goes on past it (up to the crossings its
+// path has left, as Cycles' transparent shadows), anything else blocks it. Rays nothing
+// blocks cost the same as without transparency; the followed ones are closest-hit shadow
+// rays, traced as incoherent batches.
+void Integrator::trace_shadows(TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
+    s.shadow_blocked.resize(s.shadow_rays.size());
+    dispatcher.occluded(RayType::Shadow, s.shadow_rays, s.shadow_coherent, s.shadow_blocked, counts);
+    if (!plan_.transparent_shadows) return;
+    s.through_index.clear();
+    s.through_rays.clear();
+    for (std::size_t r = 0; r < s.shadow_rays.size(); ++r) {
+        if (!s.shadow_blocked[r]) continue;
+        s.through_index.push_back(static_cast<std::uint32_t>(r));
+        s.through_rays.push_back(s.shadow_rays[r]);
+    }
+    while (!s.through_rays.empty()) {
+        s.through_coherent.assign(s.through_rays.size(), 0);
+        s.through_hits.resize(s.through_rays.size());
+        dispatcher.intersect(RayType::Shadow, s.through_rays, s.through_coherent, s.through_hits, counts);
+        s.next_through_index.clear();
+        std::size_t kept = 0;
+        for (std::size_t k = 0; k < s.through_rays.size(); ++k) {
+            const std::uint32_t r = s.through_index[k];
+            const Hit& hit = s.through_hits[k];
+            if (!hit.found()) {  // past the last alpha surface: the light is reached
+                s.shadow_blocked[r] = 0;
+                continue;
+            }
+            const Material& m = shading_.materials[shading_.triangle_material[static_cast<std::uint32_t>(hit.prim)]];
+            if (!m.is_transparent() || s.shadow_crossings[r] == 0) continue;  // stays blocked
+            --s.shadow_crossings[r];
+            s.shadow_radiance[r] = s.shadow_radiance[r] * m.transparency();
+            if (!(max_component(s.shadow_radiance[r]) > 0.0f)) continue;
+            s.next_through_index.push_back(r);
+            s.through_rays[kept++] = continued_past(s.through_rays[k], hit.t);
+        }
+        s.through_rays.resize(kept);
+        std::swap(s.through_index, s.next_through_index);
     }
 }
 
@@ -398,6 +560,7 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         float u1, u2;
         stream.sample(sample_index, u1, u2);
         PathVertex c = point.path;
+        c.camera_line = 0;
         c.throughput = point.weight;
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);

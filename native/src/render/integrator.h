@@ -1,13 +1,16 @@
-// The tile integrator: Whitted-style ideal reflection and refraction, lights (point,
-// spot, sun, area) with one sampled shadow ray per light and diffuse point, ambient occlusion and diffuse GI bounces, traced as wavefronts. One sample
-// pass of a tile traces all camera rays together (8x8 bundles), then, level by level,
-// all shadow rays, all AO rays and the next level's secondary and GI rays, each wave a
-// single batch of one ray type that the RayDispatcher routes to its tree and packet size.
+// The tile integrator: Whitted-style ideal reflection and refraction, GGX rough
+// reflection and refraction (one sampled child each), lights (point, spot, sun, area) with
+// one sampled shadow ray per light and diffuse or rough point, ambient occlusion, diffuse
+// GI bounces and alpha pass-throughs, traced as wavefronts. One sample pass of a tile
+// traces all camera rays together (8x8 bundles), then, level by level, all shadow rays,
+// all AO rays and the next level's secondary and GI rays, each wave a single batch of one
+// ray type that the RayDispatcher routes to its tree and packet size.
 //
 // Every wave keeps a canonical order (the parents' order, reflection children before
-// refraction children), and every pixel adds its contributions in that order whatever
-// route a ray took, so the image does not depend on the strategy, the thread count or
-// the tile size: only the trace route of a ray depends on those.
+// refraction children before pass-through children), and every pixel adds its
+// contributions in that order whatever route a ray took, so the image does not depend on
+// the strategy, the thread count or the tile size: only the trace route of a ray depends
+// on those.
 #pragma once
 
 #include <cstdint>
@@ -18,6 +21,7 @@
 #include "camera.h"
 #include "dispatch.h"
 #include "render_plan.h"
+#include "rough_lobes.h"
 #include "settings.h"
 #include "shading.h"
 
@@ -34,6 +38,11 @@ struct PathVertex {
     std::uint32_t key = 0;    // path identity: picks its sample streams
     std::uint8_t specular_depth = 0;
     std::uint8_t diffuse_depth = 0;
+    std::uint8_t transparent_depth = 0;  // alpha surfaces passed through
+    // A camera ray, or its continuation through alpha surfaces: what it finds covers the
+    // film (alpha), and with a transparent film the sky behind it is left out. Its
+    // throughput is grey (a product of 1 - alpha factors).
+    std::uint8_t camera_line = 0;
 };
 
 // Rays of one type traced as one batch, with their paths, in canonical order.
@@ -52,6 +61,14 @@ struct Wave {
         coherent.push_back(0);
     }
     std::size_t size() const { return rays.size(); }
+};
+
+// A rough metal or glass point to light: each light is sampled on the side it lies on.
+struct GlossyPoint {
+    Vec3f position;  // on the surface (shadow rays start offset to the light's side)
+    RoughLobes lobes;
+    PathVertex path;
+    std::uint8_t coherent = 0;  // the ray that found it was coherent
 };
 
 // A diffuse surface point to light: by the lights, by AO, by a GI bounce.
@@ -79,10 +96,18 @@ struct TileScratch {
     Wave camera, secondary, bounce, next_secondary, next_bounce;
     std::vector<std::uint8_t> bundle_homogeneous;  // per ray of the wave being shaded
     std::vector<ShadePoint> points;
+    std::vector<GlossyPoint> glossy_points;
     std::vector<Ray> shadow_rays;
     std::vector<std::uint8_t> shadow_coherent, shadow_blocked;
     std::vector<std::uint32_t> shadow_pixel;
     std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
+    // Transparent shadows: alpha surfaces each shadow ray may still cross, and the
+    // blocked rays being followed through them.
+    std::vector<std::uint8_t> shadow_crossings;
+    std::vector<std::uint32_t> through_index, next_through_index;
+    std::vector<Ray> through_rays;
+    std::vector<std::uint8_t> through_coherent;
+    std::vector<Hit> through_hits;
     std::vector<Ray> ao_rays;
     std::vector<std::uint8_t> ao_coherent, ao_blocked;
     std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
@@ -101,10 +126,16 @@ public:
 private:
     void make_camera_wave(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;
     void shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const;
-    void spawn_specular(const Wave& wave, TileScratch& s) const;
+    void spawn_secondary(const TileRect& tile, std::uint32_t sample_index, const Wave& wave, TileScratch& s) const;
+    bool make_child(const TileRect& tile, std::uint32_t sample_index, const Wave& wave, std::size_t i,
+                    std::uint32_t child, Ray& ray, PathVertex& path) const;
     bool bundle_is_homogeneous(const Wave& wave, std::uint32_t start) const;
+    bool bundle_is_rough(const Wave& wave, std::size_t i) const;
     void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                       RayDispatcher& dispatcher, RayCounts& counts) const;
+    void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,
+                        std::vector<float>& accum, bool casts_shadow, TileScratch& s) const;
+    void trace_shadows(TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
     void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,

@@ -69,27 +69,6 @@ struct LightSample {
 
 namespace light_detail {
 
-// Uniform point on the unit disk from [0, 1)^2 (Shirley and Chiu's concentric map, so
-// stratified samples stay stratified).
-inline void concentric_disk(float u1, float u2, float& x, float& y) {
-    const float a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
-    if (a == 0.0f && b == 0.0f) {
-        x = y = 0.0f;
-        return;
-    }
-    constexpr float kQuarterPi = 0.25f * std::numbers::pi_v<float>;
-    float r, phi;
-    if (std::fabs(a) > std::fabs(b)) {
-        r = a;
-        phi = kQuarterPi * (b / a);
-    } else {
-        r = b;
-        phi = 2.0f * kQuarterPi - kQuarterPi * (a / b);
-    }
-    x = r * std::cos(phi);
-    y = r * std::sin(phi);
-}
-
 // Uniform direction in the cone of axis `w` (unit) with 1 - cos(half angle) = one_minus_cos.
 inline Vec3f uniform_cone(const Vec3f& w, float one_minus_cos, float u1, float u2) {
     const float t = u1 * one_minus_cos;  // 1 - cos(theta), exact for small cones

@@ -6,19 +6,27 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     RenderPlan plan;
     std::vector<bool> used(shading.materials.size(), false);
     for (const std::uint32_t m : shading.triangle_material) used[m] = true;
-    bool diffuse = false, specular = false;
+    // What the used materials need: diffuse points (lit, AO, GI), specular children,
+    // rough points (lit), pass-throughs and transparent shadows.
+    bool diffuse = false, specular = false, rough = false, transparent = false;
     for (std::size_t m = 0; m < used.size(); ++m) {
         if (!used[m]) continue;
-        diffuse = diffuse || shading.materials[m].is_diffuse();
-        specular = specular || shading.materials[m].is_specular();
+        const Material& material = shading.materials[m];
+        diffuse = diffuse || material.is_diffuse();
+        specular = specular || material.is_specular();
+        rough = rough || material.is_rough();
+        transparent = transparent || material.is_transparent();
     }
     bool shadowed_light = false;
     for (const Light& light : shading.lights) shadowed_light = shadowed_light || light.cast_shadow;
 
     auto set = [&](RayType type, bool on) { plan.traces[static_cast<std::size_t>(type)] = on; };
     set(RayType::Primary, true);
-    set(RayType::Shadow, diffuse && shadowed_light);
-    set(RayType::Secondary, specular && settings.max_depth > 0);
+    set(RayType::Shadow, (diffuse || rough) && shadowed_light);
+    // Pass-through rays are secondary rays too, whatever the max depth (which bounds
+    // reflection and refraction only).
+    set(RayType::Secondary, (specular && settings.max_depth > 0) || transparent);
+    plan.transparent_shadows = transparent && plan.has(RayType::Shadow);
     plan.shading_ao = diffuse && settings.ao_samples > 0;
     // The AO pass traces AO rays from every camera hit, whatever its material.
     set(RayType::AmbientOcclusion, plan.shading_ao || settings.passes.ao);
@@ -29,13 +37,18 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         out.push_back("shadow rays: the scene has no lights");
     } else if (!shadowed_light) {
         out.push_back("shadow rays: no light casts shadows");
-    } else if (!diffuse) {
-        out.push_back("shadow rays: no diffuse surface to light");
+    } else if (!diffuse && !rough) {
+        out.push_back("shadow rays: no diffuse or rough surface to light");
     }
-    if (!specular) {
-        out.push_back("secondary rays: no reflective or transmissive material");
-    } else if (settings.max_depth == 0) {
-        out.push_back("secondary rays: max depth is 0");
+    if (plan.has(RayType::Shadow) && !plan.transparent_shadows) {
+        out.push_back("transparent shadows: no material has alpha below 1");
+    }
+    if (!plan.has(RayType::Secondary)) {
+        if (!specular) {
+            out.push_back("secondary rays: no reflective, transmissive or transparent material");
+        } else {
+            out.push_back("secondary rays: max depth is 0 and no material is transparent");
+        }
     }
     if (!plan.has(RayType::AmbientOcclusion)) {
         if (settings.ao_samples == 0) {
@@ -63,7 +76,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     };
     may_route(RayType::Primary, true);
     may_route(RayType::Shadow, true);
-    if (incoherent_points) may_route(RayType::Shadow, false);
+    // Shadow rays followed through alpha surfaces are traced as incoherent batches.
+    if (incoherent_points || plan.transparent_shadows) may_route(RayType::Shadow, false);
     may_route(RayType::Secondary, true);
     may_route(RayType::Secondary, false);
     may_route(RayType::AmbientOcclusion, false);

@@ -19,6 +19,8 @@ struct RenderPlan {
     std::array<bool, kTreeCount> may_use{};    // per TreeKind: does a possible ray type route to it?
     TreeKind primary_tree = TreeKind::Bvh;      // built before the workers start
     bool shading_ao = false;  // AO rays light diffuse points (the AO pass may trace AO rays without it)
+    // Shadow rays go on through alpha surfaces (a material has alpha below 1).
+    bool transparent_shadows = false;
     std::vector<std::string> left_out;         // what is skipped, in words
 
     bool has(RayType type) const { return traces[static_cast<std::size_t>(type)]; }

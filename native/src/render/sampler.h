@@ -34,10 +34,22 @@ constexpr std::uint32_t hash_u32(std::uint32_t x) {
 constexpr float u32_to_unit(std::uint32_t bits) { return static_cast<float>(bits >> 8) * (1.0f / 16777216.0f); }
 
 // Streams of a path vertex, mixed into its key (see path_child_key).
-enum class SampleUse : std::uint32_t { PixelJitter = 0, AmbientOcclusion = 1, DiffuseBounce = 2, LightSample = 3 };
+enum class SampleUse : std::uint32_t {
+    PixelJitter = 0,
+    AmbientOcclusion = 1,
+    DiffuseBounce = 2,
+    LightSample = 3,
+    MicrofacetNormal = 4,  // the GGX normal a rough reflection or refraction is sampled about
+};
 
 constexpr std::uint32_t stream_key(std::uint32_t path_key, SampleUse use) {
-    return hash_u32(path_key * 4u + static_cast<std::uint32_t>(use));
+    const auto u = static_cast<std::uint32_t>(use);
+    // The first four uses keep the keys they had when they were the only ones, so the
+    // images of scenes that use only them stay the same; later uses (which would collide
+    // with the next key's uses under path_key * 4 + u) are hashed apart from them.
+    constexpr std::uint32_t kFirstUses = 4;
+    if (u < kFirstUses) return hash_u32(path_key * kFirstUses + u);
+    return hash_u32(hash_u32(path_key * kFirstUses) ^ hash_u32(0x9e3779b9u * u));
 }
 
 // The stream of light `light` at a path vertex: one per light, so lights sample independently.

@@ -1,5 +1,6 @@
 // Directions a surface scatters into: cosine-weighted hemisphere rays (AO, diffuse GI)
-// and the ideal mirror and refraction directions with the dielectric Fresnel factor.
+// and the ideal mirror and refraction directions with the dielectric Fresnel factor; and
+// the disk map that lights and microfacet normals sample from.
 #pragma once
 
 #include <algorithm>
@@ -9,6 +10,27 @@
 #include "../core/vec.h"
 
 namespace tandem {
+
+// Uniform point on the unit disk from [0, 1)^2 (Shirley and Chiu's concentric map, so
+// stratified samples stay stratified).
+inline void concentric_disk(float u1, float u2, float& x, float& y) {
+    const float a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
+    if (a == 0.0f && b == 0.0f) {
+        x = y = 0.0f;
+        return;
+    }
+    constexpr float kQuarterPi = 0.25f * std::numbers::pi_v<float>;
+    float r, phi;
+    if (std::fabs(a) > std::fabs(b)) {
+        r = a;
+        phi = kQuarterPi * (b / a);
+    } else {
+        r = b;
+        phi = 2.0f * kQuarterPi - kQuarterPi * (a / b);
+    }
+    x = r * std::cos(phi);
+    y = r * std::sin(phi);
+}
 
 // Cosine-weighted direction around the unit normal `n` from (u1, u2) in [0, 1)^2
 // (Malley's method: uniform on the disk, projected up). A direction that the shading

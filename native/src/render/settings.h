@@ -10,6 +10,11 @@ namespace tandem {
 // Deepest chain of reflection/refraction rays: each level can double the rays of a
 // glass path, so 8 levels already allow 256 paths per camera sample.
 constexpr std::uint32_t kMaxSpecularDepth = 8;
+// Most alpha surfaces a path passes through (Cycles' default Transparent Max Bounces): a
+// stack of alpha planes would otherwise make a chain of waves as long as the stack; what
+// lies behind the last one is lost (black, and covering the film), as in Cycles. A shadow
+// ray crosses at most what its path has left.
+constexpr std::uint32_t kMaxTransparentBounces = 8;
 // Most diffuse bounces: past a few, GI adds little that the next sample would not.
 constexpr std::uint32_t kMaxDiffuseBounces = 16;
 // Most AO rays per shading point and sample.

@@ -6,31 +6,44 @@
 
 #include "../core/vec.h"
 #include "lights.h"
+#include "microfacet.h"
 #include "texture.h"
 
 namespace tandem {
 
-// The surface model: a mix of a Lambertian base, a perfect mirror (metal) and a smooth
-// dielectric (glass), after the Principled BSDF's metallic and transmission weights,
-// plus emission. Rough lobes are not modelled: the paper's renderer traces ideal
-// reflection and refraction rays.
+// The surface model: Cycles' Principled BSDF without its specular layer, coat, sheen and
+// subsurface. A mix of a Lambertian base, metal and dielectric glass after the Metallic
+// and Transmission weights, plus emission, all scaled by Alpha; the rest, 1 - Alpha, is a
+// transparent pass-through (Cycles' Transparent BSDF). Metal and glass of roughness 0 are
+// the paper's ideal mirror and glass; rough ones are GGX lobes (rough_lobes.h).
 struct Material {
     Vec3f base_color{0.8f, 0.8f, 0.8f};  // linear RGB: diffuse albedo, metal tint, glass tint
-    float metallic = 0.0f;               // weight of the mirror lobe
+    float metallic = 0.0f;               // weight of the metal lobe
     float transmission = 0.0f;           // weight of the glass lobe among the non-metal part
     float ior = 1.45f;                   // glass index of refraction (Blender's default)
-    Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength)
+    float roughness = 0.0f;              // of metal and glass (GGX alpha = roughness^2)
+    float alpha = 1.0f;                  // opacity: the weight of everything but the pass-through
+    Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength), before alpha
     // Index into ShadingInputs::textures of an image on the base colour (which then
     // multiplies it), or -1.
     std::int32_t base_color_texture = -1;
 
-    float diffuse_weight() const { return (1.0f - metallic) * (1.0f - transmission); }
-    float glass_weight() const { return (1.0f - metallic) * transmission; }
+    // Lobe weights. With alpha 1 each is exactly what it was before alpha existed
+    // (x * 1.0f == x), so opaque scenes render bit for bit as they did.
+    float diffuse_weight() const { return alpha * (1.0f - metallic) * (1.0f - transmission); }
+    float metal_weight() const { return alpha * metallic; }
+    float glass_weight() const { return alpha * (1.0f - metallic) * transmission; }
+    float transparency() const { return 1.0f - alpha; }
+    Vec3f emitted() const { return emission * alpha; }
+
     bool is_diffuse() const {
         return diffuse_weight() > 0.0f && (base_color_texture >= 0 || max_component(base_color) > 0.0f);
     }
-    bool is_specular() const { return metallic > 0.0f || glass_weight() > 0.0f; }
-    bool is_emissive() const { return max_component(emission) > 0.0f; }
+    bool is_specular() const { return metal_weight() > 0.0f || glass_weight() > 0.0f; }
+    // Specular lobes that are GGX lobes rather than deltas (Cycles' threshold).
+    bool is_rough() const { return is_specular() && ggx_alpha2(roughness) > kSingularGgxAlpha2; }
+    bool is_transparent() const { return alpha < 1.0f; }
+    bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
 };
 
 struct ShadingInputs {

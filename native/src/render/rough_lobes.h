@@ -1,0 +1,104 @@
+// The rough metal and glass of a Material at one hit, over one GGX distribution
+// (microfacet.h), as Cycles' Principled BSDF mixes them: metal of weight alpha * metallic
+// with Schlick's Fresnel from F0 = base colour (the F82-tint model with the default white
+// Specular Tint), and glass of weight alpha * (1 - metallic) * transmission with the
+// dielectric Fresnel factor, reflecting white and refracting tinted by the base colour (as
+// Tandem's ideal glass does). The integrator evaluates them for light directions (next-
+// event estimation) and samples one microfacet normal per hit, about which it reflects
+// (and, for glass, refracts) one child ray each.
+#pragma once
+
+#include "../core/vec.h"
+#include "microfacet.h"
+#include "scatter.h"
+#include "shading.h"
+
+namespace tandem {
+
+struct RoughLobes {
+    Vec3f n;             // shading normal on the side the ray came from (wi above it)
+    Vec3f ng;            // geometric normal on that side
+    Vec3f wi;            // unit, back along the ray
+    float alpha = 0.0f;   // GGX alpha (roughness^2)
+    float alpha2 = 0.0f;  // and its square
+    float metal = 0.0f;   // lobe weights (Material::metal_weight, glass_weight)
+    float glass = 0.0f;
+    Vec3f f0;             // metal reflectance at normal incidence: the base colour
+    Vec3f glass_tint;     // glass refraction tint: the base colour
+    float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
+
+    // The lobes of material `m` (rough: Material::is_rough) at a hit of a ray with unit
+    // direction `d`; `ng` and `ns` face the ray, `base` is the base colour there. A shading
+    // normal that wi lies below (possible with interpolated normals) gives way to ng.
+    static RoughLobes at(const Material& m, const Vec3f& base, const Vec3f& d, const Vec3f& ng, const Vec3f& ns,
+                         bool entering) {
+        RoughLobes lobes;
+        lobes.wi = -d;
+        lobes.ng = ng;
+        lobes.n = dot(ns, lobes.wi) > 0.0f ? ns : ng;
+        lobes.alpha = ggx_alpha(m.roughness);
+        lobes.alpha2 = lobes.alpha * lobes.alpha;
+        lobes.metal = m.metal_weight();
+        lobes.glass = m.glass_weight();
+        lobes.f0 = base;
+        lobes.glass_tint = base;
+        lobes.eta_i = entering ? 1.0f / m.ior : m.ior;
+        return lobes;
+    }
+
+    // Reflectance of both lobes for light reflected about a microfacet of cosine `cos_hi` to wi.
+    Vec3f reflectance(float cos_hi) const {
+        Vec3f r(0.0f);
+        if (metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal;
+        if (glass > 0.0f) r += Vec3f(glass * fresnel_dielectric(cos_hi, eta_i));
+        return r;
+    }
+
+    // The BSDF (no cosine) for light arriving from unit direction wo, on either side.
+    Vec3f eval(const Vec3f& wo) const {
+        float cos_hi = 1.0f;
+        if (dot(n, wo) > 0.0f) {
+            const float f = ggx_reflection(alpha2, n, wi, wo, cos_hi);
+            return f > 0.0f ? reflectance(cos_hi) * f : Vec3f(0.0f);
+        }
+        if (!(glass > 0.0f)) return Vec3f(0.0f);
+        const float f = ggx_refraction(alpha2, n, wi, wo, 1.0f / eta_i, cos_hi);
+        if (!(f > 0.0f)) return Vec3f(0.0f);
+        return glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * f);
+    }
+
+    // The microfacet normal that sample point (u1, u2) picks.
+    Vec3f sample_normal(float u1, float u2) const {
+        return sample_ggx_visible_normal(n, wi, alpha, u1, u2);
+    }
+
+    // Reflection of wi about microfacet normal h: direction and weight F * G2 / G1; false
+    // where the direction leaves below the surface (that light is lost, as in Cycles).
+    bool reflect_about(const Vec3f& h, Vec3f& dir, Vec3f& weight) const {
+        const float cos_hi = dot(h, wi);
+        if (!(cos_hi > 0.0f)) return false;
+        dir = h * (2.0f * cos_hi) - wi;
+        const float cos_o = dot(n, dir);
+        if (!(cos_o > 0.0f) || !(dot(ng, dir) > 0.0f)) return false;
+        weight = reflectance(cos_hi) * ggx_sampled_weight(alpha2, dot(n, wi), cos_o);
+        return true;
+    }
+
+    // Refraction of wi through microfacet normal h (glass only): direction and weight
+    // (1 - F) * tint * G2 / G1; false under total internal reflection or where the
+    // direction does not leave below the surface.
+    bool refract_about(const Vec3f& h, Vec3f& dir, Vec3f& weight) const {
+        if (!(glass > 0.0f)) return false;
+        const float cos_hi = dot(h, wi);
+        if (!(cos_hi > 0.0f) || !refract(-wi, h, eta_i, dir)) return false;
+        const float cos_o = dot(n, dir);
+        if (!(cos_o < 0.0f) || !(dot(ng, dir) < 0.0f)) return false;
+        // Straight through a boundary of relative IOR ~1 the lobe is a delta of weight 1 - F.
+        const bool straight = std::fabs(eta_i - 1.0f) < kStraightRefractionEta;
+        const float g = straight ? 1.0f : ggx_sampled_weight(alpha2, dot(n, wi), -cos_o);
+        weight = glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * g);
+        return true;
+    }
+};
+
+}  // namespace tandem
