@@ -100,8 +100,9 @@ inline float ggx_reflection(float alpha2, const Vec3f& n, const Vec3f& wi, const
 // GGX refraction, without Fresnel and cosine, for wo below n through a boundary of
 // relative IOR eta_t = n_far / n_near (Walter et al. 2007, eq. 21, with radiance not
 // scaled by eta^2, as Cycles and Tandem's ideal glass have it):
-//   D G2 eta_t^2 |wi.h| |wo.h| / (cos_i |cos_o| |wi + eta_t wo|^2),  h = -(wi + eta_t wo) / |...|,
-// or 0 where wo is not below n or no microfacet refracts wi into wo.
+//   D G2 eta_t^2 |wi.h| |wo.h| / (cos_i |cos_o| |wi + eta_t wo|^2),  h = +-(wi + eta_t wo) / |...|
+// with h turned to n's side (-(wi + eta_t wo) faces away from it where eta_t < 1, leaving
+// a denser medium), or 0 where wo is not below n or no microfacet refracts wi into wo.
 inline float ggx_refraction(float alpha2, const Vec3f& n, const Vec3f& wi, const Vec3f& wo, float eta_t,
                             float& cos_hi) {
     const float cos_i = dot(n, wi), cos_o = dot(n, wo);
@@ -109,7 +110,8 @@ inline float ggx_refraction(float alpha2, const Vec3f& n, const Vec3f& wi, const
     const Vec3f half = -(wi + wo * eta_t);
     const float len2 = dot(half, half);
     if (!(len2 > 0.0f)) return 0.0f;
-    const Vec3f h = half / std::sqrt(len2);
+    Vec3f h = half / std::sqrt(len2);
+    if (dot(h, n) < 0.0f) h = -h;
     cos_hi = dot(h, wi);
     const float cos_ho = dot(h, wo);
     // The microfacet must face wi and n, with wo behind it.
