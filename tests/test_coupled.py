@@ -110,8 +110,14 @@ def test_coupled_routes_each_ray_type_as_figure_5(showcase_renders):
     assert routes["shadow"] == {("bvh", "bundle"), ("bsp", "simd")}
     assert stats["trees"]["bvh"]["built"] and stats["trees"]["bsp"]["built"]
     assert stats["trees"]["bsp"]["bytes"] > 0
-    # Every ray type is traced: only the render passes it was not asked for are left out.
-    assert stats["left_out"] == ["depth pass: off", "normal pass: off", "AO pass: off (no AO rays are traced for it)"]
+    # Every ray type is traced: only transparent shadows (no alpha material) and the render
+    # passes it was not asked for are left out.
+    assert stats["left_out"] == [
+        "transparent shadows: no material has alpha below 1",
+        "depth pass: off",
+        "normal pass: off",
+        "AO pass: off (no AO rays are traced for it)",
+    ]
 
 
 @pytest.mark.parametrize("strategy", ["bvh", "bsp"])
