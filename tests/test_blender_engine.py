@@ -132,13 +132,40 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     scene.collection.objects.link(bpy.data.objects["Plane"].copy())  # a second user of the material
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     notes = [w for w in exported.warnings if "'Grey'" in w]
-    # Metallic is modelled (as an ideal mirror), so a rough metal says roughness is left out.
-    assert len(notes) == 1 and "roughness" in notes[0] and "coat" in notes[0]
-    assert exported.materials.arrays()["metallic"][1] == 1.0
-    bsdf.inputs["Metallic"].default_value = 0.0
+    # Rough metal is modelled as single-scatter GGX: Blender's default Multiscatter GGX
+    # distribution's energy compensation is what is left out, with the coat.
+    assert len(notes) == 1 and "multiscatter" in notes[0] and "coat" in notes[0], notes
+    arrays = exported.materials.arrays()
+    assert arrays["metallic"][1] == 1.0 and arrays["roughness"][1] == pytest.approx(0.5)
+    bsdf.distribution = "GGX"
     bsdf.inputs["Coat Weight"].default_value = 0.0
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert not [w for w in exported.warnings if "'Grey'" in w]
+    bsdf.inputs["Metallic"].default_value = 0.0
+    bsdf.distribution = "MULTI_GGX"  # no metal or glass: the distribution changes nothing
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    assert not [w for w in exported.warnings if "'Grey'" in w]
+
+
+def test_principled_roughness_and_alpha_are_exported_and_linked_ones_warned():
+    plane_under_light()
+    material = bpy.data.materials["Grey"]
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Transmission Weight"].default_value = 1.0
+    bsdf.inputs["Roughness"].default_value = 0.3
+    bsdf.inputs["Alpha"].default_value = 0.25
+    bsdf.distribution = "GGX"
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    arrays = exported.materials.arrays()
+    assert arrays["roughness"][1] == pytest.approx(0.3) and arrays["alpha"][1] == pytest.approx(0.25)
+    assert arrays["roughness"].dtype == np.float32 and arrays["alpha"][0] == 1.0  # the default material
+    assert not [w for w in exported.warnings if "'Grey'" in w]
+    # A texture on Alpha is not read: its unlinked value is used, with a warning.
+    noise = material.node_tree.nodes.new("ShaderNodeTexNoise")
+    material.node_tree.links.new(noise.outputs["Fac"], bsdf.inputs["Alpha"])
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    notes = [w for w in exported.warnings if "'Grey'" in w]
+    assert len(notes) == 1 and "Alpha" in notes[0] and exported.materials.arrays()["alpha"][1] == pytest.approx(0.25)
 
 
 def test_smooth_shading_follows_the_true_sphere(tmp_path):

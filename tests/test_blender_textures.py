@@ -171,7 +171,7 @@ def test_scene_without_textures_exports_no_uvs():
     assert exported.mesh.corner_uvs is None and "textures" not in exported.materials.arrays()
 
 
-def test_material_without_a_principled_bsdf_uses_its_viewport_colour_and_metallic():
+def test_material_without_a_principled_bsdf_uses_its_viewport_colour_metallic_and_roughness():
     from addon.export.materials import surface_of
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -179,11 +179,9 @@ def test_material_without_a_principled_bsdf_uses_its_viewport_colour_and_metalli
     material.node_tree.nodes.clear()  # no output, no BSDF: only the viewport display settings
     material.diffuse_color = (0.2, 0.4, 0.6, 1.0)
     material.metallic = 0.7
-    material.roughness = 0.0
+    material.roughness = 0.35
     warnings = []
     surface = surface_of(material, warnings)
     assert surface.base_color == pytest.approx((0.2, 0.4, 0.6)) and surface.metallic == pytest.approx(0.7)
+    assert surface.roughness == pytest.approx(0.35) and surface.alpha == 1.0
     assert not warnings
-    material.roughness = 0.5
-    surface_of(material, warnings)
-    assert warnings == ["material 'Viewport only': not modelled, left out: roughness of its viewport metal"]

@@ -11,8 +11,9 @@ from mathutils import Matrix, Vector
 from .scenes import SCENES, scene_path
 
 
-def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45):
-    """A Principled BSDF inside Tandem's model: no specular layer; metal and glass smooth."""
+def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45, roughness=0.0, alpha=1.0):
+    """A Principled BSDF inside Tandem's model: no specular layer; metal and glass of the
+    given roughness (smooth by default) and single-scatter GGX, as Tandem renders them."""
     material = bpy.data.materials.new(name)
     if material.node_tree is None:  # Blender < 5 creates materials without nodes
         material.use_nodes = True
@@ -22,8 +23,10 @@ def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45):
     bsdf.inputs["Metallic"].default_value = metallic
     bsdf.inputs["Transmission Weight"].default_value = transmission
     bsdf.inputs["IOR"].default_value = ior
+    bsdf.inputs["Alpha"].default_value = alpha
     if metallic > 0.0 or transmission > 0.0:
-        bsdf.inputs["Roughness"].default_value = 0.0
+        bsdf.inputs["Roughness"].default_value = roughness
+        bsdf.distribution = "GGX"
     material.diffuse_color = (*color, 1.0)
     return material
 

@@ -1,10 +1,12 @@
 """The material table: one entry per Blender material used, plus a default.
 
-Tandem's surface model is the paper's: a Lambertian base, an ideal mirror and ideal
-glass, mixed by the Principled BSDF's Metallic and Transmission weights, plus emission.
-An Image Texture on the Base Color is sampled through a UV map (bilinear, Blender's
-texel centres and extension modes). Inputs outside that model are reported once per
-material."""
+Tandem's surface model is the Principled BSDF without its specular layer, coat, sheen and
+subsurface: a Lambertian base, metal and glass mixed by the Metallic and Transmission
+weights (ideal mirror and glass at Roughness 0, single-scatter GGX lobes above it, as
+Cycles' "GGX" distribution), plus emission, all scaled by Alpha, whose rest passes
+straight through (Cycles' transparency, shadows included). An Image Texture on the Base
+Color is sampled through a UV map (bilinear, Blender's texel centres and extension
+modes). Inputs outside that model are reported once per material."""
 
 from dataclasses import dataclass
 
@@ -16,6 +18,9 @@ from .textures import TextureTable
 DEFAULT_BASE_COLOR = (0.8, 0.8, 0.8)
 # Blender's default IOR of the Principled BSDF.
 DEFAULT_IOR = 1.45
+# Roughness at or below which metal and glass are ideal mirror and glass: GGX alpha^2 of
+# 2e-10 (Cycles' BSDF_ROUGHNESS_SQ_THRESH, which Tandem's core uses too).
+SMOOTH_ROUGHNESS = 2e-10**0.25
 
 
 @dataclass(frozen=True)
@@ -24,6 +29,8 @@ class SurfaceModel:
     metallic: float = 0.0
     transmission: float = 0.0
     ior: float = DEFAULT_IOR
+    roughness: float = 0.0  # of metal and glass (GGX alpha = roughness^2)
+    alpha: float = 1.0  # opacity; 1 - alpha passes through
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
     base_color_texture: int = -1  # index into the texture table, or -1
     uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
@@ -50,10 +57,22 @@ UNMODELLED_INPUTS = (
     ("Coat Weight", 0.0, "coat"),
     ("Sheen Weight", 0.0, "sheen"),
     ("Subsurface Weight", 0.0, "subsurface"),
-    ("Alpha", 1.0, "alpha"),
 )
 # Inputs that must be unlinked because Tandem reads their value, not a texture.
-VALUE_INPUTS = ("Base Color", "Metallic", "Transmission Weight", "IOR", "Emission Color", "Emission Strength")
+VALUE_INPUTS = (
+    "Base Color",
+    "Metallic",
+    "Roughness",
+    "Transmission Weight",
+    "IOR",
+    "Alpha",
+    "Emission Color",
+    "Emission Strength",
+)
+
+
+def _unit(value):
+    return min(max(float(value), 0.0), 1.0)
 
 
 def _differs(socket, neutral):
@@ -72,12 +91,13 @@ def surface_of(material, warnings, textures=None):
                 f"material '{material.name}': only the Principled BSDF is supported so far, using its viewport colour"
             )
         # No Principled BSDF to read: the material's viewport display settings, as
-        # Blender's Workbench shows it (colour and metallic; roughness, as everywhere, only
-        # shapes rough metal, which Tandem renders as a mirror).
-        metallic = min(max(float(material.metallic), 0.0), 1.0)
-        if metallic > 0.0 and material.roughness > 0.0:
-            warnings.append(f"material '{material.name}': not modelled, left out: roughness of its viewport metal")
-        return SurfaceModel(base_color=tuple(material.diffuse_color[:3]), metallic=metallic)
+        # Blender's Workbench shows it (colour, metallic, and roughness, which shapes the
+        # metal only: Tandem's diffuse base has no specular layer to roughen).
+        return SurfaceModel(
+            base_color=tuple(material.diffuse_color[:3]),
+            metallic=_unit(material.metallic),
+            roughness=_unit(material.roughness),
+        )
     notes = [label for name, neutral, label in UNMODELLED_INPUTS if _differs(node.inputs.get(name), neutral)]
     linked = [name for name in VALUE_INPUTS if node.inputs[name].is_linked]
     values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
@@ -88,10 +108,11 @@ def surface_of(material, warnings, textures=None):
         found = textures.base_color_texture(material, node.inputs["Base Color"].links[0], warnings)
         if found is not None:
             (texture, uv_map), base_color = found, (1.0, 1.0, 1.0)
-    metallic = min(max(float(values["Metallic"]), 0.0), 1.0)
-    transmission = min(max(float(values["Transmission Weight"]), 0.0), 1.0)
-    if (metallic > 0.0 or transmission > 0.0) and _differs(node.inputs.get("Roughness"), 0.0):
-        notes.append("roughness (metal and glass are rendered as ideal mirror and glass)")
+    metallic = _unit(values["Metallic"])
+    transmission = _unit(values["Transmission Weight"])
+    roughness = _unit(values["Roughness"])
+    if (metallic > 0.0 or transmission > 0.0) and roughness > SMOOTH_ROUGHNESS and node.distribution == "MULTI_GGX":
+        notes.append("multiscatter GGX's energy compensation (rough metal and glass render as single-scatter GGX)")
     if notes:
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
@@ -107,6 +128,8 @@ def surface_of(material, warnings, textures=None):
         metallic=metallic,
         transmission=transmission,
         ior=min(max(float(values["IOR"]), 1.0), 1000.0),
+        roughness=roughness,
+        alpha=_unit(values["Alpha"]),
         emission=tuple(c * strength for c in values["Emission Color"][:3]),
     )
 
@@ -163,6 +186,8 @@ class MaterialTable:
             "metallic": column("metallic"),
             "transmission": column("transmission"),
             "ior": column("ior"),
+            "roughness": column("roughness"),
+            "alpha": column("alpha"),
             "emission": column("emission", 3),
         }
         if self.has_textures:
