@@ -16,7 +16,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import render_to_pixels, use_cycles  # noqa: E402
+from blender_helpers import (  # noqa: E402
+    add_light,
+    compare_images,
+    comparison_scene,
+    print_measured,
+    render_tandem_and_cycles,
+)
 
 import addon  # noqa: E402
 from tools import blender_scenes  # noqa: E402
@@ -35,23 +41,20 @@ def engine_registered():
     addon.register()
     yield
     addon.unregister()
-    for name, m in MEASURED.items():
-        print(
-            f"\n{name:16s} channel means off by {m['mean_error'] * 100:5.2f} %  per pixel: median "
-            f"{m['median'] * 100:5.2f} %  p95 {m['p95'] * 100:5.2f} %  ({m['kept'] * 100:.0f} % of pixels kept)"
-        )
+    print_measured(MEASURED)
 
 
 def _new_scene(ortho_scale=4.0):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
-    camera.data.type = "ORTHO"
-    camera.data.ortho_scale = ortho_scale
-    blender_scenes._set_world((0.0, 0.0, 0.0), strength=0.0)
-    scene.render.resolution_x = scene.render.resolution_y = SIZE
-    scene.render.resolution_percentage = 100
-    return scene
+    return comparison_scene(SIZE, ortho_scale)
+
+
+def _render_both(scene, tmp_path, **cycles_bounces):
+    return render_tandem_and_cycles(scene, tmp_path, TANDEM_SAMPLES, CYCLES_SAMPLES, **cycles_bounces)
+
+
+def _compare(name, tandem, cycles, mask=None):
+    MEASURED[name] = compare_images(tandem, cycles, mask)
+    return MEASURED[name]
 
 
 def _floor_with_blocker():
@@ -68,20 +71,6 @@ def _floor_with_blocker():
     corners = [(x, y, z) for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)]
     faces = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
     blender_scenes._add_mesh_object("Blocker", corners, faces, white)
-
-
-def _add_light(kind, location, rotation=(0.0, 0.0, 0.0), **settings):
-    light = bpy.data.lights.new(kind.title(), type=kind)
-    for key, value in settings.items():
-        setattr(light, key, value)
-    obj = bpy.data.objects.new(kind.title(), light)
-    obj.location = location
-    obj.rotation_euler = rotation
-    # Tandem renders a light's effect on surfaces, not the light itself.
-    obj.visible_camera = False
-    obj.visible_glossy = False
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
 
 
 TILT = (0.25, -0.15, 0.4)
@@ -117,58 +106,12 @@ LIGHTS = {
 }
 
 
-def _render_both(scene, tmp_path, max_bounces=0, glossy_bounces=0):
-    scene.render.engine = "TANDEM"
-    scene.tandem.samples = TANDEM_SAMPLES
-    scene.tandem.max_depth = 1
-    scene.tandem.ao_samples = 0
-    scene.tandem.gi_bounces = 0
-    tandem = render_to_pixels(scene, tmp_path)[..., :3].astype(np.float64)
-    use_cycles(scene, CYCLES_SAMPLES, max_bounces=max_bounces, glossy_bounces=glossy_bounces)
-    cycles = render_to_pixels(scene, tmp_path)[..., :3].astype(np.float64)
-    return tandem, cycles
-
-
-def _smooth_mask(cycles, floor):
-    """Pixels where Cycles' image changes slowly: no neighbour differs by more than 10 %."""
-    lum = cycles.sum(axis=-1)
-    padded = np.pad(lum, 1, mode="edge")
-    change = np.zeros_like(lum)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            change = np.maximum(change, np.abs(padded[1 + dy : 1 + dy + SIZE, 1 + dx : 1 + dx + SIZE] - lum))
-    return change <= 0.1 * np.maximum(lum, floor)
-
-
-def _compare(name, tandem, cycles, mask=None):
-    """Records and returns the agreement of two (H, W, 3) images over `mask` (default: all)."""
-    if mask is None:
-        mask = np.ones(tandem.shape[:2], bool)
-    mean_t, mean_c = tandem[mask].mean(axis=0), cycles[mask].mean(axis=0)
-    mean_error = float(np.max(np.abs(mean_t / mean_c - 1.0)))
-    lum_t, lum_c = tandem.sum(axis=-1), cycles.sum(axis=-1)
-    floor = 0.05 * lum_c[mask].mean()  # dark pixels: error relative to 5 % of the mean
-    kept = mask & _smooth_mask(cycles, floor)
-    relative = np.abs(lum_t - lum_c)[kept] / np.maximum(lum_c[kept], floor)
-    m = {
-        "mean_error": mean_error,
-        "mean_t": mean_t,
-        "mean_c": mean_c,
-        "median": float(np.median(relative)),
-        "p95": float(np.percentile(relative, 95)),
-        "kept": float(kept.sum() / mask.sum()),
-    }
-    MEASURED[name] = m
-    assert (mean_c > 1e-3).all(), f"{name}: the Cycles image is black"
-    return m
-
-
 @pytest.mark.parametrize("name", list(LIGHTS))
 def test_light_type_matches_cycles(name, tmp_path):
     scene = _new_scene()
     _floor_with_blocker()
     kind, location, rotation, settings = LIGHTS[name]
-    _add_light(kind, location, rotation, color=(1.0, 0.9, 0.8), **settings)
+    add_light(kind, location, rotation, color=(1.0, 0.9, 0.8), **settings)
     tandem, cycles = _render_both(scene, tmp_path)
     m = _compare(name, tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
@@ -193,7 +136,7 @@ def test_emission_seen_by_the_camera_matches_cycles(tmp_path):
     blender_scenes._add_mesh_object(
         "Emitter", [(-1.2, 0.8, 1.0), (1.2, 0.8, 1.0), (1.2, 1.6, 1.0), (-1.2, 1.6, 1.0)], [(0, 1, 2, 3)], emitter
     )
-    _add_light("POINT", (0.6, -0.4, 2.0), energy=150.0)
+    add_light("POINT", (0.6, -0.4, 2.0), energy=150.0)
     tandem, cycles = _render_both(scene, tmp_path)
     # The quad's pixels, one pixel in from its edges: x in [-1.2, 1.2], y in [0.8, 1.6] of [-2, 2].
     centres = (np.arange(SIZE) + 0.5) / SIZE * 4.0 - 2.0
@@ -218,7 +161,7 @@ def test_perfect_mirror_matches_cycles(tmp_path):
     wall = [(-3, -3, -3), (-3, 0, -3), (-3, 0, 3), (-3, -3, 3)]
     blender_scenes._add_mesh_object("White Wall", wall, [(0, 1, 2, 3)], white)
     blender_scenes._add_mesh_object("Colored Wall", [(x, y + 3, z) for x, y, z in wall], [(0, 1, 2, 3)], colored)
-    _add_light("POINT", (-1.5, 0.3, 1.5), energy=60.0)
+    add_light("POINT", (-1.5, 0.3, 1.5), energy=60.0)
     tandem, cycles = _render_both(scene, tmp_path, max_bounces=1, glossy_bounces=1)
     m = _compare("mirror", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
@@ -234,9 +177,9 @@ def test_export_warns_once_about_what_is_not_modelled():
     _new_scene()
     _floor_with_blocker()
     for k in range(2):
-        _add_light("AREA", (k, 0, 2), spread=math.radians(90), size=1.0, energy=10.0)
-    _add_light("SPOT", (0, 0, 3), use_square=True)
-    sun = _add_light("SUN", (0, 0, 5), energy=2.0, normalize=False, angle=0.0)
+        add_light("AREA", (k, 0, 2), spread=math.radians(90), size=1.0, energy=10.0)
+    add_light("SPOT", (0, 0, 3), use_square=True)
+    sun = add_light("SUN", (0, 0, 5), energy=2.0, normalize=False, angle=0.0)
     if sun.data.node_tree is None:  # Blender 5.0 makes light node trees on demand, 5.1 always
         sun.data.use_nodes = True
     emission = next(n for n in sun.data.node_tree.nodes if n.bl_idname == "ShaderNodeEmission")
