@@ -1,0 +1,440 @@
+"""Rough metal and glass (GGX) and alpha in the native renderer: roughness 0 and alpha 1
+render bit for bit as before; rough lobes keep energy (white furnace against a quadrature
+of the single-scatter model), their light sampling agrees with their sampled rays, and the
+strategies, thread counts and tile sizes render them the same; alpha passes through,
+shadows included, up to Cycles' bound; the film's alpha counts what the camera sees."""
+
+import math
+
+import numpy as np
+import pytest
+from meshes import grid, merge
+from render_inputs import make_job, ortho_down_camera, render_image
+from test_coupled import SHOWCASE_MATERIALS, perspective_camera, render_showcase
+
+# Alpha surfaces a path may cross (native kMaxTransparentBounces, Cycles' default).
+TRANSPARENT_BOUNCES = 8
+
+
+def f32(values):
+    return np.array(values, np.float32)
+
+
+# --- roughness 0 and alpha 1 are the surfaces that were there before ---
+
+
+def test_roughness_zero_and_alpha_one_render_bit_for_bit_as_without_them():
+    reference, _ = render_showcase("coupled")
+    count = len(SHOWCASE_MATERIALS["base_colors"])
+    for roughness in (0.0, 0.003):  # 0.003^4 is below Cycles' smooth threshold 2e-10
+        image, stats = render_showcase(
+            "coupled", roughness=np.full(count, roughness, np.float32), alpha=np.ones(count, np.float32)
+        )
+        assert np.array_equal(image, reference), roughness
+        assert "transparent shadows: no material has alpha below 1" in stats["left_out"]
+
+
+# --- GGX energy: a white furnace against a quadrature of the model ---
+
+
+def ggx_lambda(alpha2, cos):
+    cos2 = cos * cos
+    return 0.5 * (np.sqrt(1.0 + alpha2 * np.maximum(0.0, 1.0 - cos2) / cos2) - 1.0)
+
+
+def fresnel_dielectric(cos_i, eta):
+    """As scatter.h: eta = n_incident / n_transmitted; 1 under total internal reflection."""
+    sin2_t = eta * eta * np.maximum(0.0, 1.0 - cos_i * cos_i)
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin2_t))
+    rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    return np.where(sin2_t >= 1.0, 1.0, 0.5 * (rs * rs + rp * rp))
+
+
+def single_scatter_albedo(roughness, mu, eta=None, n=1500):
+    """Energy a GGX surface (alpha = roughness^2) returns for light from cosine mu: metal
+    with F = 1, or with `eta` (n_incident / n_transmitted) glass, reflected plus refracted.
+    A midpoint quadrature over microfacet normals distributed as D(h) cos(h) (uniform in
+    u = alpha^-2 tan^2 / (1 + alpha^-2 tan^2), so narrow lobes are resolved too) of
+    (wi.h) / (mu cos h) * [F G2(wi, wo_r) + (1 - F) G2(wi, wo_t)]."""
+    alpha2 = roughness**4
+    u = (np.arange(n) + 0.5) / n
+    phi = (np.arange(n) + 0.5) / n * 2 * math.pi
+    u, phi = np.meshgrid(u, phi, indexing="ij")
+    tan2 = alpha2 * u / (1.0 - u)
+    cos_h = 1.0 / np.sqrt(1.0 + tan2)
+    sin_h = np.sqrt(tan2) * cos_h
+    h = np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=-1)
+    wi = np.array([math.sqrt(1.0 - mu * mu), 0.0, mu])
+    cos_hi = h @ wi
+    visible = cos_hi > 0
+    weight = np.where(visible, cos_hi / (mu * cos_h), 0.0)
+    lambda_i = ggx_lambda(alpha2, mu)
+
+    def g2(cos_o):
+        ok = cos_o > 0
+        return np.where(ok, 1.0 / (1.0 + lambda_i + ggx_lambda(alpha2, np.where(ok, cos_o, 1.0))), 0.0)
+
+    wo_r = 2.0 * cos_hi[..., None] * h - wi
+    if eta is None:
+        return float((weight * g2(wo_r[..., 2])).mean())
+    f = fresnel_dielectric(np.abs(cos_hi), eta)
+    # Refraction about h: t = -eta wi + (eta cos_hi - cos_t) h.
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - eta * eta * (1.0 - cos_hi * cos_hi)))
+    wo_t = -eta * wi + (eta * cos_hi - cos_t)[..., None] * h
+    return float((weight * (f * g2(wo_r[..., 2]) + (1.0 - f) * g2(-wo_t[..., 2]))).mean())
+
+
+def tilted_ortho_camera(theta, half_size=1.0):
+    """Orthographic, looking at the origin from polar angle theta (in the x-z plane)."""
+    back = f32([math.sin(theta), 0.0, math.cos(theta)])
+    return {
+        "position": back * 10.0,
+        "right": f32([0.0, -1.0, 0.0]),
+        "up": f32([-math.cos(theta), 0.0, math.sin(theta)]),
+        "back": back,
+        "window": f32([-half_size, half_size, -half_size, half_size]),
+        "orthographic": True,
+        "clip_start": 0.01,
+        "clip_end": 100.0,
+    }
+
+
+def _furnace(theta, samples=512, **material):
+    """A wide one-sided sheet under a white world, seen at angle theta: what it shows is
+    its albedo for that view (every child ray escapes to the world)."""
+    vertices, indices = grid(4, size=20.0)
+    job = make_job(
+        vertices,
+        indices,
+        8,
+        8,
+        camera=tilted_ortho_camera(theta),
+        lights=[],
+        world_color=(1.0, 1.0, 1.0),
+        albedo=(1.0, 1.0, 1.0),
+        samples=samples,
+        **material,
+    )
+    image, _ = render_image(job, 8, 8)
+    return image[..., :3]
+
+
+@pytest.mark.parametrize("roughness", [0.3, 0.6, 1.0])
+@pytest.mark.parametrize("theta", [0.0, 1.0])
+def test_rough_metal_white_furnace_keeps_the_single_scatter_albedo(roughness, theta):
+    image = _furnace(theta, metallic=f32([1.0]), roughness=f32([roughness]))
+    expected = single_scatter_albedo(roughness, math.cos(theta))
+    assert image.max() <= 1.0  # each sampled reflection weighs G2 / G1 <= 1: no energy made
+    assert image.mean() == pytest.approx(expected, rel=5e-3)
+
+
+@pytest.mark.parametrize(("roughness", "theta"), [(0.3, 0.0), (0.5, 1.0)])
+def test_rough_glass_white_furnace_keeps_the_single_scatter_albedo(roughness, theta):
+    """Reflection up and refraction down both escape to the white world."""
+    image = _furnace(theta, transmission=f32([1.0]), ior=f32([1.5]), roughness=f32([roughness]))
+    expected = single_scatter_albedo(roughness, math.cos(theta), eta=1.0 / 1.5)
+    assert image.max() <= 1.0
+    assert image.mean() == pytest.approx(expected, rel=5e-3)
+
+
+# --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
+
+
+def _quad(z, half, cx=0.0):
+    vertices = f32([(cx - half, -half, z), (cx + half, -half, z), (cx + half, half, z), (cx - half, half, z)])
+    return vertices, np.array([(0, 1, 2), (0, 2, 3)], np.uint32)
+
+
+LOBE_CASES = {
+    # name: (material of the sheet, light height, light centre x, sheet faces down)
+    "metal reflection": ({"metallic": f32([1.0])}, 1.5, 2.6, False),
+    "glass reflection": ({"transmission": f32([1.0]), "ior": f32([1.5])}, 1.5, 2.3, False),
+    "glass refraction into glass": ({"transmission": f32([1.0]), "ior": f32([1.45])}, -1.5, 0.8, False),
+    "glass refraction out of glass": ({"transmission": f32([1.0]), "ior": f32([1.5])}, -1.5, 0.6, True),
+}
+
+
+@pytest.mark.parametrize("name", list(LOBE_CASES))
+@pytest.mark.parametrize("roughness", [0.4, 0.7])
+def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
+    """A rough sheet lit by an area light (light sampling: the BSDF evaluated for shadow
+    rays) shows the same as when the light is an emissive quad of the same radiance that
+    only the sampled reflection or refraction rays find (the camera never sees it: it is
+    beside the view or behind the sheet). Lights below the sheet shine through it; a sheet
+    facing down is seen from inside the glass. Light sampling alone is noisy on narrow lobes
+    (a big light, a small highlight), hence the many samples."""
+    material, light_z, cx, faces_down = LOBE_CASES[name]
+    radiance, half = 2.0, 0.75
+    sheet_v, sheet_i = grid(8, size=4.0)
+    if faces_down:
+        sheet_i = sheet_i[:, [0, 2, 1]]
+    common = {
+        "camera": ortho_down_camera(half_size=1.5),
+        "world_color": (0.0, 0.0, 0.0),
+        "samples": 4096,
+        "roughness": f32([roughness]),
+        "albedo": (1.0, 1.0, 1.0),
+    }
+    lights = {
+        "type": ["area"],
+        "position": f32([(cx, 0.0, light_z)]),
+        "color": f32([(radiance,) * 3]),
+        "direction": f32([(0.0, 0.0, -1.0 if light_z > 0 else 1.0)]),
+        "axis_u": f32([(1.0, 0.0, 0.0)]),
+        "size": f32([(2 * half, 2 * half)]),
+    }
+    sampled_light, _ = render_image(make_job(sheet_v, sheet_i, 8, 8, lights=lights, **material, **common), 8, 8)
+    emitter_v, emitter_i = _quad(light_z, half, cx)
+    vertices, indices = merge([(sheet_v, sheet_i), (emitter_v, emitter_i)])
+    # The emitter: not metal, not glass (its IOR is the sheet's, unused).
+    two = {key: np.concatenate([value, value if key == "ior" else f32([0.0])]) for key, value in material.items()}
+    job = make_job(
+        vertices,
+        indices,
+        8,
+        8,
+        lights=[],
+        base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
+        triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(sheet_i), len(emitter_i)]),
+        emission=f32([(0.0, 0.0, 0.0), (radiance,) * 3]),
+        **two,
+        **{**common, "roughness": f32([roughness, 0.0])},
+    )
+    sampled_rays, _ = render_image(job, 8, 8)
+    assert sampled_rays[..., 0].mean() > 0.001
+    # Both are unbiased; at these samples they agree within about 1 % (measured 0.1-1.3 %).
+    assert sampled_light[..., 0].mean() == pytest.approx(sampled_rays[..., 0].mean(), rel=0.02)
+
+
+# --- strategies, threads, tiles; the render plan ---
+
+ROUGH_AND_ALPHA = {
+    "roughness": f32([0.0, 0.4, 0.3, 0.0, 0.0]),  # a rough mirror wall and a rough glass sphere
+    "alpha": f32([1.0, 1.0, 1.0, 0.5, 1.0]),  # a half-transparent box
+}
+
+
+@pytest.fixture(scope="module")
+def rough_and_alpha_renders():
+    return {strategy: render_showcase(strategy, **ROUGH_AND_ALPHA) for strategy in ("coupled", "bvh", "bsp")}
+
+
+def test_rough_and_alpha_materials_render_the_same_with_every_strategy(rough_and_alpha_renders):
+    reference, stats = rough_and_alpha_renders["bvh"]
+    smooth, _ = render_showcase("bvh")
+    assert np.isfinite(reference).all() and not np.array_equal(reference, smooth)
+    for strategy in ("coupled", "bsp"):
+        assert np.array_equal(rough_and_alpha_renders[strategy][0], reference), strategy
+    assert not any("transparent shadows" in reason for reason in stats["left_out"])
+
+
+def test_rough_and_alpha_materials_do_not_depend_on_threads_or_tiles(rough_and_alpha_renders):
+    reference, _ = rough_and_alpha_renders["coupled"]
+    for threads, tile in ((2, 32), (2, 24), (1, 16)):
+        image, _ = render_showcase("coupled", threads=threads, tile_size=tile, **ROUGH_AND_ALPHA)
+        assert np.array_equal(image, reference), (threads, tile)
+
+
+def _mirror_routes(roughness):
+    """Secondary-ray routes (coupled) of a view filled by a mirror: an 8x8 bundle's
+    reflections off a smooth mirror are a bundle again, off a rough one they scatter."""
+    vertices, indices = grid(8, size=6.0)
+    job = make_job(
+        vertices,
+        indices,
+        32,
+        32,
+        camera=perspective_camera((0.0, -1.0, 5.0), (0.0, 0.0, 0.0), fov_tan=0.3),
+        albedo=(0.9, 0.9, 0.9),
+        metallic=f32([1.0]),
+        roughness=f32([roughness]),
+        lights=[((0.0, 0.0, 8.0), (20.0, 20.0, 20.0))],
+    )
+    render_image(job, 32, 32)
+    stats = job.stats()
+    return {(r["tree"], r["mode"]) for r in stats["ray_types"]["secondary"]["routes"]}, stats
+
+
+def test_rough_reflections_are_incoherent_rays_and_rough_points_get_shadow_rays():
+    smooth, _ = _mirror_routes(0.0)
+    rough, stats = _mirror_routes(0.4)
+    assert ("bvh", "bundle") in smooth
+    assert rough == {("bsp", "simd")}
+    # The rough mirror is lit by the light (shadow rays from its points, the camera's: bundles).
+    assert ("bvh", "bundle") in {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
+
+
+def test_a_rough_metal_alone_is_lit_and_smooth_metal_alone_traces_no_shadow_rays():
+    vertices, indices = grid(8, size=5.0)
+    for roughness, lit in ((0.5, True), (0.0, False)):
+        job = make_job(
+            vertices,
+            indices,
+            16,
+            16,
+            lights=[((0.0, 0.0, 2.0), (10.0,) * 3)],
+            world_color=(0.0, 0.0, 0.0),
+            albedo=(0.9, 0.6, 0.3),
+            metallic=f32([1.0]),
+            roughness=f32([roughness]),
+        )
+        image, _ = render_image(job, 16, 16)
+        stats = job.stats()
+        assert ("shadow" in stats["ray_types"]) == lit and (image[..., :3].max() > 0.0) == lit
+        if not lit:
+            assert "shadow rays: no diffuse or rough surface to light" in stats["left_out"]
+
+
+# --- alpha ---
+
+
+def _floor_and_veil(veil_alpha, veil_color=(0.9, 0.2, 0.1), with_veil=True, **kwargs):
+    """A grey floor and, 1 above it, a coloured square 'veil' (|x|, |y| < 1.5) of alpha
+    `veil_alpha` (None: no alpha array) under a point light."""
+    floor_v, floor_i = grid(8, size=5.0)
+    parts, materials = [(floor_v, floor_i)], [np.zeros(len(floor_i), np.uint32)]
+    if with_veil:
+        veil_v, veil_i = grid(4, size=1.5, z=1.0)
+        parts.append((veil_v, veil_i))
+        materials.append(np.ones(len(veil_i), np.uint32))
+    vertices, indices = merge(parts)
+    return make_job(
+        vertices,
+        indices,
+        32,
+        32,
+        lights=[((0.3, 0.2, 3.0), (10.0,) * 3)],
+        base_colors=[(0.5, 0.5, 0.5), veil_color][: len(parts)],
+        triangle_material=np.concatenate(materials),
+        **({} if veil_alpha is None else {"alpha": f32([1.0, veil_alpha][: len(parts)])}),
+        **kwargs,
+    )
+
+
+@pytest.mark.parametrize("strategy", ["coupled", "bsp"])
+def test_alpha_zero_is_invisible_and_alpha_one_is_opaque(strategy):
+    """An alpha 0 surface is the scene without it, bit for bit: the camera's and the shadow
+    rays go on past it as the same rays. Alpha 1 is the opaque surface."""
+    options = {"samples": 4, "strategy": strategy}
+    without, _ = render_image(_floor_and_veil(1.0, with_veil=False, **options), 32, 32)
+    invisible, _ = render_image(_floor_and_veil(0.0, **options), 32, 32)
+    assert np.array_equal(invisible, without)
+    opaque, _ = render_image(_floor_and_veil(1.0, **options), 32, 32)
+    assert np.array_equal(opaque, render_image(_floor_and_veil(None, **options), 32, 32)[0])
+    assert not np.array_equal(opaque, without)
+
+
+def lambert_point(albedo, intensity, light, x, y, z):
+    """Radiance of a Lambertian point at (x, y, z) facing up, under a point light."""
+    d = np.stack([light[0] - x, light[1] - y, light[2] - z * np.ones_like(x)], axis=-1)
+    d2 = (d**2).sum(axis=-1)
+    return albedo / math.pi * intensity * d[..., 2] / np.sqrt(d2) / d2
+
+
+def test_half_transparent_veil_shows_half_of_itself_and_half_of_the_floor_in_its_half_shadow():
+    """Pixel (x, y) under the veil: 0.5 * veil + 0.5 * floor, and the floor there gets half
+    the light (its shadow rays cross the veil); beside it, the floor alone; the exact
+    pixel averages by 8x8 supersampling."""
+    job = _floor_and_veil(0.5, veil_color=(0.9, 0.9, 0.9), samples=64, camera=ortho_down_camera(half_size=2.0))
+    image, _ = render_image(job, 32, 32)
+    sub = 8
+    centres = (np.arange(32 * sub) + 0.5) / (32 * sub) * 4.0 - 2.0
+    x, y = np.meshgrid(centres, centres, indexing="xy")
+    light = (0.3, 0.2, 3.0)
+    floor = lambert_point(0.5, 10.0, light, x, y, 0.0)
+    veil = lambert_point(0.9, 10.0, light, x, y, 1.0)
+    under_veil = (np.abs(x) < 1.5) & (np.abs(y) < 1.5)
+    # The floor point's shadow ray crosses z = 1 at a third of the way to the light.
+    sx, sy = x + (light[0] - x) / 3.0, y + (light[1] - y) / 3.0
+    shadowed = (np.abs(sx) < 1.5) & (np.abs(sy) < 1.5)
+    floor = floor * np.where(shadowed, 0.5, 1.0)
+    expected = np.where(under_veil, 0.5 * veil + 0.5 * floor, floor).reshape(32, sub, 32, sub).mean(axis=(1, 3))
+
+    # Pixels across the veil's or its shadow's edge average a step: left out (64 jittered
+    # samples resolve a step only to about a sample's share).
+    def uniform(mask):
+        blocks = mask.reshape(32, sub, 32, sub)
+        return blocks.all(axis=(1, 3)) | ~blocks.any(axis=(1, 3))
+
+    inside = uniform(under_veil) & uniform(shadowed)
+    assert inside.mean() > 0.8
+    assert np.allclose(image[..., 0][inside], expected[inside], rtol=3e-3)
+    assert np.allclose(image[..., 3], 1.0)
+
+
+def _stack_over_sky(planes, transparent_background=True):
+    """`planes` black alpha 0.5 planes stacked under an orthographic camera, the sky below."""
+    vertices, indices = merge([grid(2, size=5.0, z=float(k)) for k in range(planes)])
+    job = make_job(
+        vertices,
+        indices,
+        8,
+        8,
+        camera=ortho_down_camera(center=(0.0, 0.0, 20.0)),
+        lights=[],
+        albedo=(0.0, 0.0, 0.0),
+        alpha=f32([0.5]),
+        transparent_background=transparent_background,
+    )
+    return render_image(job, 8, 8)[0]
+
+
+def test_film_alpha_counts_what_the_camera_sees_through_alpha_surfaces_up_to_the_bound():
+    # Through 8 planes (the bound) the sky still shows: alpha 1 - 2^-8, and no sky colour.
+    image = _stack_over_sky(TRANSPARENT_BOUNCES)
+    assert np.all(image[..., 3] == 1.0 - 0.5**TRANSPARENT_BOUNCES) and np.all(image[..., :3] == 0.0)
+    # The 9th plane is not passed through: it covers the film.
+    assert np.all(_stack_over_sky(TRANSPARENT_BOUNCES + 1)[..., 3] == 1.0)
+    # Without a transparent film the sky is seen through the planes, and alpha is 1.
+    image = _stack_over_sky(1, transparent_background=False)
+    assert np.all(image[..., 3] == 1.0) and np.allclose(image[..., :3], 0.5 * np.array([0.1, 0.2, 0.3]))
+
+
+def test_transparent_shadows_cross_up_to_the_bound():
+    """A floor lit through a stack of alpha 0.5 planes above the camera (which looks down,
+    so it never sees them): 2^-8 of the light through 8 planes, none through 9."""
+
+    def floor_light(planes):
+        floor_v, floor_i = grid(4, size=5.0)
+        parts = [(floor_v, floor_i)] + [grid(2, size=5.0, z=6.0 + k) for k in range(planes)]
+        vertices, indices = merge(parts)
+        job = make_job(
+            vertices,
+            indices,
+            8,
+            8,
+            camera=ortho_down_camera(center=(0.0, 0.0, 5.0), half_size=1.0),
+            lights=[((0.0, 0.0, 20.0), (100.0,) * 3)],
+            base_colors=[(0.5, 0.5, 0.5), (0.0, 0.0, 0.0)],
+            triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(floor_i), len(indices) - len(floor_i)]),
+            alpha=f32([1.0, 0.5]),
+        )
+        return render_image(job, 8, 8)[0][..., :3]
+
+    lit = floor_light(0)
+    assert lit.min() > 0.0
+    assert np.allclose(floor_light(TRANSPARENT_BOUNCES), lit * 0.5**TRANSPARENT_BOUNCES, rtol=1e-5)
+    assert np.all(floor_light(TRANSPARENT_BOUNCES + 1) == 0.0)
+
+
+def test_alpha_makes_secondary_rays_and_transparent_shadows_even_at_max_depth_0():
+    job = _floor_and_veil(0.5, max_depth=0)
+    render_image(job, 32, 32)
+    stats = job.stats()
+    assert stats["ray_types"]["secondary"]["rays"] > 0
+    left_out = " | ".join(stats["left_out"])
+    assert "secondary rays" not in left_out and "transparent shadows" not in left_out
+    # Shadow rays followed through the veil are traced as incoherent packets (coupled: BSP).
+    assert ("bsp", "simd") in {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
+
+
+# --- bad input ---
+
+
+@pytest.mark.parametrize("name", ["roughness", "alpha"])
+@pytest.mark.parametrize("value", [-0.1, 1.5, float("nan")])
+def test_roughness_and_alpha_outside_0_1_raise_value_error(name, value):
+    vertices, indices = grid(2)
+    with pytest.raises(ValueError, match=name):
+        make_job(vertices, indices, 8, 8, **{name: f32([value])})

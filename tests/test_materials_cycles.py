@@ -1,0 +1,180 @@
+"""Tandem against Cycles in the same process for the Principled inputs beyond the paper's
+ideal surfaces: rough metal and rough glass (GGX), and alpha. Both render each scene
+(Cycles on the CPU, no denoising, no adaptive sampling, a one-pixel box filter; Principled
+BSDFs without a specular layer, which Tandem does not model) and every channel mean must
+agree within 2 %, per pixel within a bound away from edges (tests/blender_helpers.py).
+
+The metal and glass use Cycles' "GGX" distribution, not Blender's default "Multiscatter
+GGX": that one adds back, by a lookup table, the energy of light that bounces between
+microfacets, which Tandem (single scattering, like Cycles' "GGX") does not model; the
+README gives how far the default is off. Tandem's max depth N corresponds to N glossy and
+N transmission bounces in Cycles (and max bounces N), its alpha pass-throughs to Cycles'
+transparent bounces (8 in both)."""
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import (  # noqa: E402
+    add_light,
+    compare_images,
+    comparison_scene,
+    print_measured,
+    render_tandem_and_cycles,
+    render_to_pixels,
+    use_cycles,
+)
+
+import addon  # noqa: E402
+from tools import blender_scenes  # noqa: E402
+
+SIZE = 64
+SAMPLES = 512
+WHITE = (0.8, 0.8, 0.8)
+COLORED = (0.8, 0.35, 0.1)
+GOLD = (0.95, 0.65, 0.3)
+# Alpha surfaces a path crosses in Tandem (native kMaxTransparentBounces) and Cycles' default.
+TRANSPARENT_BOUNCES = 8
+# Agreement measured per case, printed at the end of the module (pytest -s).
+MEASURED = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def engine_registered():
+    addon.register()
+    yield
+    addon.unregister()
+    print_measured(MEASURED)
+
+
+def _compare(name, tandem, cycles, mask=None):
+    MEASURED[name] = compare_images(tandem, cycles, mask)
+    return MEASURED[name]
+
+
+def _quad(name, corners, material):
+    return blender_scenes._add_mesh_object(name, corners, [(0, 1, 2, 3)], material)
+
+
+def _walls():
+    """A white and a coloured wall at x = -3 (y below and above 0), as the mirror test has."""
+    white = blender_scenes._principled("White", WHITE)
+    colored = blender_scenes._principled("Colored", COLORED)
+    wall = [(-3, -3, -3), (-3, 0, -3), (-3, 0, 3), (-3, -3, 3)]
+    _quad("White Wall", wall, white)
+    _quad("Colored Wall", [(x, y + 3, z) for x, y, z in wall], colored)
+
+
+def _checker_floor(z=0.0, cells=6, half=3.0):
+    """A floor of white and coloured squares (a texture the pane above it blurs)."""
+    white = blender_scenes._principled("White", WHITE)
+    colored = blender_scenes._principled("Colored", COLORED)
+    step = 2 * half / cells
+    for i in range(cells):
+        for j in range(cells):
+            x0, y0 = -half + i * step, -half + j * step
+            corners = [(x0, y0, z), (x0 + step, y0, z), (x0 + step, y0 + step, z), (x0, y0 + step, z)]
+            _quad(f"Floor {i} {j}", corners, colored if (i + j) % 2 else white)
+
+
+METAL_LIGHTS = {
+    # A point light (radius 0: a delta, so Cycles lights the metal by light sampling alone, as Tandem).
+    "point": ("POINT", (-1.5, 0.3, 1.5), (0.0, 0.0, 0.0), {"energy": 80.0, "shadow_soft_size": 0.0}),
+    # A square area light above the metal, facing down.
+    "area": ("AREA", (-0.4, 0.2, 2.2), (0.0, 0.0, 0.0), {"energy": 60.0, "size": 1.0}),
+}
+
+
+@pytest.mark.parametrize(("roughness", "light"), [(0.3, "point"), (0.6, "area"), (0.3, "area"), (0.6, "point")])
+def test_rough_metal_matches_cycles(roughness, light, tmp_path):
+    """Gold rough metal at 45 degrees fills the view: it shows the light's highlight (light
+    sampling) and, blurred, a white and a coloured wall the light shines on (the reflected
+    rays; Cycles with one glossy bounce)."""
+    scene = comparison_scene(SIZE, ortho_scale=2.0)
+    metal = blender_scenes._principled("Metal", GOLD, metallic=1.0, roughness=roughness)
+    _quad("Metal", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], metal)
+    _walls()
+    kind, location, rotation, settings = METAL_LIGHTS[light]
+    add_light(kind, location, rotation, glossy=True, **settings)
+    tandem, cycles = render_tandem_and_cycles(scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1)
+    m = _compare(f"metal {roughness} {light}", tandem, cycles)
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.01 and m["p95"] < 0.03, m
+
+
+@pytest.mark.parametrize("roughness", [0.2, 0.5])
+def test_rough_glass_pane_matches_cycles(roughness, tmp_path):
+    """A rough glass slab (IOR 1.5, 0.1 thick) over a checkered floor that a point light
+    beside it lights from under the slab's edge (glass casts full shadows in both): the
+    floor is seen blurred through two rough refractions (Cycles with two transmission
+    bounces), and the slab's top reflects the light (light sampling)."""
+    scene = comparison_scene(SIZE, ortho_scale=2.0)
+    _checker_floor()
+    glass = blender_scenes._principled("Glass", (1.0, 1.0, 1.0), transmission=1.0, ior=1.5, roughness=roughness)
+    blender_scenes._add_mesh_object("Pane", *blender_scenes._box((-0.6, -0.6, 0.5), (0.6, 0.6, 0.6)), glass)
+    add_light("POINT", (4.0, 0.5, 1.5), glossy=True, energy=400.0, shadow_soft_size=0.0)
+    tandem, cycles = render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, max_depth=2, max_bounces=2, glossy_bounces=2, transmission_bounces=2
+    )
+    m = _compare(f"glass {roughness}", tandem, cycles)
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    # Two rough refractions leave more noise at these samples than one reflection.
+    assert m["median"] < 0.01 and m["p95"] < 0.05, m
+
+
+def _alpha_plane_over_floor():
+    """A coloured floor (x < 0.6) and, above it, a white alpha 0.5 plane (x in [-1.5, 1.2],
+    |y| < 1.2) that casts a half shadow and reaches past the floor's edge; a point light."""
+    colored = blender_scenes._principled("Colored", COLORED)
+    _quad("Floor", [(-5, -5, 0), (0.6, -5, 0), (0.6, 5, 0), (-5, 5, 0)], colored)
+    veil = blender_scenes._principled("Veil", WHITE, alpha=0.5)
+    _quad("Veil", [(-1.5, -1.2, 0.6), (1.2, -1.2, 0.6), (1.2, 1.2, 0.6), (-1.5, 1.2, 0.6)], veil)
+    add_light("POINT", (0.2, -0.3, 2.5), energy=150.0, shadow_soft_size=0.0)
+
+
+def test_alpha_plane_and_its_shadow_match_cycles(tmp_path):
+    """Through a half-transparent plane the floor shows at half weight, lit by half the
+    light (transparent shadows); Cycles with its default 8 transparent bounces."""
+    scene = comparison_scene(SIZE, ortho_scale=3.0)
+    _alpha_plane_over_floor()
+    tandem, cycles = render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, max_depth=0, transparent_bounces=TRANSPARENT_BOUNCES
+    )
+    m = _compare("alpha 0.5", tandem, cycles)
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.01 and m["p95"] < 0.03, m
+
+
+def test_film_alpha_through_an_alpha_plane_matches_cycles(tmp_path):
+    """With a transparent film the sky is left out: alpha 0.5 where the plane is over the
+    sky, 1 where the floor is, 0 elsewhere, and the colour is the plane's half over the sky."""
+    scene = comparison_scene(SIZE, ortho_scale=3.0)
+    _alpha_plane_over_floor()
+    blender_scenes._set_world((0.2, 0.3, 0.4))  # a sky that must not show...
+    # ...nor light anything: Tandem's world lights surfaces only through AO and GI rays.
+    bpy.context.scene.world.cycles_visibility.diffuse = False
+    bpy.context.scene.world.cycles_visibility.glossy = False
+    scene.render.film_transparent = True
+    scene.render.engine = "TANDEM"
+    scene.tandem.samples = 64
+    scene.tandem.max_depth = 0
+    tandem = render_to_pixels(scene, tmp_path).astype(np.float64)
+    use_cycles(scene, 64, transparent_bounces=TRANSPARENT_BOUNCES)
+    cycles = render_to_pixels(scene, tmp_path).astype(np.float64)
+    # Pixel centres in world units: the view is [-1.5, 1.5]^2.
+    centres = (np.arange(SIZE) + 0.5) / SIZE * 3.0 - 1.5
+    xs, ys = np.meshgrid(centres, centres)
+    pixel = 3.0 / SIZE
+    over_sky = (xs > 0.6 + pixel) & (xs < 1.2 - pixel) & (np.abs(ys) < 1.2 - pixel)
+    sky = (xs > 1.2 + pixel) | ((xs > 0.6 + pixel) & (np.abs(ys) > 1.2 + pixel))
+    on_floor = xs < 0.6 - pixel
+    for image in (tandem, cycles):
+        assert np.all(image[sky] == 0.0)  # no colour, no coverage
+        assert np.allclose(image[on_floor][:, 3], 1.0, atol=1e-6)
+    # Tandem weighs the pass-through, so its alpha is exact; Cycles picks the transparent
+    # closure at random, so its alpha is 0.5 on average over the samples.
+    assert np.all(tandem[over_sky][:, 3] == 0.5)
+    assert abs(cycles[over_sky][:, 3].mean() - 0.5) < 0.005 and np.allclose(cycles[over_sky][:, 3], 0.5, atol=0.05)
+    m = _compare("film alpha", tandem[..., :3], cycles[..., :3])
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
