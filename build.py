@@ -313,6 +313,7 @@ SANITIZED_TESTS = (
     "test_render_job.py",
     "test_coupled.py",
     "test_render_passes.py",
+    "test_materials.py",
     "test_robustness.py",
 )
 

@@ -3,6 +3,7 @@
 import bpy
 import numpy as np
 
+import addon
 from tools import blender_scenes, exr
 
 # The world colour of the test scenes (the background and, with AO or GI, the sky).
@@ -164,10 +165,26 @@ def compare_images(tandem, cycles, mask=None):
     }
 
 
-def print_measured(measured):
-    """Prints the agreements compare_images measured, one line per case (seen with pytest -s)."""
-    for name, m in measured.items():
-        print(
-            f"\n{name:20s} channel means off by {m['mean_error'] * 100:5.2f} %  per pixel: median "
-            f"{m['median'] * 100:5.2f} %  p95 {m['p95'] * 100:5.2f} %  ({m['kept'] * 100:.0f} % of pixels kept)"
-        )
+class Agreements(dict):
+    """A test module's Tandem-against-Cycles agreements (compare_images), by case name."""
+
+    def compare(self, name, tandem, cycles, mask=None):
+        self[name] = compare_images(tandem, cycles, mask)
+        return self[name]
+
+    def print(self):
+        """One line per case (seen with pytest -s)."""
+        for name, m in self.items():
+            print(
+                f"\n{name:20s} channel means off by {m['mean_error'] * 100:5.2f} %  per pixel: median "
+                f"{m['median'] * 100:5.2f} %  p95 {m['p95'] * 100:5.2f} %  ({m['kept'] * 100:.0f} % of pixels kept)"
+            )
+
+
+def engine_registered_for(agreements):
+    """The body of a module fixture: Tandem registered while the module runs, then its
+    agreements printed."""
+    addon.register()
+    yield
+    addon.unregister()
+    agreements.print()

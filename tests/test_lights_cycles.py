@@ -17,14 +17,13 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from blender_helpers import (  # noqa: E402
+    Agreements,
     add_light,
-    compare_images,
     comparison_scene,
-    print_measured,
+    engine_registered_for,
     render_tandem_and_cycles,
 )
 
-import addon  # noqa: E402
 from tools import blender_scenes  # noqa: E402
 
 SIZE = 64
@@ -33,15 +32,12 @@ CYCLES_SAMPLES = 512
 WHITE = (0.8, 0.8, 0.8)
 COLORED = (0.8, 0.35, 0.1)
 # Agreement measured per case, printed at the end of the module (pytest -s).
-MEASURED = {}
+MEASURED = Agreements()
 
 
 @pytest.fixture(scope="module", autouse=True)
 def engine_registered():
-    addon.register()
-    yield
-    addon.unregister()
-    print_measured(MEASURED)
+    yield from engine_registered_for(MEASURED)
 
 
 def _new_scene(ortho_scale=4.0):
@@ -50,11 +46,6 @@ def _new_scene(ortho_scale=4.0):
 
 def _render_both(scene, tmp_path, **cycles_bounces):
     return render_tandem_and_cycles(scene, tmp_path, TANDEM_SAMPLES, CYCLES_SAMPLES, **cycles_bounces)
-
-
-def _compare(name, tandem, cycles, mask=None):
-    MEASURED[name] = compare_images(tandem, cycles, mask)
-    return MEASURED[name]
 
 
 def _floor_with_blocker():
@@ -113,7 +104,7 @@ def test_light_type_matches_cycles(name, tmp_path):
     kind, location, rotation, settings = LIGHTS[name]
     add_light(kind, location, rotation, color=(1.0, 0.9, 0.8), **settings)
     tandem, cycles = _render_both(scene, tmp_path)
-    m = _compare(name, tandem, cycles)
+    m = MEASURED.compare(name, tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["kept"] > 0.6
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
@@ -143,7 +134,7 @@ def test_emission_seen_by_the_camera_matches_cycles(tmp_path):
     pixel = 4.0 / SIZE
     xs, ys = np.meshgrid(centres, centres)
     quad = (np.abs(xs) < 1.2 - pixel) & (ys > 0.8 + pixel) & (ys < 1.6 - pixel)
-    m = _compare("emission", tandem, cycles, quad)
+    m = MEASURED.compare("emission", tandem, cycles, quad)
     assert np.allclose(tandem[quad], (3.0, 1.5, 0.75), rtol=1e-5)
     assert m["mean_error"] < 0.02 and m["p95"] < 0.02, m
 
@@ -163,7 +154,7 @@ def test_perfect_mirror_matches_cycles(tmp_path):
     blender_scenes._add_mesh_object("Colored Wall", [(x, y + 3, z) for x, y, z in wall], [(0, 1, 2, 3)], colored)
     add_light("POINT", (-1.5, 0.3, 1.5), energy=60.0)
     tandem, cycles = _render_both(scene, tmp_path, max_bounces=1, glossy_bounces=1)
-    m = _compare("mirror", tandem, cycles)
+    m = MEASURED.compare("mirror", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
     # Both walls show: the white one in the bottom rows (y < 0), the coloured one at the top.

@@ -17,16 +17,15 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from blender_helpers import (  # noqa: E402
+    Agreements,
     add_light,
-    compare_images,
     comparison_scene,
-    print_measured,
+    engine_registered_for,
     render_tandem_and_cycles,
     render_to_pixels,
     use_cycles,
 )
 
-import addon  # noqa: E402
 from tools import blender_scenes  # noqa: E402
 
 SIZE = 64
@@ -37,20 +36,12 @@ GOLD = (0.95, 0.65, 0.3)
 # Alpha surfaces a path crosses in Tandem (native kMaxTransparentBounces) and Cycles' default.
 TRANSPARENT_BOUNCES = 8
 # Agreement measured per case, printed at the end of the module (pytest -s).
-MEASURED = {}
+MEASURED = Agreements()
 
 
 @pytest.fixture(scope="module", autouse=True)
 def engine_registered():
-    addon.register()
-    yield
-    addon.unregister()
-    print_measured(MEASURED)
-
-
-def _compare(name, tandem, cycles, mask=None):
-    MEASURED[name] = compare_images(tandem, cycles, mask)
-    return MEASURED[name]
+    yield from engine_registered_for(MEASURED)
 
 
 def _quad(name, corners, material):
@@ -98,7 +89,7 @@ def test_rough_metal_matches_cycles(roughness, light, tmp_path):
     kind, location, rotation, settings = METAL_LIGHTS[light]
     add_light(kind, location, rotation, glossy=True, **settings)
     tandem, cycles = render_tandem_and_cycles(scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1)
-    m = _compare(f"metal {roughness} {light}", tandem, cycles)
+    m = MEASURED.compare(f"metal {roughness} {light}", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 
@@ -117,7 +108,7 @@ def test_rough_glass_pane_matches_cycles(roughness, tmp_path):
     tandem, cycles = render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_depth=2, max_bounces=2, glossy_bounces=2, transmission_bounces=2
     )
-    m = _compare(f"glass {roughness}", tandem, cycles)
+    m = MEASURED.compare(f"glass {roughness}", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     # Two rough refractions leave more noise at these samples than one reflection.
     assert m["median"] < 0.01 and m["p95"] < 0.05, m
@@ -141,7 +132,7 @@ def test_alpha_plane_and_its_shadow_match_cycles(tmp_path):
     tandem, cycles = render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_depth=0, transparent_bounces=TRANSPARENT_BOUNCES
     )
-    m = _compare("alpha 0.5", tandem, cycles)
+    m = MEASURED.compare("alpha 0.5", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 
@@ -176,5 +167,5 @@ def test_film_alpha_through_an_alpha_plane_matches_cycles(tmp_path):
     # closure at random, so its alpha is 0.5 on average over the samples.
     assert np.all(tandem[over_sky][:, 3] == 0.5)
     assert abs(cycles[over_sky][:, 3].mean() - 0.5) < 0.005 and np.allclose(cycles[over_sky][:, 3], 0.5, atol=0.05)
-    m = _compare("film alpha", tandem[..., :3], cycles[..., :3])
+    m = MEASURED.compare("film alpha", tandem[..., :3], cycles[..., :3])
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
