@@ -29,6 +29,12 @@ constexpr std::uint32_t kReflectionChild = 0, kRefractionChild = 1, kBounceChild
 // The film coverage a camera-line path carries: its throughput, which is grey there.
 float film_weight(const PathVertex& path) { return path.throughput.x; }
 
+// Whether a path goes on through material m's transparent part (1 - alpha): not past
+// kMaxTransparentBounces alpha surfaces.
+bool passes_through(const Material& m, const PathVertex& path) {
+    return m.is_transparent() && path.transparent_depth < kMaxTransparentBounces;
+}
+
 // A ray continued past a hit at distance t: the same ray with its interval starting just
 // after t (what Cycles does for transparent bounces). The hit triangle, and any other at
 // exactly t, computes the same t again and is skipped; no origin offset, so nothing depends
@@ -226,8 +232,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         if (path.camera_line) {
             // The surface covers the film by its alpha; where the path may not pass
             // through any more, what lies beyond is lost and the surface covers it all.
-            const bool passes = m.is_transparent() && path.transparent_depth < kMaxTransparentBounces;
-            *pixel_alpha += passes ? film_weight(path) * m.alpha : film_weight(path);
+            *pixel_alpha += passes_through(m, path) ? film_weight(path) * m.alpha : film_weight(path);
         }
         if (m.is_emissive()) add_rgb(accum, path.pixel, path.throughput * m.emitted());
         const bool diffuse = m.is_diffuse(), rough = m.is_rough();
@@ -301,6 +306,7 @@ void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_inde
     }
     for (const std::uint32_t child : {kReflectionChild, kRefractionChild, kPassThroughChild}) {
         const bool pass_through = child == kPassThroughChild;
+        if (pass_through && !plan_.pass_through) continue;  // no alpha material: no pass over the hits
         Wave& next = pass_through && wave.type == RayType::DiffuseBounce ? s.next_bounce : s.next_secondary;
         std::size_t bundle = 0;        // next entry of wave.bundle_starts
         std::size_t bundle_first = 0;  // first child made by the current bundle's rays
@@ -340,17 +346,19 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const Hit& hit = wave.hits[i];
     const auto prim = static_cast<std::uint32_t>(hit.prim);
     const Material& m = shading_.materials[shading_.triangle_material[prim]];
-    c = path;
-    c.key = path_child_key(path.key, child);
     if (child == kPassThroughChild) {
         // Straight on with the transparent part, 1 - alpha.
-        if (!m.is_transparent() || path.transparent_depth >= kMaxTransparentBounces) return false;
+        if (!passes_through(m, path)) return false;
+        c = path;
+        c.key = path_child_key(path.key, child);
         c.throughput = path.throughput * m.transparency();
         c.transparent_depth = static_cast<std::uint8_t>(path.transparent_depth + 1);
         ray = continued_past(wave.rays[i], hit.t);
         return max_component(c.throughput) > 0.0f;
     }
     if (!m.is_specular() || path.specular_depth >= settings_.max_depth) return false;
+    c = path;
+    c.key = path_child_key(path.key, child);
     c.camera_line = 0;
     c.specular_depth = static_cast<std::uint8_t>(path.specular_depth + 1);
     const Vec3f d = normalize(wave.rays[i].dir);

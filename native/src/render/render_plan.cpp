@@ -26,6 +26,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     // Pass-through rays are secondary rays too, whatever the max depth (which bounds
     // reflection and refraction only).
     set(RayType::Secondary, (specular && settings.max_depth > 0) || transparent);
+    plan.pass_through = transparent;
     plan.transparent_shadows = transparent && plan.has(RayType::Shadow);
     plan.shading_ao = diffuse && settings.ao_samples > 0;
     // The AO pass traces AO rays from every camera hit, whatever its material.

@@ -19,7 +19,9 @@ struct RenderPlan {
     std::array<bool, kTreeCount> may_use{};    // per TreeKind: does a possible ray type route to it?
     TreeKind primary_tree = TreeKind::Bvh;      // built before the workers start
     bool shading_ao = false;  // AO rays light diffuse points (the AO pass may trace AO rays without it)
-    // Shadow rays go on through alpha surfaces (a material has alpha below 1).
+    // Rays go on through alpha surfaces (a material has alpha below 1): camera, secondary
+    // and GI rays as pass-through children, and, if there are shadow rays, those too.
+    bool pass_through = false;
     bool transparent_shadows = false;
     std::vector<std::string> left_out;         // what is skipped, in words
 
