@@ -1,11 +1,12 @@
 // The rough metal and glass of a Material at one hit, over one GGX distribution
-// (microfacet.h), as Cycles' Principled BSDF mixes them: metal of weight alpha * metallic
-// with Schlick's Fresnel from F0 = base colour (the F82-tint model with the default white
-// Specular Tint), and glass of weight alpha * (1 - metallic) * transmission with the
-// dielectric Fresnel factor, reflecting white and refracting tinted by the base colour (as
-// Tandem's ideal glass does). The integrator evaluates them for light directions (next-
-// event estimation) and samples one microfacet normal per hit, about which it reflects
-// (and, for glass, refracts) one child ray each.
+// (microfacet.h), as Cycles' Principled BSDF mixes them: metal of weight Alpha * Metallic
+// (Material::metal_weight) with Schlick's Fresnel from F0 = the base colour clamped to [0, 1]
+// (Cycles' F82-tint model with the default white Specular Tint), and glass of weight
+// Alpha * (1 - Metallic) * Transmission with the dielectric Fresnel factor, reflecting
+// white and refracting tinted by the base colour (as Tandem's ideal glass does). The
+// integrator evaluates them for light directions (next-event estimation) and samples one
+// microfacet normal per hit, about which it reflects (and, for glass, refracts) one child
+// ray each.
 #pragma once
 
 #include "../core/vec.h"
@@ -19,11 +20,11 @@ struct RoughLobes {
     Vec3f n;             // shading normal on the side the ray came from (wi above it)
     Vec3f ng;            // geometric normal on that side
     Vec3f wi;            // unit, back along the ray
-    float alpha = 0.0f;   // GGX alpha (roughness^2)
+    float alpha = 0.0f;   // GGX alpha (roughness^2; not the Principled Alpha)
     float alpha2 = 0.0f;  // and its square
     float metal = 0.0f;   // lobe weights (Material::metal_weight, glass_weight)
     float glass = 0.0f;
-    Vec3f f0;             // metal reflectance at normal incidence: the base colour
+    Vec3f f0;             // metal reflectance at normal incidence: the base colour in [0, 1]
     Vec3f glass_tint;     // glass refraction tint: the base colour
     float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
 
@@ -40,7 +41,7 @@ struct RoughLobes {
         lobes.alpha2 = lobes.alpha * lobes.alpha;
         lobes.metal = m.metal_weight();
         lobes.glass = m.glass_weight();
-        lobes.f0 = base;
+        lobes.f0 = vmax(vmin(base, Vec3f(1.0f)), Vec3f(0.0f));
         lobes.glass_tint = base;
         lobes.eta_i = entering ? 1.0f / m.ior : m.ior;
         return lobes;
