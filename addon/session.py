@@ -101,6 +101,7 @@ def render_frame(engine, depsgraph):
         ao_distance=settings.ao_distance,
         gi_bounces=settings.gi_bounces,
         passes=[p.native for p in layer_passes],
+        pass_alpha_threshold=view_layer.pass_alpha_threshold,
         region=region,
     )
     scene_stats = {

@@ -106,6 +106,22 @@ def test_depth_and_normal_match_the_geometry_and_cycles(tmp_path):
     assert np.all(cycles_normal[outer] == 0.0)
 
 
+def test_depth_looks_through_alpha_below_the_view_layers_alpha_threshold(tmp_path):
+    """An alpha 0.3 plane 1 above the plane: below the View Layer's Alpha Threshold (0.5)
+    the Depth pass is the plane's behind it (5), at threshold 0 the alpha plane's own (4)."""
+    scene = _plane_below_a_perspective_camera()
+    veil = blender_scenes._principled("Veil", (0.9, 0.9, 0.9), alpha=0.3)
+    _quad("Veil", [(-3, -3, 1), (3, -3, 1), (3, 3, 1), (-3, 3, 1)], veil)
+    _turn_on(scene, "use_pass_z")
+    depths = {}
+    for threshold in (0.5, 0.0):
+        scene.view_layers[0].pass_alpha_threshold = threshold
+        depths[threshold] = layer_pass(render_to_layers(scene, tmp_path / f"{threshold}.exr"), "Depth", "Z")[..., 0]
+    centre = depths[0.5][12:20, 12:20]
+    assert np.allclose(centre, 5.0, rtol=1e-4)
+    assert np.allclose(depths[0.0], 4.0, rtol=1e-4)
+
+
 def _eroded(mask):
     """The pixels of `mask` whose 8 neighbours are in it too."""
     inner = mask.copy()

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from meshes import grid, merge
-from render_inputs import make_job, ortho_down_camera, render_image
+from render_inputs import make_job, ortho_down_camera, render_image, render_with_passes
 from test_coupled import SHOWCASE_MATERIALS, perspective_camera, render_showcase
 
 # Alpha surfaces a path may cross (native kMaxTransparentBounces, Cycles' default).
@@ -429,12 +429,31 @@ def test_alpha_makes_secondary_rays_and_transparent_shadows_even_at_max_depth_0(
     assert ("bsp", "simd") in {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
 
 
+@pytest.mark.parametrize(
+    ("veil_alpha", "threshold", "seen"),
+    [(0.3, 0.5, "floor"), (0.7, 0.5, "veil"), (0.3, 0.0, "veil"), (0.5, 0.5, "veil")],
+)
+def test_depth_and_normal_passes_come_from_the_first_surface_of_alpha_above_the_threshold(veil_alpha, threshold, seen):
+    """As Cycles' View Layer Alpha Threshold: a veil below it is looked through (the floor's
+    depth, 10 below the camera), one at or above it (or any, at threshold 0) gives its own (9)."""
+    job = _floor_and_veil(
+        veil_alpha,
+        samples=2,
+        passes=("depth", "normal"),
+        pass_alpha_threshold=threshold,
+        camera=ortho_down_camera(half_size=1.0),
+    )
+    _, passes, _ = render_with_passes(job, 32, 32)
+    assert np.all(passes["depth"] == pytest.approx(10.0 if seen == "floor" else 9.0, rel=1e-5))
+    assert np.allclose(passes["normal"], (0.0, 0.0, 1.0), atol=1e-6)
+
+
 # --- bad input ---
 
 
-@pytest.mark.parametrize("name", ["roughness", "alpha"])
+@pytest.mark.parametrize("name", ["roughness", "alpha", "pass_alpha_threshold"])
 @pytest.mark.parametrize("value", [-0.1, 1.5, float("nan")])
 def test_roughness_and_alpha_outside_0_1_raise_value_error(name, value):
     vertices, indices = grid(2)
     with pytest.raises(ValueError, match=name):
-        make_job(vertices, indices, 8, 8, **{name: f32([value])})
+        make_job(vertices, indices, 8, 8, **{name: value if name == "pass_alpha_threshold" else f32([value])})

@@ -575,7 +575,7 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
                               nb::handle corner_normals,
                               std::uint32_t samples, std::uint32_t seed, unsigned threads, std::uint32_t tile_size,
                               bool transparent_background, const TraceOptions& trace_options, nb::handle passes,
-                              nb::handle region) {
+                              float pass_alpha_threshold, nb::handle region) {
     if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
         fail("image size must be between 1 and " + std::to_string(kMaxImageSide) + " pixels per side, got " +
              std::to_string(width) + "x" + std::to_string(height));
@@ -630,6 +630,9 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
     settings.transparent_background = transparent_background;
     apply_trace_options(trace_options, settings);
     settings.passes = read_passes(passes);
+    // Blender's View Layer Alpha Threshold is a factor in [0, 1].
+    if (!(pass_alpha_threshold >= 0.0f && pass_alpha_threshold <= 1.0f)) fail("pass_alpha_threshold must lie in [0, 1]");
+    settings.passes.alpha_threshold = pass_alpha_threshold;
     read_region(region, settings);
     return {scene.scene, std::move(shading), make_camera(camera), settings};
 }
@@ -889,7 +892,7 @@ NB_MODULE(tandem_core, m) {
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
-                nb::handle passes, nb::handle region) {
+                nb::handle passes, float pass_alpha_threshold, nb::handle region) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors,
@@ -897,7 +900,7 @@ NB_MODULE(tandem_core, m) {
                       corner_uvs},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
-                     region);
+                     pass_alpha_threshold, region);
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
              },
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
@@ -909,7 +912,7 @@ NB_MODULE(tandem_core, m) {
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
-             "region"_a = nb::none(),
+             "pass_alpha_threshold"_a = 0.5f, "region"_a = nb::none(),
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior, roughness "
              "(of metal and glass: GGX with alpha = roughness^2), alpha (opacity; the rest passes through) (M,) and "
@@ -920,7 +923,8 @@ NB_MODULE(tandem_core, m) {
              "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow'. strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays). "
              "passes: the render passes to compute besides Combined, any of 'depth' (along the view axis, 1e10 on the "
              "background), 'normal' (world-space shading normal) and 'ao' (unoccluded fraction within ao_distance); "
-             "region: None or (x, y, w, h), the only pixels traced (a border render).")
+             "pass_alpha_threshold: depth and normal come from the first surface of at least this alpha (Cycles' View "
+             "Layer Alpha Threshold); region: None or (x, y, w, h), the only pixels traced (a border render).")
         .def("start", &RenderJob::start)
         .def("wait_tiles", &wait_tiles, "timeout"_a = 0.05,
              "Waits up to `timeout` seconds; returns [(x, y, w, h, rgba[h, w, 4], samples, passes), ...]: the tiles a "

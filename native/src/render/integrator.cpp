@@ -107,6 +107,7 @@ void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_ind
         path.throughput = Vec3f(1.0f);
         path.pixel = local;
         path.camera_line = 1;
+        path.passes_pending = 1;
         wave.push(ray, path);
     }
     // Camera rays come in bundles: all coherent, and each full 64-ray block is an 8x8
@@ -147,46 +148,72 @@ void Integrator::add_sample_pass(const TileRect& tile, std::uint32_t sample_inde
             wave->hits.resize(wave->size());
             dispatcher.intersect(wave->type, wave->rays, wave->coherent, wave->hits, counts);
         }
+        // Camera rays continued through alpha surfaces are secondary rays.
+        if (plan_.pass_through) add_line_passes(s.secondary, sample_index, passes);
         level = {&s.secondary, &s.bounce};
     }
 }
 
-// The passes besides Combined from the camera wave just traced: depth (first sample),
-// shading normal and ambient occlusion of each camera ray's hit. The AO pass reuses the
-// shading's AO rays of diffuse hits (occlude_points) and traces kAoPassRays of its own
+// The depth (first sample) and shading normal passes of a wave's camera-line paths that
+// still wait for them: from the first surface along the camera's line of sight whose alpha
+// reaches the pass alpha threshold (Cycles' View Layer Alpha Threshold, default 0.5), or
+// past which the path may go no further; a line that finds none leaves the sky's values.
+void Integrator::add_line_passes(const Wave& wave, std::uint32_t sample_index, PassSums& passes) const {
+    const bool depth = !passes.depth.empty() && sample_index == 0;
+    const bool normal = !passes.normal.empty();
+    if (!depth && !normal) return;
+    for (std::size_t i = 0; i < wave.size(); ++i) {
+        const PathVertex& path = wave.paths[i];
+        const Hit& hit = wave.hits[i];
+        if (!path.camera_line || !path.passes_pending) continue;
+        if (!hit.found()) {
+            if (depth) passes.depth[path.pixel] = kBackgroundDepth;
+            continue;
+        }
+        const auto prim = static_cast<std::uint32_t>(hit.prim);
+        if (!takes_passes(shading_.materials[shading_.triangle_material[prim]], path)) continue;
+        const Ray& ray = wave.rays[i];
+        if (depth) passes.depth[path.pixel] = hit.t * dot(ray.dir, -camera_.back);
+        if (!normal) continue;
+        Vec3f n = normalize(scene_.geometric_normal(prim));
+        if (dot(n, ray.dir) > 0.0f) n = -n;  // the side the camera sees
+        const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
+        float* out = &passes.normal[3 * static_cast<std::size_t>(path.pixel)];
+        out[0] += ns.x;
+        out[1] += ns.y;
+        out[2] += ns.z;
+    }
+}
+
+// Whether a camera-line path writes the depth and normal passes at material m.
+bool Integrator::takes_passes(const Material& m, const PathVertex& path) const {
+    const float threshold = settings_.passes.alpha_threshold;
+    return !passes_through(m, path) || threshold == 0.0f || m.alpha >= threshold;
+}
+
+// The passes besides Combined from the camera wave just traced: depth and normal
+// (add_line_passes) and the ambient occlusion of each camera ray's hit. The AO pass reuses
+// the shading's AO rays of diffuse hits (occlude_points) and traces kAoPassRays of its own
 // from every other hit, from the camera vertex's AO stream, which the shading leaves
 // unused there; they only feed the pass, so Combined is the same with the pass on or off.
 void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes,
                                    TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
     const Wave& wave = s.camera;
-    const bool depth = !passes.depth.empty() && sample_index == 0;
-    const bool normal = !passes.normal.empty();
-    const bool ao = !passes.ao.empty();
-    if (!depth && !normal && !ao) return;
+    add_line_passes(wave, sample_index, passes);
+    if (passes.ao.empty()) return;
     s.ao_rays.clear();
     s.ao_pass_pixel.clear();
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const std::uint32_t pixel = wave.paths[i].pixel;
         const Hit& hit = wave.hits[i];
-        if (!hit.found()) {
-            if (depth) passes.depth[pixel] = kBackgroundDepth;
-            // The sky adds 0 to the AO pass, as Cycles writes it (film_write_ambient_occlusion
-            // runs only at surface hits).
-            continue;
-        }
-        const Ray& ray = wave.rays[i];
-        if (depth) passes.depth[pixel] = hit.t * dot(ray.dir, -camera_.back);
+        // The sky adds 0 to the AO pass, as Cycles writes it (film_write_ambient_occlusion
+        // runs only at surface hits).
+        if (!hit.found()) continue;
         const auto prim = static_cast<std::uint32_t>(hit.prim);
+        if (plan_.shading_ao && shading_.materials[shading_.triangle_material[prim]].is_diffuse()) continue;
         Vec3f n = normalize(scene_.geometric_normal(prim));
-        if (dot(n, ray.dir) > 0.0f) n = -n;  // the side the camera sees
+        if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the camera sees
         const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
-        if (normal) {
-            float* out = &passes.normal[3 * static_cast<std::size_t>(pixel)];
-            out[0] += ns.x;
-            out[1] += ns.y;
-            out[2] += ns.z;
-        }
-        if (!ao || (plan_.shading_ao && shading_.materials[shading_.triangle_material[prim]].is_diffuse())) continue;
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
                                   stream_key(wave.paths[i].key, SampleUse::AmbientOcclusion));
@@ -353,6 +380,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         c.key = path_child_key(path.key, child);
         c.throughput = path.throughput * m.transparency();
         c.transparent_depth = static_cast<std::uint8_t>(path.transparent_depth + 1);
+        c.passes_pending = path.passes_pending && !takes_passes(m, path);
         ray = continued_past(wave.rays[i], hit.t);
         return max_component(c.throughput) > 0.0f;
     }

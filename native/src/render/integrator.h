@@ -43,6 +43,9 @@ struct PathVertex {
     // film (alpha), and with a transparent film the sky behind it is left out. Its
     // throughput is grey (a product of 1 - alpha factors).
     std::uint8_t camera_line = 0;
+    // A camera-line path that has not yet met the surface its depth and normal passes come
+    // from (add_line_passes).
+    std::uint8_t passes_pending = 0;
 };
 
 // Rays of one type traced as one batch, with their paths, in canonical order.
@@ -140,6 +143,8 @@ private:
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
     void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,
                            RayDispatcher& dispatcher, RayCounts& counts) const;
+    void add_line_passes(const Wave& wave, std::uint32_t sample_index, PassSums& passes) const;
+    bool takes_passes(const Material& m, const PathVertex& path) const;
     void spawn_bounces(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const;
     std::uint32_t image_pixel(const TileRect& tile, std::uint32_t local) const;
 

@@ -32,6 +32,10 @@ struct PassSet {
     // Ambient occlusion of the first hit: the unoccluded fraction of cosine-weighted rays
     // of length ao_distance, averaged over the samples (1 where a sample sees no surface).
     bool ao = false;
+    // Cycles' View Layer Alpha Threshold: the depth and normal passes come from the first
+    // surface along the camera's line of sight whose alpha is at least this (0: the first
+    // surface, whatever its alpha).
+    float alpha_threshold = 0.5f;
 
     bool any() const { return depth || normal || ao; }
 };
