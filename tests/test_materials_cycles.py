@@ -16,15 +16,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import (  # noqa: E402
-    Agreements,
-    add_light,
-    comparison_scene,
-    engine_registered_for,
-    render_tandem_and_cycles,
-    render_to_pixels,
-    use_cycles,
-)
+import blender_helpers as helpers  # noqa: E402
 
 from tools import blender_scenes  # noqa: E402
 
@@ -36,12 +28,12 @@ GOLD = (0.95, 0.65, 0.3)
 # Alpha surfaces a path crosses in Tandem (native kMaxTransparentBounces) and Cycles' default.
 TRANSPARENT_BOUNCES = 8
 # Agreement measured per case, printed at the end of the module (pytest -s).
-MEASURED = Agreements()
+MEASURED = helpers.Agreements()
 
 
 @pytest.fixture(scope="module", autouse=True)
 def engine_registered():
-    yield from engine_registered_for(MEASURED)
+    yield from helpers.engine_registered_for(MEASURED)
 
 
 def _quad(name, corners, material):
@@ -82,13 +74,15 @@ def test_rough_metal_matches_cycles(roughness, light, tmp_path):
     """Gold rough metal at 45 degrees fills the view: it shows the light's highlight (light
     sampling) and, blurred, a white and a coloured wall the light shines on (the reflected
     rays; Cycles with one glossy bounce)."""
-    scene = comparison_scene(SIZE, ortho_scale=2.0)
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
     metal = blender_scenes._principled("Metal", GOLD, metallic=1.0, roughness=roughness)
     _quad("Metal", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], metal)
     _walls()
     kind, location, rotation, settings = METAL_LIGHTS[light]
-    add_light(kind, location, rotation, glossy=True, **settings)
-    tandem, cycles = render_tandem_and_cycles(scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1)
+    helpers.add_light(kind, location, rotation, glossy=True, **settings)
+    tandem, cycles = helpers.render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1
+    )
     m = MEASURED.compare(f"metal {roughness} {light}", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
@@ -100,12 +94,12 @@ def test_rough_glass_pane_matches_cycles(roughness, tmp_path):
     beside it lights from under the slab's edge (glass casts full shadows in both): the
     floor is seen blurred through two rough refractions (Cycles with two transmission
     bounces), and the slab's top reflects the light (light sampling)."""
-    scene = comparison_scene(SIZE, ortho_scale=2.0)
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
     _checker_floor()
     glass = blender_scenes._principled("Glass", (1.0, 1.0, 1.0), transmission=1.0, ior=1.5, roughness=roughness)
     blender_scenes._add_mesh_object("Pane", *blender_scenes._box((-0.6, -0.6, 0.5), (0.6, 0.6, 0.6)), glass)
-    add_light("POINT", (4.0, 0.5, 1.5), glossy=True, energy=400.0, shadow_soft_size=0.0)
-    tandem, cycles = render_tandem_and_cycles(
+    helpers.add_light("POINT", (4.0, 0.5, 1.5), glossy=True, energy=400.0, shadow_soft_size=0.0)
+    tandem, cycles = helpers.render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_depth=2, max_bounces=2, glossy_bounces=2, transmission_bounces=2
     )
     m = MEASURED.compare(f"glass {roughness}", tandem, cycles)
@@ -121,15 +115,15 @@ def _alpha_plane_over_floor():
     _quad("Floor", [(-5, -5, 0), (0.6, -5, 0), (0.6, 5, 0), (-5, 5, 0)], colored)
     veil = blender_scenes._principled("Veil", WHITE, alpha=0.5)
     _quad("Veil", [(-1.5, -1.2, 0.6), (1.2, -1.2, 0.6), (1.2, 1.2, 0.6), (-1.5, 1.2, 0.6)], veil)
-    add_light("POINT", (0.2, -0.3, 2.5), energy=150.0, shadow_soft_size=0.0)
+    helpers.add_light("POINT", (0.2, -0.3, 2.5), energy=150.0, shadow_soft_size=0.0)
 
 
 def test_alpha_plane_and_its_shadow_match_cycles(tmp_path):
     """Through a half-transparent plane the floor shows at half weight, lit by half the
     light (transparent shadows); Cycles with its default 8 transparent bounces."""
-    scene = comparison_scene(SIZE, ortho_scale=3.0)
+    scene = helpers.comparison_scene(SIZE, ortho_scale=3.0)
     _alpha_plane_over_floor()
-    tandem, cycles = render_tandem_and_cycles(
+    tandem, cycles = helpers.render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_depth=0, transparent_bounces=TRANSPARENT_BOUNCES
     )
     m = MEASURED.compare("alpha 0.5", tandem, cycles)
@@ -140,7 +134,7 @@ def test_alpha_plane_and_its_shadow_match_cycles(tmp_path):
 def test_film_alpha_through_an_alpha_plane_matches_cycles(tmp_path):
     """With a transparent film the sky is left out: alpha 0.5 where the plane is over the
     sky, 1 where the floor is, 0 elsewhere, and the colour is the plane's half over the sky."""
-    scene = comparison_scene(SIZE, ortho_scale=3.0)
+    scene = helpers.comparison_scene(SIZE, ortho_scale=3.0)
     _alpha_plane_over_floor()
     blender_scenes._set_world((0.2, 0.3, 0.4))  # a sky that must not show...
     # ...nor light anything: Tandem's world lights surfaces only through AO and GI rays.
@@ -150,9 +144,9 @@ def test_film_alpha_through_an_alpha_plane_matches_cycles(tmp_path):
     scene.render.engine = "TANDEM"
     scene.tandem.samples = 64
     scene.tandem.max_depth = 0
-    tandem = render_to_pixels(scene, tmp_path).astype(np.float64)
-    use_cycles(scene, 64, transparent_bounces=TRANSPARENT_BOUNCES)
-    cycles = render_to_pixels(scene, tmp_path).astype(np.float64)
+    tandem = helpers.render_to_pixels(scene, tmp_path).astype(np.float64)
+    helpers.use_cycles(scene, 64, transparent_bounces=TRANSPARENT_BOUNCES)
+    cycles = helpers.render_to_pixels(scene, tmp_path).astype(np.float64)
     # Pixel centres in world units: the view is [-1.5, 1.5]^2.
     centres = (np.arange(SIZE) + 0.5) / SIZE * 3.0 - 1.5
     xs, ys = np.meshgrid(centres, centres)
