@@ -129,16 +129,25 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Metallic"].default_value = 1.0
     bsdf.inputs["Coat Weight"].default_value = 0.5
+    bsdf.inputs["Anisotropic"].default_value = 0.3
+    bsdf.inputs["Specular Tint"].default_value = (1.0, 0.5, 0.5, 1.0)
+    bump = material.node_tree.nodes.new("ShaderNodeBump")
+    material.node_tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     scene.collection.objects.link(bpy.data.objects["Plane"].copy())  # a second user of the material
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     notes = [w for w in exported.warnings if "'Grey'" in w]
     # Rough metal is modelled as single-scatter GGX: Blender's default Multiscatter GGX
-    # distribution's energy compensation is what is left out, with the coat.
-    assert len(notes) == 1 and "multiscatter" in notes[0] and "coat" in notes[0], notes
+    # distribution's energy compensation is what is left out, with the rest set here.
+    assert len(notes) == 1, notes
+    for left_out in ("multiscatter", "coat", "anisotropy", "specular tint", "normal input"):
+        assert left_out in notes[0], notes
     arrays = exported.materials.arrays()
     assert arrays["metallic"][1] == 1.0 and arrays["roughness"][1] == pytest.approx(0.5)
     bsdf.distribution = "GGX"
     bsdf.inputs["Coat Weight"].default_value = 0.0
+    bsdf.inputs["Anisotropic"].default_value = 0.0
+    bsdf.inputs["Specular Tint"].default_value = (1.0, 1.0, 1.0, 1.0)
+    material.node_tree.nodes.remove(bump)
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert not [w for w in exported.warnings if "'Grey'" in w]
     bsdf.inputs["Metallic"].default_value = 0.0

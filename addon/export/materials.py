@@ -51,12 +51,18 @@ def _principled_node(material):
 
 
 # Principled BSDF inputs Tandem does not model, with the value at which leaving them out
-# changes nothing: a material that sets one otherwise gets a warning.
+# changes nothing (None: only a link does): a material that sets one otherwise, or links
+# it, gets a warning.
 UNMODELLED_INPUTS = (
     ("Specular IOR Level", 0.0, "specular layer"),
+    ("Specular Tint", (1.0, 1.0, 1.0), "specular tint"),
+    ("Anisotropic", 0.0, "anisotropy"),
+    ("Diffuse Roughness", 0.0, "diffuse roughness"),
     ("Coat Weight", 0.0, "coat"),
     ("Sheen Weight", 0.0, "sheen"),
     ("Subsurface Weight", 0.0, "subsurface"),
+    ("Thin Film Thickness", 0.0, "thin film"),
+    ("Normal", None, "normal input (bump and normal maps)"),
 )
 # Inputs that must be unlinked because Tandem reads their value, not a texture.
 VALUE_INPUTS = (
@@ -76,7 +82,17 @@ def _unit(value):
 
 
 def _differs(socket, neutral):
-    return socket is not None and (socket.is_linked or abs(float(socket.default_value) - neutral) > 1e-6)
+    """Whether a socket is linked or set away from `neutral` (a number, an RGB triple, or
+    None: any value is neutral)."""
+    if socket is None:
+        return False
+    if socket.is_linked:
+        return True
+    if neutral is None:
+        return False
+    if isinstance(neutral, tuple):
+        return any(abs(float(v) - n) > 1e-6 for v, n in zip(socket.default_value, neutral, strict=False))
+    return abs(float(socket.default_value) - neutral) > 1e-6
 
 
 def surface_of(material, warnings, textures=None):
