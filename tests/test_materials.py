@@ -291,7 +291,7 @@ def test_a_rough_metal_alone_is_lit_and_smooth_metal_alone_traces_no_shadow_rays
 
 def _floor_and_veil(veil_alpha, veil_color=(0.9, 0.2, 0.1), with_veil=True, **kwargs):
     """A grey floor and, 1 above it, a coloured square 'veil' (|x|, |y| < 1.5) of alpha
-    `veil_alpha` (None: no alpha array) under a point light."""
+    `veil_alpha` (None: no alpha array), under a point light unless `lights` says otherwise."""
     floor_v, floor_i = grid(8, size=5.0)
     parts, materials = [(floor_v, floor_i)], [np.zeros(len(floor_i), np.uint32)]
     if with_veil:
@@ -299,12 +299,12 @@ def _floor_and_veil(veil_alpha, veil_color=(0.9, 0.2, 0.1), with_veil=True, **kw
         parts.append((veil_v, veil_i))
         materials.append(np.ones(len(veil_i), np.uint32))
     vertices, indices = merge(parts)
+    kwargs.setdefault("lights", [((0.3, 0.2, 3.0), (10.0,) * 3)])
     return make_job(
         vertices,
         indices,
         32,
         32,
-        lights=[((0.3, 0.2, 3.0), (10.0,) * 3)],
         base_colors=[(0.5, 0.5, 0.5), veil_color][: len(parts)],
         triangle_material=np.concatenate(materials),
         **({} if veil_alpha is None else {"alpha": f32([1.0, veil_alpha][: len(parts)])}),
@@ -312,11 +312,23 @@ def _floor_and_veil(veil_alpha, veil_color=(0.9, 0.2, 0.1), with_veil=True, **kw
     )
 
 
+SOFT_LIGHT = {
+    "type": ["area"],
+    "position": f32([(0.3, 0.2, 3.0)]),
+    "color": f32([(3.0, 3.0, 3.0)]),
+    "direction": f32([(0.0, 0.0, -1.0)]),
+    "axis_u": f32([(1.0, 0.0, 0.0)]),
+    "size": f32([(1.0, 1.0)]),
+}
+
+
 @pytest.mark.parametrize("strategy", ["coupled", "bsp"])
 def test_alpha_zero_is_invisible_and_alpha_one_is_opaque(strategy):
-    """An alpha 0 surface is the scene without it, bit for bit: the camera's and the shadow
-    rays go on past it as the same rays. Alpha 1 is the opaque surface."""
-    options = {"samples": 4, "strategy": strategy}
+    """An alpha 0 surface is the scene without it, bit for bit, soft shadows, AO and GI
+    included: camera, GI, shadow and AO rays go on past it as the same rays, and the path
+    behind it draws from the same sample streams. Alpha 1 is the opaque surface."""
+    options = {"samples": 4, "strategy": strategy, "lights": SOFT_LIGHT, "ao_samples": 2, "ao_distance": 3.0}
+    options["gi_bounces"] = 1
     without, _ = render_image(_floor_and_veil(1.0, with_veil=False, **options), 32, 32)
     invisible, _ = render_image(_floor_and_veil(0.0, **options), 32, 32)
     assert np.array_equal(invisible, without)
@@ -361,6 +373,31 @@ def test_half_transparent_veil_shows_half_of_itself_and_half_of_the_floor_in_its
     assert inside.mean() > 0.8
     assert np.allclose(image[..., 0][inside], expected[inside], rtol=3e-3)
     assert np.allclose(image[..., 3], 1.0)
+
+
+def test_ao_rays_see_the_world_through_alpha_surfaces_as_shadow_rays_see_lights():
+    """A floor under a wide alpha 0.5 veil, lit by the world through AO alone: the veil
+    shows half its albedo times the world, the floor behind it half of that again, as its
+    AO rays let half the world's light through the veil (the AO rays that miss the veil
+    leave at grazing angles, a negligible share at these sizes)."""
+    world = np.array([0.2, 0.4, 0.8])
+    vertices, indices = merge([grid(2, size=1000.0), grid(2, size=1000.0, z=1.0)])
+    job = make_job(
+        vertices,
+        indices,
+        8,
+        8,
+        lights=[],
+        world_color=tuple(world),
+        ao_samples=4,
+        ao_distance=1e4,
+        base_colors=[(0.5, 0.5, 0.5), (0.8, 0.8, 0.8)],
+        triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(indices) // 2, len(indices) // 2]),
+        alpha=f32([1.0, 0.5]),
+    )
+    image, _ = render_image(job, 8, 8)
+    expected = world * (0.5 * 0.8 + 0.5 * (0.5 * 0.5))
+    assert np.allclose(image[..., :3], expected, rtol=1e-4)
 
 
 def _stack_over_sky(planes, transparent_background=True):

@@ -25,9 +25,20 @@ constexpr float kCoplanarSlope = 1.0f / 256.0f;
 
 // Children of a path vertex, for path_child_key.
 constexpr std::uint32_t kReflectionChild = 0, kRefractionChild = 1, kBounceChild = 2, kPassThroughChild = 3;
+// Not a ray: the key an alpha surface's own scattering draws from (shading_key).
+constexpr std::uint32_t kAlphaSurfaceScatter = 4;
 
 // The film coverage a camera-line path carries: its throughput, which is grey there.
 float film_weight(const PathVertex& path) { return path.throughput.x; }
+
+// The key of the sample streams of a surface's own scattering (light, AO, GI, microfacet
+// normal) and of its reflection and refraction children: the path's, or at an alpha
+// surface one drawn from it, because its pass-through child goes on with the path's own
+// key. The surface behind then draws exactly what it would without the alpha surface in
+// front (alpha 0 is invisible bit for bit), and independently of the one in front.
+std::uint32_t shading_key(const Material& m, const PathVertex& path) {
+    return m.is_transparent() ? path_child_key(path.key, kAlphaSurfaceScatter) : path.key;
+}
 
 // Whether a path goes on through material m's transparent part (1 - alpha): not past
 // kMaxTransparentBounces alpha surfaces.
@@ -201,7 +212,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
     const Wave& wave = s.camera;
     add_line_passes(wave, sample_index, passes);
     if (passes.ao.empty()) return;
-    s.ao_rays.clear();
+    s.ao.clear();
     s.ao_pass_pixel.clear();
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const std::uint32_t pixel = wave.paths[i].pixel;
@@ -215,24 +226,23 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the camera sees
         const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
+        const Material& m = shading_.materials[shading_.triangle_material[prim]];
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
-                                  stream_key(wave.paths[i].key, SampleUse::AmbientOcclusion));
+                                  stream_key(shading_key(m, wave.paths[i]), SampleUse::AmbientOcclusion));
         for (std::uint32_t j = 0; j < kAoPassRays; ++j) {
             float u1, u2;
             stream.sample(sample_index, j, kAoPassRays, u1, u2);
-            s.ao_rays.push_back({origin, cosine_hemisphere(u1, u2, ns, n), 0.0f, settings_.ao_distance});
+            s.ao.push({origin, cosine_hemisphere(u1, u2, ns, n), 0.0f, settings_.ao_distance}, 0, wave.paths[i]);
         }
         s.ao_pass_pixel.push_back(pixel);
     }
-    if (s.ao_rays.empty()) return;
-    s.ao_coherent.assign(s.ao_rays.size(), 0);
-    s.ao_blocked.resize(s.ao_rays.size());
-    dispatcher.occluded(RayType::AmbientOcclusion, s.ao_rays, s.ao_coherent, s.ao_blocked, counts);
+    if (s.ao.size() == 0) return;
+    trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     constexpr float kPerRay = 1.0f / static_cast<float>(kAoPassRays);
     for (std::size_t k = 0; k < s.ao_pass_pixel.size(); ++k) {
-        std::uint32_t open = 0;
-        for (std::uint32_t j = 0; j < kAoPassRays; ++j) open += s.ao_blocked[k * kAoPassRays + j] == 0;
-        passes.ao[s.ao_pass_pixel[k]] += static_cast<float>(open) * kPerRay;
+        float open = 0.0f;  // a sum of 0s and 1s, exact, unless alpha surfaces let rays partly through
+        for (std::uint32_t j = 0; j < kAoPassRays; ++j) open += s.ao.through[k * kAoPassRays + j];
+        passes.ao[s.ao_pass_pixel[k]] += open * kPerRay;
     }
 }
 
@@ -278,6 +288,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.shading_normal = ns;
             point.weight = path.throughput * base * m.diffuse_weight();
             point.path = path;
+            point.path.key = shading_key(m, path);
             point.coherent = wave.coherent[i];
             s.points.push_back(point);
         }
@@ -286,6 +297,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.position = p;
             point.lobes = RoughLobes::at(m, base, normalize(d), n, ns, !from_back);
             point.path = path;
+            point.path.key = shading_key(m, path);
             point.coherent = wave.coherent[i];
             s.glossy_points.push_back(point);
         }
@@ -376,8 +388,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     if (child == kPassThroughChild) {
         // Straight on with the transparent part, 1 - alpha.
         if (!passes_through(m, path)) return false;
-        c = path;
-        c.key = path_child_key(path.key, child);
+        c = path;  // the same path, going on: the same key
         c.throughput = path.throughput * m.transparency();
         c.transparent_depth = static_cast<std::uint8_t>(path.transparent_depth + 1);
         c.passes_pending = path.passes_pending && !takes_passes(m, path);
@@ -386,7 +397,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     }
     if (!m.is_specular() || path.specular_depth >= settings_.max_depth) return false;
     c = path;
-    c.key = path_child_key(path.key, child);
+    c.key = path_child_key(shading_key(m, path), child);
     c.camera_line = 0;
     c.specular_depth = static_cast<std::uint8_t>(path.specular_depth + 1);
     const Vec3f d = normalize(wave.rays[i].dir);
@@ -400,7 +411,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         // One GGX normal per hit, from the vertex's own stream, for both children.
         const RoughLobes lobes = RoughLobes::at(m, tint, d, ng, ns, entering);
         const SampleStream stream(settings_.seed, image_pixel(tile, path.pixel),
-                                  stream_key(path.key, SampleUse::MicrofacetNormal));
+                                  stream_key(shading_key(m, path), SampleUse::MicrofacetNormal));
         float u1, u2;
         stream.sample(sample_index, u1, u2);
         const Vec3f h = lobes.sample_normal(u1, u2);
@@ -439,11 +450,9 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
 // these lights (they are not geometry), so this is their only light: no double counting.
 void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                               TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
-    s.shadow_rays.clear();
-    s.shadow_coherent.clear();
+    s.shadows.clear();
     s.shadow_pixel.clear();
     s.shadow_radiance.clear();
-    s.shadow_crossings.clear();
     constexpr float kInvPi = std::numbers::inv_pi_v<float>;
     for (std::size_t l = 0; l < shading_.lights.size(); ++l) {
         const Light& light = shading_.lights[l];
@@ -485,10 +494,11 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             }
         }
     }
-    if (s.shadow_rays.empty()) return;
-    trace_shadows(s, dispatcher, counts);
-    for (std::size_t r = 0; r < s.shadow_rays.size(); ++r) {
-        if (!s.shadow_blocked[r]) add_rgb(accum, s.shadow_pixel[r], s.shadow_radiance[r]);
+    if (s.shadows.size() == 0) return;
+    trace_occlusion(RayType::Shadow, s.shadows, s, dispatcher, counts);
+    for (std::size_t r = 0; r < s.shadows.size(); ++r) {
+        const float through = s.shadows.through[r];
+        if (through > 0.0f) add_rgb(accum, s.shadow_pixel[r], s.shadow_radiance[r] * through);
     }
 }
 
@@ -500,49 +510,52 @@ void Integrator::add_shadow_ray(const Ray& ray, std::uint8_t coherent, const Pat
         add_rgb(accum, path.pixel, radiance);
         return;
     }
-    s.shadow_rays.push_back(ray);
-    s.shadow_coherent.push_back(coherent);
+    s.shadows.push(ray, coherent, path);
     s.shadow_pixel.push_back(path.pixel);
     s.shadow_radiance.push_back(radiance);
-    // Cycles' transparent shadows cross what the path's transparent bounces left over.
-    s.shadow_crossings.push_back(static_cast<std::uint8_t>(kMaxTransparentBounces - path.transparent_depth));
 }
 
-// Traces the queued shadow rays (any-hit). With transparent shadows (a material with alpha
-// below 1), each blocked ray is then followed from its first blocker on: an alpha surface
-// lets 1 - alpha of the light through and the ray goes on past it (up to the crossings its
-// path has left, as Cycles' transparent shadows), anything else blocks it. Rays nothing
-// blocks cost the same as without transparency; the followed ones are closest-hit shadow
-// rays, traced as incoherent batches.
-void Integrator::trace_shadows(TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const {
-    s.shadow_blocked.resize(s.shadow_rays.size());
-    dispatcher.occluded(RayType::Shadow, s.shadow_rays, s.shadow_coherent, s.shadow_blocked, counts);
+// Traces a batch of occlusion rays (any-hit) and sets how much light each lets through.
+// With transparent shadows (a material with alpha below 1), each blocked ray is then
+// followed from its first blocker on: an alpha surface lets 1 - alpha through and the ray
+// goes on past it (up to the crossings its path has left, as Cycles' transparent shadows),
+// anything else blocks it. Shadow rays (light) and AO rays (the world's light) alike, so
+// an alpha 0 surface is invisible to both. Rays nothing blocks cost what they cost without
+// transparency; the followed ones are closest-hit queries, traced as incoherent batches.
+void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratch& s, RayDispatcher& dispatcher,
+                                 RayCounts& counts) const {
+    const std::size_t n = batch.size();
+    batch.blocked.resize(n);
+    dispatcher.occluded(type, batch.rays, batch.coherent, batch.blocked, counts);
+    batch.through.resize(n);
+    for (std::size_t r = 0; r < n; ++r) batch.through[r] = batch.blocked[r] ? 0.0f : 1.0f;
     if (!plan_.transparent_shadows) return;
     s.through_index.clear();
     s.through_rays.clear();
-    for (std::size_t r = 0; r < s.shadow_rays.size(); ++r) {
-        if (!s.shadow_blocked[r]) continue;
+    for (std::size_t r = 0; r < n; ++r) {
+        if (!batch.blocked[r]) continue;
+        batch.through[r] = 1.0f;  // until a blocker proves opaque
         s.through_index.push_back(static_cast<std::uint32_t>(r));
-        s.through_rays.push_back(s.shadow_rays[r]);
+        s.through_rays.push_back(batch.rays[r]);
     }
     while (!s.through_rays.empty()) {
         s.through_coherent.assign(s.through_rays.size(), 0);
         s.through_hits.resize(s.through_rays.size());
-        dispatcher.intersect(RayType::Shadow, s.through_rays, s.through_coherent, s.through_hits, counts);
+        dispatcher.intersect(type, s.through_rays, s.through_coherent, s.through_hits, counts);
         s.next_through_index.clear();
         std::size_t kept = 0;
         for (std::size_t k = 0; k < s.through_rays.size(); ++k) {
             const std::uint32_t r = s.through_index[k];
             const Hit& hit = s.through_hits[k];
-            if (!hit.found()) {  // past the last alpha surface: the light is reached
-                s.shadow_blocked[r] = 0;
+            if (!hit.found()) continue;  // past the last alpha surface: the ray gets through
+            const Material& m = shading_.materials[shading_.triangle_material[static_cast<std::uint32_t>(hit.prim)]];
+            if (!m.is_transparent() || batch.crossings[r] == 0) {  // blocked after all
+                batch.through[r] = 0.0f;
                 continue;
             }
-            const Material& m = shading_.materials[shading_.triangle_material[static_cast<std::uint32_t>(hit.prim)]];
-            if (!m.is_transparent() || s.shadow_crossings[r] == 0) continue;  // stays blocked
-            --s.shadow_crossings[r];
-            s.shadow_radiance[r] = s.shadow_radiance[r] * m.transparency();
-            if (!(max_component(s.shadow_radiance[r]) > 0.0f)) continue;
+            --batch.crossings[r];
+            batch.through[r] *= m.transparency();
+            if (!(batch.through[r] > 0.0f)) continue;
             s.next_through_index.push_back(r);
             s.through_rays[kept++] = continued_past(s.through_rays[k], hit.t);
         }
@@ -559,29 +572,25 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
                                 std::vector<float>* ao_pass) const {
     if (!plan_.shading_ao || s.points.empty()) return;
     const std::uint32_t n = settings_.ao_samples;
-    s.ao_rays.clear();
+    s.ao.clear();
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
         for (std::uint32_t j = 0; j < n; ++j) {
             float u1, u2;
             stream.sample(sample_index, j, n, u1, u2);
-            s.ao_rays.push_back({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f,
-                                 settings_.ao_distance});
+            s.ao.push({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f,
+                       settings_.ao_distance},
+                      0, point.path);
         }
     }
-    s.ao_coherent.assign(s.ao_rays.size(), 0);
-    s.ao_blocked.resize(s.ao_rays.size());
-    dispatcher.occluded(RayType::AmbientOcclusion, s.ao_rays, s.ao_coherent, s.ao_blocked, counts);
+    trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     const float per_ray = 1.0f / static_cast<float>(n);
     for (std::size_t k = 0; k < s.points.size(); ++k) {
-        std::uint32_t open = 0;
-        for (std::uint32_t j = 0; j < n; ++j) open += s.ao_blocked[k * n + j] == 0;
-        if (ao_pass) (*ao_pass)[s.points[k].path.pixel] += static_cast<float>(open) * per_ray;
-        if (open) {
-            add_rgb(accum, s.points[k].path.pixel,
-                    s.points[k].weight * shading_.world_color * (static_cast<float>(open) * per_ray));
-        }
+        float open = 0.0f;  // a sum of 0s and 1s, exact, unless alpha surfaces let rays partly through
+        for (std::uint32_t j = 0; j < n; ++j) open += s.ao.through[k * n + j];
+        if (ao_pass) (*ao_pass)[s.points[k].path.pixel] += open * per_ray;
+        if (open > 0.0f) add_rgb(accum, s.points[k].path.pixel, s.points[k].weight * shading_.world_color * (open * per_ray));
     }
 }
 

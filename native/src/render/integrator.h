@@ -84,6 +84,31 @@ struct ShadePoint {
     std::uint8_t coherent = 0;  // the ray that found it was coherent
 };
 
+// Occlusion rays of one kind (shadow or AO) traced as one batch, and how much light each
+// lets through.
+struct OcclusionBatch {
+    std::vector<Ray> rays;
+    std::vector<std::uint8_t> coherent;
+    std::vector<std::uint8_t> crossings;  // alpha surfaces each ray may still cross
+    std::vector<std::uint8_t> blocked;    // what the any-hit query found
+    // Per ray: 1 if nothing blocks it, else 0, or, past alpha surfaces (transparent
+    // shadows), the product of their 1 - alpha.
+    std::vector<float> through;
+
+    void clear() {
+        rays.clear();
+        coherent.clear();
+        crossings.clear();
+    }
+    // A ray from a vertex of `path`: it may cross what the path's transparent bounces left.
+    void push(const Ray& ray, std::uint8_t is_coherent, const PathVertex& path) {
+        rays.push_back(ray);
+        coherent.push_back(is_coherent);
+        crossings.push_back(static_cast<std::uint8_t>(kMaxTransparentBounces - path.transparent_depth));
+    }
+    std::size_t size() const { return rays.size(); }
+};
+
 // A tile's sums of the render passes besides Combined (rows bottom-up, as the tile's
 // RGBA); a pass that is off has an empty buffer and is not computed.
 struct PassSums {
@@ -100,20 +125,16 @@ struct TileScratch {
     std::vector<std::uint8_t> bundle_homogeneous;  // per ray of the wave being shaded
     std::vector<ShadePoint> points;
     std::vector<GlossyPoint> glossy_points;
-    std::vector<Ray> shadow_rays;
-    std::vector<std::uint8_t> shadow_coherent, shadow_blocked;
+    OcclusionBatch shadows;
     std::vector<std::uint32_t> shadow_pixel;
     std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
-    // Transparent shadows: alpha surfaces each shadow ray may still cross, and the
-    // blocked rays being followed through them.
-    std::vector<std::uint8_t> shadow_crossings;
+    OcclusionBatch ao;
+    std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
+    // Transparent shadows: the blocked rays being followed through alpha surfaces.
     std::vector<std::uint32_t> through_index, next_through_index;
     std::vector<Ray> through_rays;
     std::vector<std::uint8_t> through_coherent;
     std::vector<Hit> through_hits;
-    std::vector<Ray> ao_rays;
-    std::vector<std::uint8_t> ao_coherent, ao_blocked;
-    std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
 };
 
 class Integrator {
@@ -138,7 +159,8 @@ private:
                       RayDispatcher& dispatcher, RayCounts& counts) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,
                         std::vector<float>& accum, bool casts_shadow, TileScratch& s) const;
-    void trace_shadows(TileScratch& s, RayDispatcher& dispatcher, RayCounts& counts) const;
+    void trace_occlusion(RayType type, OcclusionBatch& batch, TileScratch& s, RayDispatcher& dispatcher,
+                         RayCounts& counts) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
     void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,

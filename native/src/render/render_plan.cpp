@@ -27,11 +27,12 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     // reflection and refraction only).
     set(RayType::Secondary, (specular && settings.max_depth > 0) || transparent);
     plan.pass_through = transparent;
-    plan.transparent_shadows = transparent && plan.has(RayType::Shadow);
     plan.shading_ao = diffuse && settings.ao_samples > 0;
     // The AO pass traces AO rays from every camera hit, whatever its material.
     set(RayType::AmbientOcclusion, plan.shading_ao || settings.passes.ao);
     set(RayType::DiffuseBounce, diffuse && settings.gi_bounces > 0);
+    const bool occlusion_rays = plan.has(RayType::Shadow) || plan.has(RayType::AmbientOcclusion);
+    plan.transparent_shadows = transparent && occlusion_rays;
 
     auto& out = plan.left_out;
     if (shading.lights.empty()) {
@@ -41,7 +42,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     } else if (!diffuse && !rough) {
         out.push_back("shadow rays: no diffuse or rough surface to light");
     }
-    if (plan.has(RayType::Shadow) && !plan.transparent_shadows) {
+    if (occlusion_rays && !plan.transparent_shadows) {
         out.push_back("transparent shadows: no material has alpha below 1");
     }
     if (!plan.has(RayType::Secondary)) {

@@ -20,7 +20,8 @@ struct RenderPlan {
     TreeKind primary_tree = TreeKind::Bvh;      // built before the workers start
     bool shading_ao = false;  // AO rays light diffuse points (the AO pass may trace AO rays without it)
     // Rays go on through alpha surfaces (a material has alpha below 1): camera, secondary
-    // and GI rays as pass-through children, and, if there are shadow rays, those too.
+    // and GI rays as pass-through children; and, if there are any, shadow and AO rays
+    // (transparent shadows: the AO rays stand for the world's light).
     bool pass_through = false;
     bool transparent_shadows = false;
     std::vector<std::string> left_out;         // what is skipped, in words
