@@ -12,6 +12,8 @@ from meshes import grid, merge
 from render_inputs import make_job, ortho_down_camera, render_image, render_with_passes
 from test_coupled import SHOWCASE_MATERIALS, perspective_camera, render_showcase
 
+import tandem_core
+
 # Alpha surfaces a path may cross (native kMaxTransparentBounces, Cycles' default).
 TRANSPARENT_BOUNCES = 8
 
@@ -257,12 +259,14 @@ def _mirror_routes(roughness):
 
 
 def test_rough_reflections_are_incoherent_rays_and_rough_points_get_shadow_rays():
+    """Routes as the coupled dispatcher gives them for the kernels in use (tandem_core.route)."""
     smooth, _ = _mirror_routes(0.0)
     rough, stats = _mirror_routes(0.4)
-    assert ("bvh", "bundle") in smooth
-    assert rough == {("bsp", "simd")}
-    # The rough mirror is lit by the light (shadow rays from its points, the camera's: bundles).
-    assert ("bvh", "bundle") in {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
+    assert tandem_core.route("coupled", "secondary", True) in smooth
+    assert rough == {tandem_core.route("coupled", "secondary", False)}
+    # The rough mirror is lit by the light: shadow rays from its points, the camera's, coherent.
+    shadow_routes = {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
+    assert tandem_core.route("coupled", "shadow", True) in shadow_routes
 
 
 def test_a_rough_metal_alone_is_lit_and_smooth_metal_alone_traces_no_shadow_rays():
@@ -462,8 +466,9 @@ def test_alpha_makes_secondary_rays_and_transparent_shadows_even_at_max_depth_0(
     assert stats["ray_types"]["secondary"]["rays"] > 0
     left_out = " | ".join(stats["left_out"])
     assert "secondary rays" not in left_out and "transparent shadows" not in left_out
-    # Shadow rays followed through the veil are traced as incoherent packets (coupled: BSP).
-    assert ("bsp", "simd") in {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
+    # Shadow rays followed through the veil are traced as incoherent rays.
+    shadow_routes = {(r["tree"], r["mode"]) for r in stats["ray_types"]["shadow"]["routes"]}
+    assert tandem_core.route("coupled", "shadow", False) in shadow_routes
 
 
 @pytest.mark.parametrize(
