@@ -150,3 +150,28 @@ def test_wide_kernel_objects_share_no_inline_code_compiled_for_their_isa():
                     offenders.add(function)
         assert wide > 1000, f"{obj.name} ({isa}) has only {wide} VEX instructions: is its target pragma applied?"
         assert not offenders, f"{isa} object: shared inline code with {isa} instructions: {sorted(offenders)[:5]}"
+
+
+def test_the_portable_scalar_fallback_compiles():
+    """CPUs without SSE4.1 (arm64 among them) get the SIMD wrapper's scalar fallback: the
+    kernels must compile with it, warning-free, even though this x86 build never uses it.
+    Compiled for plain x86-64 (SSE2 only), where the wrapper takes the fallback."""
+    compiler = shutil.which("g++") or shutil.which("clang++")
+    if compiler is None:
+        pytest.skip("no C++ compiler on PATH to compile the fallback with")
+    source = ROOT / "native" / "src" / "scene" / "trace_kernels.cpp"
+    command = [
+        compiler,
+        "-std=c++20",
+        "-fsyntax-only",
+        "-march=x86-64",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-DTANDEM_ISA=generic",
+        "-DTANDEM_ISA_GENERIC=1",
+        f"-I{ROOT / 'native' / 'src'}",
+        str(source),
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-4000:]

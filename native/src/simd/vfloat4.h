@@ -102,6 +102,10 @@ TANDEM_SIMD_INLINE vfloat4 vmax(vfloat4 a, vfloat4 b) { return vfloat4(_mm_max_p
 TANDEM_SIMD_INLINE vbool4 select(vbool4 mask, vbool4 a, vbool4 b) { return vbool4(_mm_blendv_ps(b.m, a.m, mask.m)); }
 TANDEM_SIMD_INLINE vbool4 signbit(vfloat4 a) { return vbool4(_mm_castsi128_ps(_mm_srai_epi32(_mm_castps_si128(a.m), 31))); }
 TANDEM_SIMD_INLINE vfloat4 vabs(vfloat4 a) { return vfloat4(_mm_andnot_ps(_mm_set1_ps(-0.0f), a.m)); }
+// Rows to columns: afterwards a holds the old first lanes of a, b, c, d, and so on.
+TANDEM_SIMD_INLINE void transpose(vfloat4& a, vfloat4& b, vfloat4& c, vfloat4& d) {
+    _MM_TRANSPOSE4_PS(a.m, b.m, c.m, d.m);
+}
 
 #else  // portable fallback: plain per-lane arithmetic with the same semantics
 
@@ -173,6 +177,11 @@ inline vbool4 signbit(vfloat4 a) {
     return vbool4::from_bits(bits);
 }
 inline vfloat4 vabs(vfloat4 a) { return {std::fabs(a.v[0]), std::fabs(a.v[1]), std::fabs(a.v[2]), std::fabs(a.v[3])}; }
+inline void transpose(vfloat4& a, vfloat4& b, vfloat4& c, vfloat4& d) {
+    const vfloat4 r[4] = {a, b, c, d};
+    vfloat4* out[4] = {&a, &b, &c, &d};
+    for (int i = 0; i < 4; ++i) *out[i] = {r[0].v[i], r[1].v[i], r[2].v[i], r[3].v[i]};
+}
 
 #endif
 

@@ -5,6 +5,7 @@
 #include "../simd/isa.h"
 
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 
 #include "../core/ray.h"
@@ -36,31 +37,47 @@ struct RayPacket4 {
     RayPacket4(const Ray* rays, int count) { load(rays, count); }
 
     // Fills the packet from `count` (1..4) rays; missing lanes are inactive. The shear
-    // constants are computed with the same operations as RayShear, lane by lane.
+    // constants are computed with the same operations as RayShear, lane by lane. The rays
+    // are read as two 4x4 blocks and transposed (gathering them lane by lane through
+    // memory stalled on store forwarding, a sixth of a bundle's time), and checked with
+    // ray_is_valid's tests, lane-wise.
     void load(const Ray* rays, int count) {
-        float o[3][4], d[3][4], t0[4], t1[4];
-        int valid_bits = 0;
-        for (int i = 0; i < 4; ++i) {
-            const bool ok = i < count && ray_is_valid(rays[i]);
-            // Invalid lanes get a harmless ray so no NaN enters the arithmetic.
-            const Ray& r = ok ? rays[i] : kInactiveRay;
-            valid_bits |= ok ? (1 << i) : 0;
-            for (int a = 0; a < 3; ++a) {
-                o[a][i] = r.origin[a];
-                d[a][i] = r.dir[a];
-            }
-            t0[i] = r.tmin;
-            t1[i] = r.tmax;
+        static_assert(sizeof(Ray) == 8 * sizeof(float) && offsetof(Ray, dir) == 3 * sizeof(float) &&
+                          offsetof(Ray, tmin) == 6 * sizeof(float) && offsetof(Ray, tmax) == 7 * sizeof(float),
+                      "a Ray is read as 8 floats: origin, dir, tmin, tmax");
+        Ray padded[4];
+        if (count < 4) {
+            for (int i = 0; i < 4; ++i) padded[i] = i < count ? rays[i] : kInactiveRay;
+            rays = padded;
         }
+        // Ray i's first half (origin, dir.x) and second half (dir.y, dir.z, tmin, tmax) as
+        // rows; transposed, each register holds one component of the 4 rays.
+        const float* f = &rays[0].origin.x;
+        vfloat4 ox = vfloat4::load(f), oy = vfloat4::load(f + 8), oz = vfloat4::load(f + 16);
+        vfloat4 dx = vfloat4::load(f + 24), dy = vfloat4::load(f + 4), dz = vfloat4::load(f + 12);
+        vfloat4 t0 = vfloat4::load(f + 20), t1 = vfloat4::load(f + 28);
+        transpose(ox, oy, oz, dx);
+        transpose(dy, dz, t0, t1);
+        const vfloat4 inf(kInfinity), zero(0.0f);
+        const auto finite = [&](vfloat4 x) { return vabs(x) < inf; };  // false for NaN
+        const vbool4 zero_dir = (dx == zero) & (dy == zero) & (dz == zero);
+        const vbool4 ok = andnot(finite(ox) & finite(oy) & finite(oz) & finite(dx) & finite(dy) & finite(dz), zero_dir) &
+                          (t0 <= t1);
+        // Invalid lanes get a harmless ray so no NaN enters the arithmetic.
+        const Ray& none = kInactiveRay;
+        org[0] = select(ok, ox, vfloat4(none.origin.x));
+        org[1] = select(ok, oy, vfloat4(none.origin.y));
+        org[2] = select(ok, oz, vfloat4(none.origin.z));
+        dir[0] = select(ok, dx, vfloat4(none.dir.x));
+        dir[1] = select(ok, dy, vfloat4(none.dir.y));
+        dir[2] = select(ok, dz, vfloat4(none.dir.z));
         for (int a = 0; a < 3; ++a) {
-            org[a] = vfloat4::load(o[a]);
-            dir[a] = vfloat4::load(d[a]);
             inv_dir[a] = vfloat4(1.0f) / dir[a];
             negative[a] = signbit(inv_dir[a]);
         }
-        tmin = vfloat4::load(t0);
-        tmax = vfloat4::load(t1);
-        valid = vbool4::from_bits(valid_bits);
+        tmin = select(ok, t0, vfloat4(none.tmin));
+        tmax = select(ok, t1, vfloat4(none.tmax));
+        valid = ok;
         choose_shear_axes();
         const vfloat4 dir_kz = pick(kz_is, dir);
         sx = pick(kx_is, dir) / dir_kz;
