@@ -76,7 +76,8 @@ def render_frame(engine, depsgraph):
     for warning in exported.warnings:
         report(engine, "WARNING", f"Tandem: {warning}")
 
-    native_scene = tandem_core.Scene(exported.mesh.vertices, exported.mesh.indices)
+    # The trees are built lazily on the render's threads (Blender's -t N).
+    native_scene = tandem_core.Scene(exported.mesh.vertices, exported.mesh.indices, build_threads=_threads(scene))
     job = tandem_core.RenderJob(
         native_scene,
         width=width,

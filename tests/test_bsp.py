@@ -105,6 +105,26 @@ def test_tree_stats_describe_the_bsp():
     assert 1 <= stats["mean_tris_per_leaf"] < 3
 
 
+def test_the_bsp_is_the_same_for_any_build_thread_count(rng):
+    """Subtrees below the serial top are built in parallel and appended in a fixed order:
+    1, 2 and 3 threads give the same tree (stats) and the same answers, bit for bit."""
+    vertices, indices = triangle_soup(rng, count=60000, extent=40.0, size=1.5)
+    origins = rng.uniform(-45, 45, (4000, 3)).astype(np.float32)
+    directions = rng.normal(size=(4000, 3)).astype(np.float32)
+    results = []
+    for threads in (1, 2, 3):
+        scene = tandem_core.Scene(vertices, indices, build_threads=threads)
+        stats = scene.tree_stats("bsp")
+        assert stats["build_threads"] == threads and stats["parallel_subtrees"] > 8
+        hits = scene.intersect(origins, directions, tree="bsp", mode="single")
+        shape = {k: v for k, v in stats.items() if k not in ("seconds", "build_threads")}
+        results.append((shape, hits["prim"], hits["t"].view(np.uint32)))
+    for shape, prim, t in results[1:]:
+        assert shape == results[0][0]
+        assert np.array_equal(prim, results[0][1]) and np.array_equal(t, results[0][2])
+    assert_bsp_matches_bvh(scene, origins, directions)
+
+
 def test_building_the_bsp_does_not_build_the_bvh():
     vertices, indices = sphere()
     scene = tandem_core.Scene(vertices, indices)

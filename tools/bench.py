@@ -6,7 +6,7 @@ record per measurement, plus a Markdown summary.
 Records (a JSON list):
   {"kind": "trace", "scene", "triangles", "ray_type", "tree", "mode", "threads", "rays",
    "seconds", "mrays_per_s", "box_tests_per_ray", "tri_tests_per_ray", "agree_vs_embree"}
-  {"kind": "build", "scene", "tree", "seconds", "bytes", "nodes", "tri_refs", "max_depth", ...}
+  {"kind": "build", "scene", "tree", "seconds", "build_threads", "bytes", "nodes", "tri_refs", "max_depth", ...}
   {"kind": "machine", ...} once per run.
   {"kind": "walkthrough", "scene", "triangles", "strategy", "ray_type", "views", "rays",
    "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
@@ -155,12 +155,16 @@ def bench_scene(name, args, records):
         print(f"skipping {name}: {error}", file=sys.stderr)
         return
     triangles = mesh.triangle_count
-    scene = tandem_core.Scene(mesh.vertices, mesh.indices)
+    # The traced trees are built on one thread; the other --threads counts rebuild them
+    # in scenes of their own, for the build records only (the trees are the same).
+    scene = tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=1)
     # "coupled" uses both trees.
     built = ("bvh", "bsp") if "coupled" in args.tandem_trees else args.tandem_trees
-    for tree in dict.fromkeys(t for t in built if t != "coupled"):
-        record = {"kind": "build", "scene": spec.name, "triangles": triangles, **scene.tree_stats(tree)}
-        records.append(record)
+    for threads in sorted(set(args.thread_counts) | {1}):
+        builder = scene if threads == 1 else tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=threads)
+        for tree in dict.fromkeys(t for t in built if t != "coupled"):
+            record = {"kind": "build", "scene": spec.name, "triangles": triangles, **builder.tree_stats(tree)}
+            records.append(record)
     oracle = EmbreeOracle(mesh.vertices, mesh.indices)
     records.append(
         {
@@ -169,6 +173,7 @@ def bench_scene(name, args, records):
             "triangles": triangles,
             "tree": "embree",
             "seconds": oracle.build_seconds,
+            "build_threads": 1,
             "bytes": None,
             "nodes": None,
             "tri_refs": None,
@@ -257,10 +262,10 @@ def markdown(records):
             f"{machine['date']}\n"
         )
     lines.append(
-        "| scene | triangles | tree | build s | MB | bytes / tri | nodes (K) | tri refs (K) | max depth "
-        "| mean leaf depth | tris / non-empty leaf |"
+        "| scene | triangles | tree | build threads | build s | MB | bytes / tri | nodes (K) | tri refs (K) "
+        "| max depth | mean leaf depth | tris / non-empty leaf |"
     )
-    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def number(r, key, fmt):
         return fmt.format(r[key]) if r.get(key) is not None else "n/a"
@@ -271,7 +276,8 @@ def markdown(records):
         nodes = f"{r['nodes'] / 1000:,.0f}" if r.get("nodes") else "n/a"
         refs = f"{r['tri_refs'] / 1000:,.0f}" if r.get("tri_refs") else "n/a"
         lines.append(
-            f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r['seconds']:.3f} | {mb} | {per_tri} "
+            f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r.get('build_threads', 1)} | {r['seconds']:.3f} "
+            f"| {mb} | {per_tri} "
             f"| {nodes} | {refs} "
             f"| {number(r, 'max_depth', '{}')} | {number(r, 'mean_leaf_depth', '{:.1f}')} "
             f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} |"

@@ -146,7 +146,8 @@ def run_walkthrough(name, args, records):
     except FileNotFoundError as error:
         print(f"skipping walkthrough {name}: {error}")
         return
-    native = tandem_core.Scene(scene.vertices, scene.indices)
+    # One-thread builds, like the rest of the bench's build records.
+    native = tandem_core.Scene(scene.vertices, scene.indices, build_threads=1)
     triangles = native.triangle_count
     for tree in ("bvh", "bsp"):
         records.append({"kind": "build", "scene": name, "triangles": triangles, **native.tree_stats(tree)})

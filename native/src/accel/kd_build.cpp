@@ -7,11 +7,14 @@
 #include <cstring>
 #include <cmath>
 #include <limits>
+#include <numeric>
+#include <optional>
 #include <stdexcept>
 #include <utility>
 #include <vector>
 
 #include "../core/bbox.h"
+#include "../core/parallel.h"
 #include "../core/ray.h"
 
 namespace tandem {
@@ -414,20 +417,74 @@ struct BuildTask {
 
 inline std::size_t total(const AxisCounts& c) { return std::size_t{c[0]} + c[1] + c[2]; }
 
+// The top of the tree is built on one thread down to this depth; the subtrees met there
+// are independent (their own events, budget and nodes) and are built in parallel, then
+// appended in a fixed order. The depth is fixed, not derived from the thread count, so the
+// tree is the same for any number of threads. 2^6 = 64 subtrees keep 16 cores busy
+// despite their uneven sizes, while the serial top is 6 of conference's ~29 levels.
+constexpr std::uint32_t kParallelDepth = 6;
+// A smaller subtree at that depth is built where it is met: a thread of its own would
+// cost more than it saves.
+constexpr std::uint32_t kMinParallelTriangles = 1024;
+// Builders of subtrees never defer.
+constexpr std::uint32_t kNoDeferral = std::numeric_limits<std::uint32_t>::max();
+
+// A subtree left for a worker: its task, with its events moved out of the arena.
+struct DeferredSubtree {
+    BuildTask task;  // events_begin = 0: the events are `events`
+    std::vector<Event> events;
+};
+
+// Counts over the non-empty leaves, for the tree's stats.
+struct LeafTally {
+    std::uint64_t nonempty = 0;
+    std::uint64_t depth_sum = 0;
+    std::uint32_t max_depth = 0;
+
+    void add(const LeafTally& o) {
+        nonempty += o.nonempty;
+        depth_sum += o.depth_sum;
+        max_depth = std::max(max_depth, o.max_depth);
+    }
+};
+
+// A subtree built alone: nodes[0] is its root, child and reference indices are its own.
+struct BuiltSubtree {
+    std::vector<KdNode> nodes;
+    std::vector<std::uint32_t> refs;
+    LeafTally leaves;
+    KdBuildReport report;  // its counters
+};
+
+void add_counters(KdBuildReport& into, const KdBuildReport& from) {
+    into.empty_leaves += from.empty_leaves;
+    into.depth_limited_leaves += from.depth_limited_leaves;
+    into.budget_limited_leaves += from.budget_limited_leaves;
+    into.clip_fallbacks += from.clip_fallbacks;
+}
+
 class KdBuilder {
 public:
-    KdBuilder(std::vector<LeafTriangle>& tris, const KdBuildParams& params, KdBuildReport& report,
-              const std::atomic<bool>* cancel)
+    KdBuilder(const std::vector<LeafTriangle>& tris, const KdBuildParams& params, KdBuildReport& report,
+              const std::atomic<bool>* cancel, std::uint32_t defer_depth = kNoDeferral)
         : tris_(tris),
           params_(params),
           report_(report),
           cancel_(cancel),
+          defer_depth_(defer_depth),
           side_(tris.size(), kBoth),
           straddler_slot_(tris.size()) {}
 
-    void build(KdTree& tree);
+    // The whole tree, with the subtrees below kParallelDepth built on `threads` threads.
+    void build(KdTree& tree, unsigned threads);
+    // One deferred subtree (this builder's report_ collects its counters).
+    BuiltSubtree build_subtree(DeferredSubtree& subtree);
 
 private:
+    void run_tasks();
+    void defer(const BuildTask& task);
+    void build_deferred(unsigned threads);
+    void append_subtree(std::uint32_t slot, const BuiltSubtree& subtree);
     BuildTask make_root(KdTree& tree);
     void process(const BuildTask& task);
     SplitPlane best_split(const BuildTask& task) const;
@@ -446,10 +503,12 @@ private:
     const Event* events(std::size_t at) const { return arena_.data() + at; }
     void reserve_arena(std::size_t size);
 
-    std::vector<LeafTriangle>& tris_;
+    const std::vector<LeafTriangle>& tris_;
     const KdBuildParams& params_;
     KdBuildReport& report_;
     const std::atomic<bool>* cancel_;     // polled once per node
+    std::uint32_t defer_depth_;           // tasks at this depth go to deferred_
+    std::vector<DeferredSubtree> deferred_;
     std::vector<Side> side_;              // valid for the triangles of the node being split
     std::vector<Event> arena_;            // event lists of pending tasks, a stack
     std::vector<BuildTask> stack_;
@@ -462,9 +521,8 @@ private:
     std::array<std::vector<Event>, 3> new_below_, new_above_;  // replaced straddler events, per axis
     std::vector<Event> sort_scratch_;
 
-    std::uint64_t nonempty_leaves_ = 0;
-    double leaf_depth_sum_ = 0.0;
-    std::uint32_t max_depth_ = 0;
+    LeafTally leaves_;
+    std::size_t parallel_subtrees_ = 0;
 };
 
 void KdBuilder::reserve_arena(std::size_t size) {
@@ -500,30 +558,112 @@ BuildTask KdBuilder::make_root(KdTree& tree) {
     return root;
 }
 
-void KdBuilder::build(KdTree& tree) {
+void KdBuilder::build(KdTree& tree, unsigned threads) {
     nodes_.push_back(KdNode::leaf(0, 0));
     throw_if_cancelled(cancel_);
     stack_.push_back(make_root(tree));
+    run_tasks();
+    build_deferred(threads);
+    tree.nodes = std::move(nodes_);
+    tree.refs = std::move(refs_);
+
+    TreeStats& s = tree.stats;
+    s.nodes = tree.nodes.size();
+    s.leaves = leaves_.nonempty + report_.empty_leaves;
+    s.tri_refs = tree.refs.size();
+    s.max_depth = leaves_.max_depth;
+    s.parallel_subtrees = parallel_subtrees_;
+    const auto nonempty = static_cast<double>(leaves_.nonempty);
+    s.mean_leaf_depth = leaves_.nonempty ? static_cast<double>(leaves_.depth_sum) / nonempty : 0.0;
+    s.mean_tris_per_leaf = leaves_.nonempty ? static_cast<double>(s.tri_refs) / nonempty : 0.0;
+}
+
+void KdBuilder::run_tasks() {
     while (!stack_.empty()) {
         throw_if_cancelled(cancel_);
         const BuildTask task = stack_.back();
         stack_.pop_back();
         process(task);
     }
-    tree.nodes = std::move(nodes_);
-    tree.refs = std::move(refs_);
+}
 
-    TreeStats& s = tree.stats;
-    s.nodes = tree.nodes.size();
-    s.leaves = nonempty_leaves_ + report_.empty_leaves;
-    s.tri_refs = tree.refs.size();
-    s.max_depth = max_depth_;
-    const auto nonempty = static_cast<double>(nonempty_leaves_);
-    s.mean_leaf_depth = nonempty_leaves_ ? leaf_depth_sum_ / nonempty : 0.0;
-    s.mean_tris_per_leaf = nonempty_leaves_ ? static_cast<double>(s.tri_refs) / nonempty : 0.0;
+BuiltSubtree KdBuilder::build_subtree(DeferredSubtree& subtree) {
+    nodes_.assign(1, KdNode::leaf(0, 0));
+    refs_.clear();
+    leaves_ = {};
+    arena_ = std::move(subtree.events);
+    BuildTask root = subtree.task;
+    root.node = 0;
+    stack_.push_back(root);
+    run_tasks();
+    BuiltSubtree built{std::move(nodes_), std::move(refs_), leaves_, report_};
+    nodes_ = {};
+    refs_ = {};
+    report_ = {};
+    return built;
+}
+
+// Moves the task's events out of the arena (whose space the next task reuses) and leaves
+// its node a placeholder until the subtree is appended.
+void KdBuilder::defer(const BuildTask& task) {
+    DeferredSubtree subtree{task, {}};
+    subtree.task.events_begin = 0;
+    const Event* first = events(task.events_begin);
+    subtree.events.assign(first, first + total(task.axis_count));
+    deferred_.push_back(std::move(subtree));
+}
+
+// Builds the deferred subtrees, the largest first so the last to finish are small, with
+// one builder (and its per-triangle scratch) per worker, and appends them in the order
+// they were deferred, whichever thread built them.
+void KdBuilder::build_deferred(unsigned threads) {
+    if (deferred_.empty()) return;
+    parallel_subtrees_ = deferred_.size();
+    std::vector<std::uint32_t> by_size(deferred_.size());
+    std::iota(by_size.begin(), by_size.end(), 0u);
+    std::stable_sort(by_size.begin(), by_size.end(), [&](std::uint32_t a, std::uint32_t b) {
+        return deferred_[a].task.tri_count > deferred_[b].task.tri_count;
+    });
+    std::vector<BuiltSubtree> built(deferred_.size());
+    const unsigned workers = threads == 0 ? hardware_threads() : threads;
+    std::vector<KdBuildReport> worker_reports(workers);
+    std::vector<std::optional<KdBuilder>> builders(workers);
+    parallel_chunks(deferred_.size(), 1, workers, [&](std::size_t begin, std::size_t end, unsigned worker) {
+        if (!builders[worker]) builders[worker].emplace(tris_, params_, worker_reports[worker], cancel_);
+        for (std::size_t k = begin; k < end; ++k) built[by_size[k]] = builders[worker]->build_subtree(deferred_[by_size[k]]);
+    });
+    for (std::size_t k = 0; k < deferred_.size(); ++k) {
+        append_subtree(deferred_[k].task.node, built[k]);
+        built[k] = {};
+    }
+    deferred_.clear();
+}
+
+// Puts a subtree's root into its placeholder `slot` and its other nodes at the end,
+// renumbering child and reference indices (children stay adjacent pairs).
+void KdBuilder::append_subtree(std::uint32_t slot, const BuiltSubtree& subtree) {
+    // Local node i > 0 goes to base + i - 1.
+    const std::size_t base = nodes_.size();
+    const std::size_t ref_base = refs_.size();
+    if (base + subtree.nodes.size() > kKdMaxIndex || ref_base + subtree.refs.size() > kKdMaxIndex) {
+        throw std::length_error("build_kd_tree: the tree needs more than 2^30 nodes or references");
+    }
+    const auto relocate = [&](const KdNode& n) {
+        if (n.is_leaf()) return KdNode::leaf(static_cast<std::uint32_t>(n.first_ref() + ref_base), n.ref_count());
+        return KdNode::interior(n.axis(), n.split(), static_cast<std::uint32_t>(n.below_child() - 1 + base));
+    };
+    nodes_[slot] = relocate(subtree.nodes[0]);
+    for (std::size_t i = 1; i < subtree.nodes.size(); ++i) nodes_.push_back(relocate(subtree.nodes[i]));
+    refs_.insert(refs_.end(), subtree.refs.begin(), subtree.refs.end());
+    leaves_.add(subtree.leaves);
+    add_counters(report_, subtree.report);
 }
 
 void KdBuilder::process(const BuildTask& task) {
+    if (task.depth == defer_depth_ && task.tri_count >= kMinParallelTriangles) {
+        defer(task);
+        return;
+    }
     if (task.tri_count > 0 && task.depth < static_cast<std::uint32_t>(params_.max_depth)) {
         const SplitPlane plane = best_split(task);
         if (should_split(task, plane)) {
@@ -574,7 +714,7 @@ void KdBuilder::make_leaf(const BuildTask& task) {
     // Scene order inside a leaf: neighbouring triangles are usually neighbours in memory.
     std::sort(refs_.begin() + first, refs_.end());
     nodes_[task.node] = KdNode::leaf(first, static_cast<std::uint32_t>(refs_.size()) - first);
-    max_depth_ = std::max(max_depth_, task.depth);
+    leaves_.max_depth = std::max(leaves_.max_depth, task.depth);
     // The budget this subtree leaves unused goes to the next pending task (the nearest
     // unbuilt subtree, built next): the sum of pending budgets and emitted references
     // never exceeds the root's budget, yet no share is wasted on a subtree that
@@ -584,8 +724,8 @@ void KdBuilder::make_leaf(const BuildTask& task) {
         ++report_.empty_leaves;
         return;
     }
-    ++nonempty_leaves_;
-    leaf_depth_sum_ += task.depth;
+    ++leaves_.nonempty;
+    leaves_.depth_sum += task.depth;
 }
 
 // Marks each triangle left-only, right-only or both from its bounds [s, e] on the split
@@ -848,7 +988,8 @@ KdTree build_kd_tree(std::span<const Vec3f> vertices, std::span<const std::uint3
     }
     report = {};
     report.params = resolve_kd_build_params(tri_count, config);
-    KdBuilder(tree.tris, report.params, report, cancel).build(tree);
+    KdBuilder(tree.tris, report.params, report, cancel, kParallelDepth).build(tree, config.threads);
+    tree.stats.build_threads = config.threads == 0 ? hardware_threads() : config.threads;
 
     TreeStats& s = tree.stats;
     s.tree = "bsp";

@@ -50,6 +50,9 @@ struct KdBuildConfig {
     // in the densest parts of the shared scenes. The slack lets tiny scenes split at all.
     float ref_budget_factor = 8.0f;
     std::uint32_t ref_budget_slack = 64;
+    // Threads building the subtrees below the serial top (0 = all cores). The tree is the
+    // same for any count.
+    unsigned threads = 0;
 };
 
 // The parameters a build actually used, after automatic values were resolved.
@@ -78,7 +81,7 @@ struct KdBuildReport {
 // Builds the kd-tree over an indexed triangle mesh (3 indices per triangle; a trailing
 // partial triangle is ignored). Triangles with a non-finite vertex are in `tris` but in no
 // leaf. stats.leaves counts every leaf (nodes = 2 * leaves - 1); mean_leaf_depth and
-// mean_tris_per_leaf average over the non-empty leaves only. Single-threaded. Throws
+// mean_tris_per_leaf average over the non-empty leaves only. Throws
 // std::out_of_range for an index past `vertices`, std::length_error for more than
 // kKdMaxIndex triangles. `cancel`, if given, is polled once per node: when it becomes
 // true the build throws BuildCancelled (build_cancel.h) and nothing is kept of it.

@@ -16,8 +16,9 @@ inline void order_kd_triangles_by_leaves(KdTree& kd) {
     std::vector<std::uint32_t> new_index(kd.tris.size(), kUnseen);
     std::vector<LeafTriangle> ordered;
     ordered.reserve(kd.tris.size());
-    // Leaves appear in kd.refs in depth-first order (the builder emits them so); walking
-    // refs front to back is walking the leaves.
+    // Leaves appear in kd.refs depth-first within the serial top and within each subtree
+    // built in parallel (appended one after another); walking refs front to back walks
+    // neighbouring leaves one after another.
     for (std::uint32_t& ref : kd.refs) {
         if (new_index[ref] == kUnseen) {
             new_index[ref] = static_cast<std::uint32_t>(ordered.size());

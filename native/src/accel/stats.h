@@ -33,6 +33,8 @@ struct TraceStats {
 struct TreeStats {
     std::string tree;
     double seconds = 0.0;
+    unsigned build_threads = 1;  // threads the build ran on
+    std::uint64_t parallel_subtrees = 0;  // subtrees built apart from the serial top (kd-tree)
     std::uint64_t bytes = 0;
     std::uint64_t nodes = 0;
     std::uint64_t leaves = 0;

@@ -62,7 +62,7 @@ struct PyScene {
     LastTrace last;
 };
 
-PyScene make_scene(nb::handle vertices_obj, nb::handle indices_obj) {
+PyScene make_scene(nb::handle vertices_obj, nb::handle indices_obj, unsigned build_threads) {
     std::size_t vertex_rows = 0;
     std::vector<float> flat = float_rows(vertices_obj, "vertices", 3, vertex_rows);
     std::vector<Vec3f> vertices(vertex_rows);
@@ -81,7 +81,7 @@ PyScene make_scene(nb::handle vertices_obj, nb::handle indices_obj) {
     std::size_t tri_rows = 0;
     std::vector<std::uint32_t> indices = index_rows(indices_obj, "indices", 3, tri_rows, vertex_rows, "vertex count");
     if (tri_rows >= std::numeric_limits<std::int32_t>::max()) fail("too many triangles for 32-bit primitive ids");
-    return PyScene{std::make_shared<Scene>(std::move(vertices), std::move(indices)), {}};
+    return PyScene{std::make_shared<Scene>(std::move(vertices), std::move(indices), build_threads), {}};
 }
 
 // Ray arrays over the caller's buffers; the views keep them alive for the call.
@@ -183,6 +183,8 @@ nb::dict tree_stats_dict(const TreeStats& s) {
     nb::dict d;
     d["tree"] = s.tree;
     d["seconds"] = s.seconds;
+    d["build_threads"] = s.build_threads;
+    d["parallel_subtrees"] = s.parallel_subtrees;
     d["bytes"] = s.bytes;
     d["nodes"] = s.nodes;
     d["leaves"] = s.leaves;
@@ -846,11 +848,12 @@ NB_MODULE(tandem_core, m) {
 
     nb::class_<PyScene>(m, "Scene", "An indexed triangle mesh with lazily built acceleration trees.")
         .def("__init__",
-             [](PyScene* self, nb::handle vertices, nb::handle indices) {
-                 new (self) PyScene(make_scene(vertices, indices));
+             [](PyScene* self, nb::handle vertices, nb::handle indices, unsigned build_threads) {
+                 new (self) PyScene(make_scene(vertices, indices, build_threads));
              },
-             "vertices"_a, "indices"_a,
-             "vertices: float array (N, 3); indices: integer array (M, 3) of vertex indices.")
+             "vertices"_a, "indices"_a, "build_threads"_a = 0u,
+             "vertices: float array (N, 3); indices: integer array (M, 3) of vertex indices. build_threads: "
+             "threads the lazy tree builds may use (0 = all cores); the trees are the same for any count.")
         .def_prop_ro("triangle_count", [](const PyScene& s) { return s.scene->triangle_count(); })
         .def_prop_ro("vertex_count", [](const PyScene& s) { return s.scene->vertex_count(); })
         .def("intersect", &intersect, "origins"_a, "directions"_a, "tmin"_a = 0.0f, "tmax"_a = kInfinity,

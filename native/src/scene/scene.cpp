@@ -31,8 +31,8 @@ const char* tree_name(TreeKind tree) {
     return "?";
 }
 
-Scene::Scene(std::vector<Vec3f> vertices, std::vector<std::uint32_t> indices)
-    : vertices_(std::move(vertices)), indices_(std::move(indices)) {}
+Scene::Scene(std::vector<Vec3f> vertices, std::vector<std::uint32_t> indices, unsigned build_threads)
+    : vertices_(std::move(vertices)), indices_(std::move(indices)), build_threads_(build_threads) {}
 
 Vec3f Scene::geometric_normal(std::uint32_t prim) const {
     const std::size_t i = 3 * static_cast<std::size_t>(prim);  // 3 * prim overflows 32 bits past 1.4e9
@@ -63,7 +63,9 @@ const Bvh& Scene::bvh(const std::atomic<bool>* cancel) const {
 const KdTree& Scene::kd_tree(const std::atomic<bool>* cancel) const {
     const std::lock_guard<std::mutex> lock(build_mutex_);
     if (!kd_) {
-        kd_ = std::make_unique<KdTree>(build_kd_tree(vertices_, indices_, KdBuildConfig{}, cancel));
+        KdBuildConfig config;
+        config.threads = build_threads_;
+        kd_ = std::make_unique<KdTree>(build_kd_tree(vertices_, indices_, config, cancel));
         order_kd_triangles_by_leaves(*kd_);
     }
     return *kd_;

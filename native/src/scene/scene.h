@@ -70,7 +70,9 @@ struct HitArrays {
 class Scene {
 public:
     // Takes ownership of validated data: the caller (the bindings) checks ranges and finiteness.
-    Scene(std::vector<Vec3f> vertices, std::vector<std::uint32_t> indices);
+    // `build_threads`: threads the tree builds may use (0 = all cores); the trees are the
+    // same for any count.
+    Scene(std::vector<Vec3f> vertices, std::vector<std::uint32_t> indices, unsigned build_threads = 0);
 
     std::size_t triangle_count() const { return indices_.size() / 3; }
     std::size_t vertex_count() const { return vertices_.size(); }
@@ -103,6 +105,7 @@ public:
 private:
     std::vector<Vec3f> vertices_;
     std::vector<std::uint32_t> indices_;
+    unsigned build_threads_;
     mutable std::mutex build_mutex_;
     mutable std::unique_ptr<Bvh> bvh_;
     mutable std::unique_ptr<KdTree> kd_;
