@@ -49,6 +49,16 @@ def shared_scene():
 
 
 @pytest.fixture
+def restore_isa():
+    """Puts back the trace kernels in use after a test that switches them."""
+    import tandem_core
+
+    before = tandem_core.build_info()["isa"]
+    yield
+    tandem_core.use_isa(before)
+
+
+@pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
 

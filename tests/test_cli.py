@@ -194,7 +194,7 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert {(r["tree"], r["mode"], r["ray_type"]) for r in traces} == {
         (tree, mode, ray)
         for tree, modes in (
-            ("bvh", ("single", "simd", "bundle")),
+            ("bvh", ("single", "simd", "bundle", "wide")),
             ("bsp", ("single", "simd", "bundle")),
             ("embree", ("single",)),
             ("embree-fast", ("single",)),
@@ -262,8 +262,21 @@ def test_bench_coupled_routes_per_isa_and_thread_count(tmp_path):
     assert {(r["ray_type"], r["isa"], r["threads"]) for r in coupled} == {
         (ray, isa, n) for ray in ("primary", "shadow", "secondary", "ao") for isa in isas for n in (1, 2)
     }
-    routes = {r["ray_type"]: r["route"] for r in coupled}
-    assert routes == {"primary": "bvh bundle", "shadow": "bvh bundle", "secondary": "bsp simd", "ao": "bsp simd"}
+    coherent = {"primary": True, "shadow": True, "secondary": False, "ao": False}
+    for isa in isas:
+        tandem_core.use_isa(isa)
+        try:
+            expected = {ray: " ".join(tandem_core.route("coupled", ray, c)) for ray, c in coherent.items()}
+        finally:
+            tandem_core.use_isa("auto")
+        assert {r["ray_type"]: r["route"] for r in coupled if r["isa"] == isa} == expected, isa
+        if isa == "sse42":  # 4-wide SIMD: the paper's Fig. 5
+            assert expected == {
+                "primary": "bvh bundle",
+                "shadow": "bvh bundle",
+                "secondary": "bsp simd",
+                "ao": "bsp simd",
+            }
     assert all(r["agree_vs_embree"] >= 0.9999 for r in coupled)
     summary = (tmp_path / "bench.md").read_text()
     assert "| route | isa | threads |" in summary and "vs 1 thread" in summary

@@ -1,12 +1,14 @@
-"""The coupled strategy: every ray type, routed per the paper's Fig. 5, gives the same
-image as one tree for everything; trees are built only when a ray type needs them; and
-the secondary, AO and GI estimates are the right ones."""
+"""The coupled strategy: every ray type, routed per the paper's Fig. 5 with 4-wide SIMD
+and to the BVH's wide packets where they measured faster with 8 or 16 lanes, gives the
+same image as one tree for everything; trees are built only when a ray type needs them;
+and the secondary, AO and GI estimates are the right ones."""
 
 import numpy as np
 import pytest
 from meshes import grid, sphere
 from render_inputs import make_job, ortho_down_camera, render_image
 
+import tandem_core
 from tools.scenes import box, merge
 
 STRATEGIES = ("coupled", "bvh", "bsp")
@@ -95,23 +97,72 @@ def test_all_strategies_render_the_same_image(showcase_renders):
         assert np.array_equal(image, reference), strategy
 
 
-def test_coupled_routes_each_ray_type_as_figure_5(showcase_renders):
+def _routes(stats):
+    return {name: {(r["tree"], r["mode"]) for r in t["routes"]} for name, t in stats["ray_types"].items()}
+
+
+def _coupled_route(ray_type, coherent):
+    return tandem_core.route("coupled", ray_type, coherent)
+
+
+def test_coupled_routes_each_ray_type_as_its_dispatcher_says(showcase_renders):
+    """Every ray type takes the coupled routes of the kernels in use (tandem_core.route),
+    and the trees built are exactly those the routes need."""
     _, stats = showcase_renders["coupled"]
     types = stats["ray_types"]
     assert set(types) == {"primary", "shadow", "secondary", "ao", "gi"}
     assert all(t["rays"] > 0 and t["seconds"] > 0 for t in types.values())
-    routes = {name: {(r["tree"], r["mode"]) for r in t["routes"]} for name, t in types.items()}
+    routes = _routes(stats)
+    assert routes["primary"] == {_coupled_route("primary", True)}
+    assert routes["ao"] == {_coupled_route("ao", False)}
+    assert routes["gi"] == {_coupled_route("gi", False)}
+    # The mirror wall is one homogeneous surface: its reflections stay coherent bundles;
+    # the sphere's reflections and refractions are incoherent.
+    for ray_type in ("secondary", "shadow"):
+        assert routes[ray_type] == {_coupled_route(ray_type, True), _coupled_route(ray_type, False)}
+    used = {tree for per_type in routes.values() for tree, _ in per_type}
+    assert {tree for tree in ("bvh", "bsp") if stats["trees"][tree]["built"]} == used
+    # Every ray type is traced: only the render passes it was not asked for are left out,
+    # and a tree no route needs.
+    passes_off = ["depth pass: off", "normal pass: off", "AO pass: off (no AO rays are traced for it)"]
+    assert [reason for reason in stats["left_out"] if " tree: " not in reason] == passes_off
+    assert any(reason.startswith("bsp tree: ") for reason in stats["left_out"]) == ("bsp" not in used)
+
+
+def test_coupled_routes_are_figure_5_with_4_wide_simd(restore_isa):
+    """With the SSE4.2 kernels (4 lanes) the coupled routes are the paper's Fig. 5: bundles
+    on the BVH, every other ray as 2x2 packets on the BSP, and both trees built."""
+    tandem_core.use_isa("sse42")
+    _, stats = render_showcase("coupled")
+    routes = _routes(stats)
     assert routes["primary"] == {("bvh", "bundle")}
-    assert routes["ao"] == {("bsp", "simd")}
-    assert routes["gi"] == {("bsp", "simd")}
-    # The mirror wall is one homogeneous surface: its reflections stay bundles on the BVH;
-    # the sphere's reflections and refractions go as packets to the BSP.
+    assert routes["ao"] == {("bsp", "simd")} and routes["gi"] == {("bsp", "simd")}
     assert routes["secondary"] == {("bvh", "bundle"), ("bsp", "simd")}
     assert routes["shadow"] == {("bvh", "bundle"), ("bsp", "simd")}
     assert stats["trees"]["bvh"]["built"] and stats["trees"]["bsp"]["built"]
     assert stats["trees"]["bsp"]["bytes"] > 0
-    # Every ray type is traced: only the render passes it was not asked for are left out.
-    assert stats["left_out"] == ["depth pass: off", "normal pass: off", "AO pass: off (no AO rays are traced for it)"]
+
+
+def test_coupled_uses_the_wide_packets_where_they_measured_faster(restore_isa):
+    """With 8 lanes (AVX2) incoherent rays take the BVH's 8-ray packets and bundles stay
+    bundles; with 16 lanes (AVX-512) every ray type takes the 16-ray packets, and a coupled
+    render builds no BSP. Same image as every other ISA and strategy."""
+    reference, _ = render_showcase("bvh")
+    for isa, width in (("avx2", 8), ("avx512", 16)):
+        if isa not in tandem_core.build_info()["isa_supported"]:
+            continue
+        tandem_core.use_isa(isa)
+        image, stats = render_showcase("coupled")
+        assert np.array_equal(image, reference), isa
+        routes = _routes(stats)
+        assert routes["ao"] == {("bvh", "wide")} and routes["gi"] == {("bvh", "wide")}
+        if width == 16:
+            assert all(per_type == {("bvh", "wide")} for per_type in routes.values())
+            assert not stats["trees"]["bsp"]["built"]
+            assert any("bsp tree" in reason for reason in stats["left_out"])
+        else:
+            assert routes["primary"] == {("bvh", "bundle")}
+            assert routes["secondary"] == {("bvh", "bundle"), ("bvh", "wide")}
 
 
 @pytest.mark.parametrize("strategy", ["bvh", "bsp"])
@@ -151,15 +202,22 @@ def test_no_lights_means_no_shadow_rays():
     assert any("no lights" in reason for reason in stats["left_out"])
 
 
-def test_ao_only_builds_both_trees_as_the_dispatch_requires():
+def test_ao_only_builds_the_trees_the_dispatch_requires(restore_isa):
+    """Primary and AO rays only: the trees built are those of their routes (both with
+    4-wide SIMD, Fig. 5; the BVH alone where wide packets take the AO rays)."""
     vertices, indices, _ = showcase()
-    job = make_job(
-        vertices, indices, 32, 32, camera=perspective_camera((-5, -6, 4), (1, 0, 1)), lights=[], ao_samples=4
-    )
-    render_image(job, 32, 32)
-    stats = job.stats()
-    assert stats["trees"]["bvh"]["built"] and stats["trees"]["bsp"]["built"]
-    assert set(stats["ray_types"]) == {"primary", "ao"}
+    for isa in tandem_core.build_info()["isa_supported"]:
+        tandem_core.use_isa(isa)
+        job = make_job(
+            vertices, indices, 32, 32, camera=perspective_camera((-5, -6, 4), (1, 0, 1)), lights=[], ao_samples=4
+        )
+        render_image(job, 32, 32)
+        stats = job.stats()
+        assert set(stats["ray_types"]) == {"primary", "ao"}
+        needed = {_coupled_route("primary", True)[0], _coupled_route("ao", False)[0]}
+        assert {tree for tree in ("bvh", "bsp") if stats["trees"][tree]["built"]} == needed, isa
+        if isa == "sse42":
+            assert needed == {"bvh", "bsp"}
 
 
 def _open_plane_job(**kwargs):

@@ -18,14 +18,7 @@ import tandem_core
 
 ROOT = Path(__file__).resolve().parent.parent
 SUPPORTED = tandem_core.build_info()["isa_supported"]
-COMBOS = [(tree, mode) for tree in ("bvh", "bsp") for mode in ("single", "simd", "bundle")]
-
-
-@pytest.fixture
-def restore_isa():
-    before = tandem_core.build_info()["isa"]
-    yield
-    tandem_core.use_isa(before)
+COMBOS = [(tree, mode) for tree in ("bvh", "bsp") for mode in ("single", "simd", "bundle")] + [("bvh", "wide")]
 
 
 def answers(scene, origins, directions, tmax):

@@ -1,5 +1,6 @@
-"""SIMD packets (mode="simd") and 8x8 bundles (mode="bundle") return exactly the answers
-of single rays, for coherent and incoherent rays alike, closest-hit and any-hit."""
+"""SIMD packets (mode="simd"), 8x8 bundles (mode="bundle") and the ISA's wide packets
+(mode="wide": 16 rays with AVX-512, 8 with AVX2) return exactly the answers of single
+rays, for coherent and incoherent rays alike, closest-hit and any-hit."""
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ from oracle import assert_same_answers
 import tandem_core
 from tools.rays import View, camera_rays
 
-MODES = ("simd", "bundle")
+MODES = ("simd", "bundle", "wide")
 
 
 def assert_modes_match(scene, origins, directions, tmin=0.0, tmax=np.inf):

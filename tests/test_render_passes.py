@@ -188,10 +188,11 @@ def test_passes_that_are_off_are_not_computed_and_the_ao_pass_traces_its_own_ray
     assert "ao" not in stats[("depth", "normal"), 0]["ray_types"]
     assert stats[("depth", "normal"), 0]["rays"] == off["rays"]
     # The AO pass with AO shading off: 2 rays per camera hit and sample, as AO rays on the
-    # BSP in 2x2 packets (the coupled dispatch), and nothing else changes.
+    # coupled dispatcher's AO route, and nothing else changes.
     only_pass = stats[("ao",), 0]
     assert only_pass["ray_types"]["ao"]["rays"] == AO_PASS_RAYS * W * H * samples
-    assert {(r["tree"], r["mode"]) for r in only_pass["ray_types"]["ao"]["routes"]} == {("bsp", "simd")}
+    ao_route = tandem_core.route("coupled", "ao", False)
+    assert {(r["tree"], r["mode"]) for r in only_pass["ray_types"]["ao"]["routes"]} == {ao_route}
     assert not any(r.startswith("AO rays:") for r in only_pass["left_out"])
     assert only_pass["rays"] == off["rays"] + AO_PASS_RAYS * W * H * samples
     # With AO shading on, the diffuse hits' own AO rays serve the pass: no extra rays.

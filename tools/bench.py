@@ -53,7 +53,9 @@ from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_m
 
 RAY_TYPES = ("primary", "shadow", "secondary", "ao")
 TANDEM_TREES = ("bvh", "bsp", "coupled")
-TANDEM_MODES = ("single", "simd", "bundle")
+TANDEM_MODES = ("single", "simd", "bundle", "wide")
+# The ISA's wide packets (8 or 16 rays) exist for the BVH only.
+WIDE_TREES = ("bvh",)
 # AO rays reach 10 % of the scene diagonal: local occlusion, as in the paper's AO setup.
 AO_LENGTH_FRACTION = 0.1
 
@@ -222,7 +224,13 @@ COHERENT_RAY_SETS = {"primary": True, "shadow": True, "secondary": False, "ao": 
 def tandem_routes(args, ray_type):
     """(tree, mode, record tree) of each Tandem measurement of a ray set: every tree and
     mode asked for, and with --trees coupled the one route the coupled dispatcher takes."""
-    routes = [(tree, mode, tree) for tree in args.tandem_trees if tree != "coupled" for mode in args.modes]
+    routes = [
+        (tree, mode, tree)
+        for tree in args.tandem_trees
+        if tree != "coupled"
+        for mode in args.modes
+        if mode != "wide" or tree in WIDE_TREES
+    ]
     if "coupled" in args.trees:
         tree, mode = tandem_core.route("coupled", ray_type, COHERENT_RAY_SETS[ray_type])
         routes.append((tree, mode, "coupled"))

@@ -23,7 +23,8 @@ import tandem_core  # noqa: E402
 from tools.rays import offset_ray_origin  # noqa: E402
 from tools.scenes import box, merge, point_lights, uv_sphere  # noqa: E402
 
-TREES_MODES = [(tree, mode) for tree in ("bvh", "bsp") for mode in ("single", "simd", "bundle")]
+# Every tree and packet mode; "wide" (the ISA's 8- or 16-ray packets) is the BVH's only.
+TREES_MODES = [(tree, mode) for tree in ("bvh", "bsp") for mode in ("single", "simd", "bundle")] + [("bvh", "wide")]
 # Relative t error allowed against the float64 oracle, in float32 ulps (2^-23 each) of
 # the larger of t and the coordinates' magnitude (what the float inputs can resolve):
 # the watertight test shears and subtracts coordinates, each step a few ulps.

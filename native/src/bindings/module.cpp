@@ -665,7 +665,7 @@ nb::dict tree_report(const Scene& scene, TreeKind tree) {
 }
 
 const char* mode_name(std::size_t mode) {
-    static constexpr const char* kNames[kModeCount] = {"single", "simd", "bundle"};
+    static constexpr const char* kNames[kModeCount] = {"single", "simd", "bundle", "wide"};
     return kNames[mode];
 }
 
@@ -821,16 +821,17 @@ NB_MODULE(tandem_core, m) {
             for (const RayType type : {RayType::Primary, RayType::Shadow, RayType::Secondary,
                                        RayType::AmbientOcclusion, RayType::DiffuseBounce}) {
                 if (ray_type == ray_type_name(type)) {
-                    const TraceRoute r = route(parsed, type, coherent);
-                    static constexpr const char* kModes[] = {"single", "simd", "bundle"};
+                    const TraceRoute r = route(parsed, type, coherent, active_trace_kernels().wide_packet_width);
+                    static constexpr const char* kModes[] = {"single", "simd", "bundle", "wide"};
                     return nb::make_tuple(tree_name(r.tree), kModes[static_cast<int>(r.mode)]);
                 }
             }
             fail("unknown ray type '" + ray_type + "' (primary, shadow, secondary, ao, gi)");
         },
         "strategy"_a, "ray_type"_a, "coherent"_a = false,
-        "(tree, mode) the renderer's dispatcher sends `ray_type` rays to under `strategy` (the paper's Fig. 5 "
-        "for 'coupled'); `coherent`: a shadow or secondary bundle whose rays are coherent.");
+        "(tree, mode) the renderer's dispatcher sends `ray_type` rays to under `strategy` with the kernels in use "
+        "('coupled': the paper's Fig. 5 with 4-wide SIMD, the BVH's wide packets where they measured faster "
+        "with 8 or 16 lanes); `coherent`: a shadow or secondary bundle whose rays are coherent.");
     m.def(
         "use_isa",
         [](const std::string& isa) {

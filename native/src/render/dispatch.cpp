@@ -32,15 +32,29 @@ const char* strategy_name(Strategy strategy) {
     return "?";
 }
 
-TraceRoute route(Strategy strategy, RayType type, bool coherent) {
+// The `bsp` and `bvh` strategies are the paper's one-tree scenarios: 8x8 bundles where the
+// rays come in coherent bundles, 2x2 packets otherwise. `coupled` picks per ray type the
+// tree and packet that measured fastest for the SIMD width at hand (README, "Wide
+// packets"). With 4 lanes (SSE4.2) that is the paper's Fig. 5: bundles on the BVH, all
+// other rays as 2x2 packets on the BSP. With 8 lanes (AVX2) the BVH's 8-ray packets beat
+// the BSP's 2x2 ones on every incoherent ray type, while 8x8 bundles stay ahead on the
+// coherent ones. With 16 lanes (AVX-512) the BVH's 16-ray packets beat both, for every
+// ray type, so a coupled render there never builds the BSP.
+TraceRoute route(Strategy strategy, RayType type, bool coherent, int wide_width) {
     // Primary rays always come in bundles; AO and GI rays never do.
     const bool bundled = type == RayType::Primary ||
                          (coherent && (type == RayType::Shadow || type == RayType::Secondary));
     const TraceMode mode = bundled ? TraceMode::Bundle : TraceMode::Simd;
+    constexpr int kWideBeatsBsp = 8;      // lanes from which wide BVH packets beat the BSP's 2x2 ones
+    constexpr int kWideBeatsBundles = 16;  // lanes from which they beat 8x8 bundles too
     switch (strategy) {
         case Strategy::Bsp: return {TreeKind::Bsp, mode};
         case Strategy::Bvh: return {TreeKind::Bvh, mode};
-        case Strategy::Coupled: return {bundled ? TreeKind::Bvh : TreeKind::Bsp, mode};
+        case Strategy::Coupled:
+            if (wide_width >= kWideBeatsBundles || (wide_width >= kWideBeatsBsp && !bundled)) {
+                return {TreeKind::Bvh, TraceMode::Wide};
+            }
+            return {bundled ? TreeKind::Bvh : TreeKind::Bsp, mode};
     }
     return {TreeKind::Bvh, mode};
 }
@@ -98,7 +112,7 @@ void RayDispatcher::split_by_route(RayType type, std::span<const Ray> rays, std:
                                    std::span<Result> results, std::vector<Result>& gathered_results,
                                    RayCounts& counts, TraceFn&& trace) {
     if (rays.empty()) return;
-    const TraceRoute routes[2] = {route(strategy_, type, false), route(strategy_, type, true)};
+    const TraceRoute routes[2] = {route(strategy_, type, false, wide_width_), route(strategy_, type, true, wide_width_)};
     std::size_t coherent_count = 0;
     for (const std::uint8_t c : coherent) coherent_count += c != 0;
     RayTypeCounts& type_counts = counts.of(type);

@@ -39,10 +39,13 @@ struct TraceRoute {
     TreeKind tree;
     TraceMode mode;
 };
-TraceRoute route(Strategy strategy, RayType type, bool coherent);
+// Where `strategy` sends rays of `type` (`coherent`: a shadow or secondary bundle whose
+// rays are coherent), with wide packets of `wide_width` rays available (TraceMode::Wide:
+// 4, 8 or 16 by ISA; TraceKernels::wide_packet_width).
+TraceRoute route(Strategy strategy, RayType type, bool coherent, int wide_width);
 
 constexpr std::size_t kTreeCount = 2;  // TreeKind values
-constexpr std::size_t kModeCount = 3;  // TraceMode values
+constexpr std::size_t kModeCount = 4;  // TraceMode values
 
 // Rays and trace seconds (summed over worker threads) of one ray type, per route taken.
 struct RayTypeCounts {
@@ -69,8 +72,8 @@ struct RayCounts {
 // their own routes. A tree is built on the first batch routed to it, outside the timing.
 class RayDispatcher {
 public:
-    RayDispatcher(const Scene& scene, Strategy strategy, const std::atomic<bool>* cancel)
-        : scene_(scene), strategy_(strategy), cancel_(cancel) {}
+    RayDispatcher(const Scene& scene, Strategy strategy, int wide_width, const std::atomic<bool>* cancel)
+        : scene_(scene), strategy_(strategy), wide_width_(wide_width), cancel_(cancel) {}
 
     void intersect(RayType type, std::span<const Ray> rays, std::span<const std::uint8_t> coherent,
                    std::span<Hit> hits, RayCounts& counts);
@@ -86,6 +89,7 @@ private:
 
     const Scene& scene_;
     Strategy strategy_;
+    int wide_width_;
     const std::atomic<bool>* cancel_;
     std::vector<Ray> gathered_rays_;
     std::vector<std::uint32_t> gathered_index_;

@@ -1,5 +1,7 @@
 #include "render_plan.h"
 
+#include "../scene/trace_kernels.h"
+
 namespace tandem {
 
 RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& settings) {
@@ -54,12 +56,16 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     if (!settings.passes.normal) out.push_back("normal pass: off");
     if (!settings.passes.ao) out.push_back("AO pass: off (no AO rays are traced for it)");
 
-    plan.primary_tree = route(settings.strategy, RayType::Primary, true).tree;
+    // The routes depend on the SIMD width of the kernels in use; the dispatcher takes the
+    // same width from the plan, so the trees planned are the trees used.
+    plan.wide_width = active_trace_kernels().wide_packet_width;
+    plan.primary_tree = route(settings.strategy, RayType::Primary, true, plan.wide_width).tree;
     // Shading points are coherent when their ray was (camera rays, coherent secondary
     // bundles); only secondary and GI rays make incoherent ones.
     const bool incoherent_points = plan.has(RayType::Secondary) || plan.has(RayType::DiffuseBounce);
     auto may_route = [&](RayType type, bool coherent) {
-        if (plan.has(type)) plan.may_use[static_cast<std::size_t>(route(settings.strategy, type, coherent).tree)] = true;
+        if (!plan.has(type)) return;
+        plan.may_use[static_cast<std::size_t>(route(settings.strategy, type, coherent, plan.wide_width).tree)] = true;
     };
     may_route(RayType::Primary, true);
     may_route(RayType::Shadow, true);

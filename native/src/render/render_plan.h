@@ -18,6 +18,7 @@ struct RenderPlan {
     std::array<bool, kRayTypeCount> traces{};  // per RayType: can this render produce it?
     std::array<bool, kTreeCount> may_use{};    // per TreeKind: does a possible ray type route to it?
     TreeKind primary_tree = TreeKind::Bvh;      // built before the workers start
+    int wide_width = 4;                         // the wide packets the routes were chosen for
     bool shading_ao = false;  // AO rays light diffuse points (the AO pass may trace AO rays without it)
     std::vector<std::string> left_out;         // what is skipped, in words
 

@@ -193,7 +193,7 @@ void RenderJob::guarded_work(std::uint32_t first_sample, std::uint32_t end_sampl
 
 void RenderJob::work(std::uint32_t first_sample, std::uint32_t end_sample) {
     const Integrator integrator(*scene_, shading_, camera_, settings_, plan_);
-    RayDispatcher dispatcher(*scene_, settings_.strategy, &cancel_);
+    RayDispatcher dispatcher(*scene_, settings_.strategy, plan_.wide_width, &cancel_);
     TileScratch scratch;
     while (!stop_pass_.load(std::memory_order_relaxed)) {
         const std::uint32_t index = next_tile_.fetch_add(1);

@@ -20,7 +20,8 @@ TraceMode parse_mode(const std::string& name) {
     if (name == "single") return TraceMode::Single;
     if (name == "simd") return TraceMode::Simd;
     if (name == "bundle") return TraceMode::Bundle;
-    throw std::invalid_argument("unknown mode '" + name + "' (available: 'single', 'simd', 'bundle')");
+    if (name == "wide") return TraceMode::Wide;
+    throw std::invalid_argument("unknown mode '" + name + "' (available: 'single', 'simd', 'bundle', 'wide')");
 }
 
 const char* tree_name(TreeKind tree) {

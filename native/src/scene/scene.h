@@ -28,6 +28,8 @@ enum class TraceMode {
     Simd,    // 2x2 SIMD packets: groups of 4 consecutive rays
     Bundle,  // bundles of side x side rays (8x8 by default): groups of side^2 consecutive rays,
              // each a run of packets of 4 consecutive rays
+    Wide,    // BVH only: the widest packets of the ISA in use, groups of 16 (AVX-512), 8 (AVX2)
+             // or 4 (SSE4.2) consecutive rays, one node or triangle test for all of them
 };
 
 // Rays per side of a bundle: the paper's 8x8 by default; 4x4 and 16x16 for the packet-size

@@ -75,7 +75,8 @@ constexpr std::size_t kRayChunk = 4096;
 static_assert(kRayChunk % (kMaxBundlePackets * kPacketWidth) == 0);
 static_assert(kMaxBundlePackets * kPacketWidth == 16 * 16, "the widest bundle side is 16");
 
-void store_hit(const PacketHits& best, int lane, Hit& out) {
+template <class Hits>
+void store_hit(const Hits& best, int lane, Hit& out) {
     if (best.prim[lane] == kNoHit) {
         out = Hit{};
         return;
@@ -90,10 +91,13 @@ struct BvhKernels {
     const Bvh& tree;
     template <Query Q>
     bool single(const Ray& r, Hit& h, TraceStats& s) const { return trace_bvh_single<Q>(tree, r, h, s); }
-    template <Query Q>
-    void packet(const RayPacket4& p, PacketHits& h, vbool4& o, TraceStats& s) const { trace_bvh_packet<Q>(tree, p, h, o, s); }
+    template <Query Q, class VF>
+    void packet(const RayPacket<VF>& p, PacketHitsOf<VF>& h, typename VF::Mask& o, TraceStats& s) const {
+        trace_bvh_packet<Q>(tree, p, h, o, s);
+    }
     template <Query Q>
     void bundle(const RayPacket4* p, int n, BundleResult& r, TraceStats& s) const { trace_bvh_bundle<Q>(tree, p, n, r, s); }
+    static constexpr bool kHasWidePackets = true;
 };
 
 struct KdKernels {
@@ -104,7 +108,25 @@ struct KdKernels {
     void packet(const RayPacket4& p, PacketHits& h, vbool4& o, TraceStats& s) const { trace_kd_packet<Q>(tree, p, h, o, s); }
     template <Query Q>
     void bundle(const RayPacket4* p, int n, BundleResult& r, TraceStats& s) const { trace_kd_bundle<Q>(tree, p, n, r, s); }
+    // The kd-tree's packet kernel is 2x2 only (kd_packet.h).
+    static constexpr bool kHasWidePackets = false;
 };
+
+// Packets of VF's width over rays [begin, end), each traced by the tree's packet kernel.
+template <Query kQuery, class VF, class Kernels, class Emit>
+void trace_packets(const Kernels& kernels, std::span<const Ray> rays, std::size_t begin, std::size_t end,
+                   TraceStats& stats, const Emit& emit) {
+    constexpr std::size_t kWidth = VF::kWidth;
+    for (std::size_t i = begin; i < end; i += kWidth) {
+        const int n = static_cast<int>(std::min<std::size_t>(kWidth, end - i));
+        const RayPacket<VF> packet(&rays[i], n);
+        PacketHitsOf<VF> best;
+        begin_packet_search(packet, best);
+        typename VF::Mask occluded(false);
+        kernels.template packet<kQuery>(packet, best, occluded, stats);
+        for (int lane = 0; lane < n; ++lane) emit.lane(i + lane, best, occluded, lane);
+    }
+}
 
 template <Query kQuery, class Kernels, class Emit>
 void trace_range(const Kernels& kernels, TraceMode mode, unsigned bundle_side, std::span<const Ray> rays,
@@ -118,16 +140,15 @@ void trace_range(const Kernels& kernels, TraceMode mode, unsigned bundle_side, s
             }
             return;
         case TraceMode::Simd:
-            for (std::size_t i = begin; i < end; i += kPacketWidth) {
-                const int n = static_cast<int>(std::min<std::size_t>(kPacketWidth, end - i));
-                const RayPacket4 packet(&rays[i], n);
-                PacketHits best;
-                begin_packet_search(packet, best);
-                vbool4 occluded(false);
-                kernels.template packet<kQuery>(packet, best, occluded, stats);
-                for (int lane = 0; lane < n; ++lane) emit.lane(i + lane, best, occluded, lane);
-            }
+            trace_packets<kQuery, vfloat4>(kernels, rays, begin, end, stats, emit);
             return;
+        case TraceMode::Wide:
+            if constexpr (Kernels::kHasWidePackets) {
+                trace_packets<kQuery, vfloatw>(kernels, rays, begin, end, stats, emit);
+                return;
+            } else {
+                throw std::invalid_argument("mode 'wide' is the BVH's: the BSP's packets are 2x2 ('simd')");
+            }
         case TraceMode::Bundle: {
             const std::size_t bundle_rays = std::size_t{bundle_side} * bundle_side;
             for (std::size_t i = begin; i < end; i += bundle_rays) {
@@ -155,7 +176,8 @@ void trace_range(const Kernels& kernels, TraceMode mode, unsigned bundle_side, s
 struct HitSpanWriter {
     std::span<Hit> hits;
     void single(std::size_t i, const Hit& hit, bool found) const { hits[i] = found ? hit : Hit{}; }
-    void lane(std::size_t i, const PacketHits& best, vbool4 /*occluded*/, int lane) const {
+    template <class Hits, class Mask>
+    void lane(std::size_t i, const Hits& best, Mask /*occluded*/, int lane) const {
         store_hit(best, lane, hits[i]);
     }
 };
@@ -169,7 +191,8 @@ struct HitArraysWriter {
         out.v[i] = hit.v;
     }
     void single(std::size_t i, const Hit& hit, bool found) const { put(i, found ? hit : Hit{}); }
-    void lane(std::size_t i, const PacketHits& best, vbool4 /*occluded*/, int lane) const {
+    template <class Hits, class Mask>
+    void lane(std::size_t i, const Hits& best, Mask /*occluded*/, int lane) const {
         Hit hit;
         store_hit(best, lane, hit);
         put(i, hit);
@@ -180,7 +203,8 @@ template <class Flag>
 struct OcclusionWriter {
     Flag* occluded;
     void single(std::size_t i, const Hit& /*hit*/, bool found) const { occluded[i] = static_cast<Flag>(found); }
-    void lane(std::size_t i, const PacketHits& /*best*/, vbool4 occ, int lane) const {
+    template <class Hits, class Mask>
+    void lane(std::size_t i, const Hits& /*best*/, Mask occ, int lane) const {
         occluded[i] = static_cast<Flag>(occ[lane]);
     }
 };
@@ -211,7 +235,10 @@ struct OffsetSink {
     const Sink& sink;
     std::size_t offset;
     void single(std::size_t i, const Hit& hit, bool found) const { sink.single(offset + i, hit, found); }
-    void lane(std::size_t i, const PacketHits& best, vbool4 occ, int lane) const { sink.lane(offset + i, best, occ, lane); }
+    template <class Hits, class Mask>
+    void lane(std::size_t i, const Hits& best, Mask occ, int lane) const {
+        sink.lane(offset + i, best, occ, lane);
+    }
 };
 
 template <Query kQuery, class Kernels, class Source, class Sink>
@@ -275,7 +302,7 @@ TANDEM_ISA_END
 #define TANDEM_STRING(a) TANDEM_STRING_(a)
 
 const TraceKernels& TANDEM_CONCAT(trace_kernels_, TANDEM_ISA)() {
-    static const TraceKernels kernels{TANDEM_STRING(TANDEM_ISA), &TANDEM_ISA::intersect_span, &TANDEM_ISA::occluded_span,
+    static const TraceKernels kernels{TANDEM_STRING(TANDEM_ISA), TANDEM_ISA::vfloatw::kWidth, &TANDEM_ISA::intersect_span, &TANDEM_ISA::occluded_span,
                                       &TANDEM_ISA::intersect_arrays, &TANDEM_ISA::occluded_arrays};
     return kernels;
 }

@@ -15,6 +15,7 @@ namespace tandem {
 
 struct TraceKernels {
     const char* isa;  // "sse42", "avx2", "avx512" or "generic"
+    int wide_packet_width;  // rays in a TraceMode::Wide packet: 16, 8 or 4
     void (*intersect_span)(const Scene&, std::span<const Ray>, std::span<Hit>, TreeKind, TraceMode, unsigned,
                            TraceStats&, unsigned);
     void (*occluded_span)(const Scene&, std::span<const Ray>, std::span<std::uint8_t>, TreeKind, TraceMode, unsigned,

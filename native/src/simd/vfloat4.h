@@ -69,6 +69,8 @@ struct vbool4 {
 };
 
 struct vfloat4 {
+    using Mask = vbool4;
+    static constexpr int kWidth = 4;
     __m128 m;
     vfloat4() = default;
     TANDEM_SIMD_INLINE explicit vfloat4(__m128 v) : m(v) {}
@@ -130,6 +132,8 @@ struct vbool4 {
 };
 
 struct vfloat4 {
+    using Mask = vbool4;
+    static constexpr int kWidth = 4;
     float v[4];
     vfloat4() = default;
     vfloat4(float s) : v{s, s, s, s} {}  // NOLINT

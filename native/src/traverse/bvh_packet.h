@@ -1,4 +1,4 @@
-// BVH traversal of one 2x2 SIMD packet (after Wald, Benthin, Wagner, Slusallek 2001 and
+// BVH traversal of one SIMD packet, 2x2 or the ISA's wide one (packet.h) (after Wald, Benthin, Wagner, Slusallek 2001 and
 // Wald, Boulos, Shirley 2007): a node is entered if any active lane's ray overlaps it, the
 // nearer child (by the lanes' smallest entry distance) is visited first, and popped
 // subtrees are skipped once no lane can still find a closer hit in them.
@@ -27,26 +27,27 @@ TANDEM_ISA_BEGIN
 // Counting convention: one box test per packet/box test and one triangle test per
 // lane of a packet/triangle test (the work the SIMD unit does), summed over the call.
 // `best` must have been started with begin_packet_search().
-template <Query kQuery>
-void trace_bvh_packet(const Bvh& bvh, const RayPacket4& packet, PacketHits& best, vbool4& occluded,
+template <Query kQuery, class VF>
+void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best, typename VF::Mask& occluded,
                       TraceStats& stats) {
+    using VB = typename VF::Mask;
     if (bvh.tris.empty() || packet.valid.none()) return;
     stats.rays += static_cast<std::uint64_t>(__builtin_popcount(static_cast<unsigned>(packet.valid.bits())));
     const BvhNode* nodes = bvh.nodes.data();
-    vbool4 active = packet.valid;  // any-hit: lanes still searching
-    const vfloat4 missed(kInfinity);
+    VB active = packet.valid;  // any-hit: lanes still searching
+    const VF missed(kInfinity);
 
     struct Entry {
         std::uint32_t node;
-        vfloat4 t_entry;  // per lane
-        vbool4 lanes;     // lanes whose ray overlaps the box
+        VF t_entry;  // per lane
+        VB lanes;     // lanes whose ray overlaps the box
     };
     std::array<Entry, kBvhMaxDepth + 1> stack;
     int top = 0;
 
-    vfloat4 t_root;
+    VF t_root;
     ++stats.box_tests;
-    vbool4 lanes = active & slab_test_packet(nodes[0], packet, best.cull, t_root);  // lanes inside `current`
+    VB lanes = active & slab_test_packet(nodes[0], packet, best.cull, t_root);  // lanes inside `current`
     if (lanes.none()) return;
     std::uint32_t current = 0;
 
@@ -56,9 +57,9 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket4& packet, PacketHits& best
         if (node.is_leaf()) {
             for (std::uint32_t i = node.first, end = node.first + node.count; i < end; ++i) {
                 const LeafTriangle& tri = bvh.tris[i];
-                stats.tri_tests += kPacketWidth;
-                PacketTriangleHit th;
-                const vbool4 hit = intersect_triangle_packet(packet, tri, lanes & active, best.cull, th);
+                stats.tri_tests += VF::kWidth;
+                PacketTriangleHitOf<VF> th;
+                const VB hit = intersect_triangle_packet(packet, tri, lanes & active, best.cull, th);
                 if (hit.none()) continue;
                 if constexpr (kQuery == Query::Any) {
                     occluded = occluded | hit;
@@ -70,14 +71,14 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket4& packet, PacketHits& best
             }
         } else {
             const std::uint32_t left = node.first;
-            vfloat4 t_left, t_right;
+            VF t_left, t_right;
             stats.box_tests += 2;
-            const vbool4 searching = lanes & active;
-            const vbool4 hit_left = searching & slab_test_packet(nodes[left], packet, best.cull, t_left);
-            const vbool4 hit_right = searching & slab_test_packet(nodes[left + 1], packet, best.cull, t_right);
+            const VB searching = lanes & active;
+            const VB hit_left = searching & slab_test_packet(nodes[left], packet, best.cull, t_left);
+            const VB hit_right = searching & slab_test_packet(nodes[left + 1], packet, best.cull, t_right);
             if (hit_left.any() && hit_right.any()) {
-                const vfloat4 entry_left = select(hit_left, t_left, missed);
-                const vfloat4 entry_right = select(hit_right, t_right, missed);
+                const VF entry_left = select(hit_left, t_left, missed);
+                const VF entry_right = select(hit_right, t_right, missed);
                 const bool left_first = reduce_min(entry_left) <= reduce_min(entry_right);
                 stack[top++] = left_first ? Entry{left + 1, t_right, hit_right} : Entry{left, t_left, hit_left};
                 current = left_first ? left : left + 1;

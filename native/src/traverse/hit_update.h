@@ -15,14 +15,16 @@ namespace tandem {
 TANDEM_ISA_BEGIN
 
 // Starts a packet's search: nothing found, culling at each ray's own tmax.
-inline void begin_packet_search(const RayPacket4& packet, PacketHits& best) {
+template <class VF>
+inline void begin_packet_search(const RayPacket<VF>& packet, PacketHitsOf<VF>& best) {
     best.t = select(packet.valid, packet.tmax, best.t);
     best.cull = best.t;
 }
 
-inline void merge_packet_hits(const RayPacket4& packet, vbool4 hit, const PacketTriangleHit& th, std::uint32_t prim,
-                              PacketHits& best) {
-    const vbool4 closer = hit & (th.t < best.t);
+template <class VF>
+inline void merge_packet_hits(const RayPacket<VF>& packet, typename VF::Mask hit, const PacketTriangleHitOf<VF>& th,
+                              std::uint32_t prim, PacketHitsOf<VF>& best) {
+    const auto closer = hit & (th.t < best.t);
     int take = closer.bits();
     // Hits up to the culling distance are candidates; only equal distances are ties.
     const int ties = (hit & (th.t == best.t)).bits();
@@ -31,9 +33,9 @@ inline void merge_packet_hits(const RayPacket4& packet, vbool4 hit, const Packet
         if (prim < static_cast<std::uint32_t>(best.prim[i])) take |= 1 << i;
     }
     if (!take) return;
-    const vbool4 mask = vbool4::from_bits(take);
+    const auto mask = VF::Mask::from_bits(take);
     best.t = select(mask, th.t, best.t);
-    const vfloat4 slack_end = th.t + vfloat4(kTieSlack) * (th.t + packet.reach);
+    const VF slack_end = th.t + VF(kTieSlack) * (th.t + packet.reach);
     best.cull = select(mask, select(slack_end < packet.tmax, slack_end, packet.tmax), best.cull);
     best.u = select(mask, th.u, best.u);
     best.v = select(mask, th.v, best.v);
