@@ -19,8 +19,11 @@ Records (a JSON list):
    tools/packet_sizes.py).
 PNG plots of the packet sizes, the walkthrough and of error against time go next to the JSON.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
-(coincident duplicate triangles) as agreeing. Seconds are wall time of one call on arrays
-already in memory (ray generation is not timed), the best of --repeat calls.
+(coincident duplicate triangles) as agreeing. Seconds are one call on arrays already in
+memory (ray generation is not timed), the best of --repeat calls: the calling thread's CPU
+time for one-thread calls (Embree, and Tandem with one thread: both trace on the calling
+thread; the machine's other load does not inflate it), wall time for more threads
+("clock" in each trace record).
 """
 
 import argparse
@@ -100,13 +103,21 @@ def agreement(result, reference, query):
     return float(np.mean(same_prim)), float(np.mean(same_prim | (both_hit & close)))
 
 
-def best_time(fn, repeat):
+def best_time(fn, repeat, clock=time.perf_counter):
+    """The shortest of `repeat` calls, by `clock`, and the last call's value."""
     best, value = float("inf"), None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         value = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best, value
+
+
+def clock_for(threads):
+    """One-thread calls (Embree's, and Tandem's with threads=1, which trace on the calling
+    thread) are timed by that thread's CPU time, which the machine's other load does not
+    inflate; several threads need wall time."""
+    return (time.thread_time, "thread cpu") if threads == 1 else (time.perf_counter, "wall")
 
 
 def machine_record():
@@ -185,12 +196,13 @@ def bench_scene(name, args, records):
     fast = EmbreeOracle(mesh.vertices, mesh.indices, robust=False) if "embree" in args.trees else None
     ray_sets = build_ray_sets(spec, mesh, scene, args.rays, *args.resolution)
     for ray_type, rays in ray_sets.items():
-        seconds, reference = best_time(lambda r=rays: oracle.trace(r), args.repeat)
+        embree_clock, _ = clock_for(1)
+        seconds, reference = best_time(lambda r=rays: oracle.trace(r), args.repeat, embree_clock)
         if "embree" in args.trees:
             records.append(
                 trace_record(spec.name, triangles, ray_type, "embree", "single", 1, rays, seconds, None, (1.0, 1.0))
             )
-            seconds, result = best_time(lambda r=rays: fast.trace(r), args.repeat)
+            seconds, result = best_time(lambda r=rays: fast.trace(r), args.repeat, embree_clock)
             agree = agreement(result, reference, rays.query)
             records.append(
                 trace_record(spec.name, triangles, ray_type, "embree-fast", "single", 1, rays, seconds, None, agree)
@@ -204,7 +216,7 @@ def bench_scene(name, args, records):
                     def call(q=query, r=rays, t=tree, m=mode, n=threads):
                         return q(r.origins, r.directions, tmax=r.tmax, tree=t, mode=m, threads=n)
 
-                    seconds, result = best_time(call, args.repeat)
+                    seconds, result = best_time(call, args.repeat, clock_for(threads)[0])
                     stats = scene.last_stats()
                     agree = agreement(result, reference, rays.query)
                     record = trace_record(
@@ -248,6 +260,7 @@ def trace_record(scene, triangles, ray_type, tree, mode, threads, rays, seconds,
         "tree": tree,
         "mode": mode,
         "threads": threads,
+        "clock": clock_for(threads)[1],
         "rays": rays.count,
         "seconds": seconds,
         "mrays_per_s": rays.count / seconds * 1e-6 if seconds > 0 else None,

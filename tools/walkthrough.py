@@ -6,7 +6,9 @@ The setup follows the paper's: reflective materials added to the scene (some mat
 groups become mirrors, some glass, the largest one a partial mirror), two point lights,
 one level of reflection/refraction, AO on every other view. Both trees are built before
 any view is timed, so every strategy renders with the same, already built trees; the
-build records give their cost apart.
+build records give their cost apart. Seconds are CPU time (the renderer's per-ray-type
+trace seconds are its worker threads' CPU time; "all" is the process's over the renders),
+so the rates are per thread and not inflated by other load on the machine.
 """
 
 import math
@@ -157,7 +159,7 @@ def run_walkthrough(name, args, records):
     path = camera_path(scene.view, args.views)
     for strategy in STRATEGIES:
         totals = {t: [0, 0.0] for t in RAY_TYPES}
-        wall = 0.0
+        cpu = 0.0
         for k, view in enumerate(path):
             job = tandem_core.RenderJob(
                 native,
@@ -176,12 +178,15 @@ def run_walkthrough(name, args, records):
                 ao_distance=AO_DISTANCE_FRACTION * diagonal,
                 **materials,
             )
-            t0 = time.perf_counter()
+            # CPU time of the whole process: the render's worker threads (and this thread's
+            # polling, which mostly sleeps), so the rate is per thread and the machine's
+            # other load does not inflate it.
+            t0 = time.process_time()
             job.start()
             while not job.stats()["finished"]:
                 job.wait_tiles(0.05)
             job.join()
-            wall += time.perf_counter() - t0
+            cpu += time.process_time() - t0
             stats = job.stats()
             if stats["error"]:
                 raise RuntimeError(f"walkthrough {name}/{strategy}: {stats['error']}")
@@ -189,7 +194,7 @@ def run_walkthrough(name, args, records):
                 totals[ray_type][0] += t["rays"]
                 totals[ray_type][1] += t["seconds"]
         all_rays = sum(r for r, _ in totals.values())
-        for ray_type, (rays, seconds) in [("all", (all_rays, wall * args.threads)), *totals.items()]:
+        for ray_type, (rays, seconds) in [("all", (all_rays, cpu)), *totals.items()]:
             if rays == 0:
                 continue
             records.append(
@@ -207,7 +212,7 @@ def run_walkthrough(name, args, records):
                     "resolution": f"{width}x{height}",
                 }
             )
-        print(f"[bench] walkthrough {name} {strategy}: {wall:.1f} s for {len(path)} views")
+        print(f"[bench] walkthrough {name} {strategy}: {cpu:.1f} CPU s for {len(path)} views")
 
 
 def walkthrough_markdown(records):

@@ -1,7 +1,8 @@
 #include "dispatch.h"
 
-#include <chrono>
 #include <stdexcept>
+
+#include "../core/cpu_clock.h"
 
 namespace tandem {
 
@@ -119,9 +120,9 @@ void RayDispatcher::split_by_route(RayType type, std::span<const Ray> rays, std:
 
     auto timed_trace = [&](const TraceRoute& r, std::span<const Ray> batch, std::span<Result> out) {
         ensure_tree(r.tree);  // a lazy build is not trace time
-        const auto t0 = std::chrono::steady_clock::now();
+        const double t0 = thread_cpu_seconds();
         trace(r, batch, out);
-        const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        const double dt = thread_cpu_seconds() - t0;
         const auto tree = static_cast<std::size_t>(r.tree);
         const auto mode = static_cast<std::size_t>(r.mode);
         type_counts.rays[tree][mode] += batch.size();

@@ -47,7 +47,8 @@ TraceRoute route(Strategy strategy, RayType type, bool coherent, int wide_width)
 constexpr std::size_t kTreeCount = 2;  // TreeKind values
 constexpr std::size_t kModeCount = 4;  // TraceMode values
 
-// Rays and trace seconds (summed over worker threads) of one ray type, per route taken.
+// Rays and trace seconds (CPU time of the worker threads, summed: core/cpu_clock.h) of one
+// ray type, per route taken.
 struct RayTypeCounts {
     std::array<std::array<std::uint64_t, kModeCount>, kTreeCount> rays{};
     std::array<std::array<double, kModeCount>, kTreeCount> seconds{};
