@@ -103,16 +103,6 @@ def agreement(result, reference, query):
     return float(np.mean(same_prim)), float(np.mean(same_prim | (both_hit & close)))
 
 
-def best_time(fn, repeat, clock=time.perf_counter):
-    """The shortest of `repeat` calls, by `clock`, and the last call's value."""
-    best, value = float("inf"), None
-    for _ in range(repeat):
-        t0 = clock()
-        value = fn()
-        best = min(best, clock() - t0)
-    return best, value
-
-
 def clock_for(threads):
     """One-thread calls (Embree's, and Tandem's with threads=1, which trace on the calling
     thread) are timed by that thread's CPU time, which the machine's other load does not
@@ -196,34 +186,66 @@ def bench_scene(name, args, records):
     fast = EmbreeOracle(mesh.vertices, mesh.indices, robust=False) if "embree" in args.trees else None
     ray_sets = build_ray_sets(spec, mesh, scene, args.rays, *args.resolution)
     for ray_type, rays in ray_sets.items():
-        embree_clock, _ = clock_for(1)
-        seconds, reference = best_time(lambda r=rays: oracle.trace(r), args.repeat, embree_clock)
-        if "embree" in args.trees:
-            records.append(
-                trace_record(spec.name, triangles, ray_type, "embree", "single", 1, rays, seconds, None, (1.0, 1.0))
-            )
-            seconds, result = best_time(lambda r=rays: fast.trace(r), args.repeat, embree_clock)
-            agree = agreement(result, reference, rays.query)
-            records.append(
-                trace_record(spec.name, triangles, ray_type, "embree-fast", "single", 1, rays, seconds, None, agree)
-            )
-        query = scene.intersect if rays.query == "intersect" else scene.occluded
-        for isa in args.isas:
-            tandem_core.use_isa(isa)
-            for threads in args.thread_counts:
-                for tree, mode, label in tandem_routes(args, ray_type):
+        records.extend(measure_ray_set(spec.name, triangles, ray_type, rays, scene, oracle, fast, args))
 
-                    def call(q=query, r=rays, t=tree, m=mode, n=threads):
-                        return q(r.origins, r.directions, tmax=r.tmax, tree=t, mode=m, threads=n)
 
-                    seconds, result = best_time(call, args.repeat, clock_for(threads)[0])
-                    stats = scene.last_stats()
-                    agree = agreement(result, reference, rays.query)
-                    record = trace_record(
-                        spec.name, triangles, ray_type, label, mode, threads, rays, seconds, stats, agree
-                    )
-                    records.append(record | {"isa": isa, "route": f"{tree} {mode}"})
+class Measurement:
+    """One traced configuration of a ray set: its call, its clock, its best time, and its
+    agreement with the reference (taken from its first call, whose answers are then
+    dropped: every call returns the same ones)."""
+
+    def __init__(self, fn, threads, isa=None):
+        self.fn, self.isa, self.best, self.stats, self.agree = fn, isa, float("inf"), None, None
+        self.clock = clock_for(threads)[0]
+
+    def run(self, scene, reference, query):
+        if self.isa:
+            tandem_core.use_isa(self.isa)
+        t0 = self.clock()
+        value = self.fn()
+        seconds = self.clock() - t0
+        if self.agree is None:
+            self.agree = agreement(value, reference, query) if reference is not None else (1.0, 1.0)
+        if seconds < self.best:
+            self.best = seconds
+            self.stats = scene.last_stats() if self.isa else None
+        return value
+
+
+def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, args):
+    """Trace records of one ray set: Embree (robust, and fast if asked) and every Tandem
+    configuration, timed in interleaved rounds (each round calls every configuration once;
+    each keeps its best), so a change in the machine's load over the run hits all of them
+    alike and the ratios within the run stay fair."""
+    query = scene.intersect if rays.query == "intersect" else scene.occluded
+    robust = Measurement(lambda: oracle.trace(rays), 1)
+    embree_fast = Measurement(lambda: fast.trace(rays), 1) if "embree" in args.trees else None
+    tandem = []
+    for isa in args.isas:
+        tandem_core.use_isa(isa)  # the coupled route depends on the ISA's packet width
+        for threads in args.thread_counts:
+            for tree, mode, label in tandem_routes(args, ray_type):
+
+                def call(t=tree, m=mode, n=threads):
+                    return query(rays.origins, rays.directions, tmax=rays.tmax, tree=t, mode=m, threads=n)
+
+                tandem.append(((isa, threads, tree, mode, label), Measurement(call, threads, isa)))
+    reference = robust.run(scene, None, rays.query)  # the first round's reference answers
+    others = [*([embree_fast] if embree_fast else []), *(m for _, m in tandem)]
+    for round_index in range(args.repeat):
+        if round_index:
+            robust.run(scene, reference, rays.query)
+        for measurement in others:
+            measurement.run(scene, reference, rays.query)
     tandem_core.use_isa("auto")
+    out = []
+    if embree_fast:
+        for label, m in (("embree", robust), ("embree-fast", embree_fast)):
+            out.append(trace_record(scene_name, triangles, ray_type, label, "single", 1, rays, m.best, None, m.agree))
+    for (isa, threads, tree, mode, label), m in tandem:
+        record = trace_record(scene_name, triangles, ray_type, label, mode, threads, rays, m.best, m.stats, m.agree)
+        out.append(record | {"isa": isa, "route": f"{tree} {mode}"})
+    return out
 
 
 # The coupled renderer's route per ray type (tandem_core.route, the paper's Fig. 5): shadow
