@@ -6,7 +6,8 @@ record per measurement, plus a Markdown summary.
 Records (a JSON list):
   {"kind": "trace", "scene", "triangles", "ray_type", "tree", "mode", "threads", "rays",
    "seconds", "mrays_per_s", "box_tests_per_ray", "tri_tests_per_ray", "agree_vs_embree"}
-  {"kind": "build", "scene", "tree", "seconds", "build_threads", "bytes", "nodes", "tri_refs", "max_depth", ...}
+  {"kind": "build", "scene", "tree", "seconds" (CPU time with one thread, as traces), "wall_seconds",
+   "build_threads", "bytes", "nodes", "tri_refs", "max_depth", ...}
   {"kind": "machine", ...} once per run.
   {"kind": "walkthrough", "scene", "triangles", "strategy", "ray_type", "views", "rays",
    "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
@@ -165,9 +166,15 @@ def bench_scene(name, args, records):
     built = ("bvh", "bsp") if "coupled" in args.tandem_trees else args.tandem_trees
     for threads in sorted(set(args.thread_counts) | {1}):
         builder = scene if threads == 1 else tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=threads)
+        clock, clock_name = clock_for(threads)  # a one-thread build runs on this thread
         for tree in dict.fromkeys(t for t in built if t != "coupled"):
-            record = {"kind": "build", "scene": spec.name, "triangles": triangles, **builder.tree_stats(tree)}
-            records.append(record)
+            t0 = clock()
+            stats = builder.tree_stats(tree)
+            seconds = clock() - t0
+            if stats["build_threads"] != threads:
+                continue  # this tree's builder does not take that many threads
+            record = {"kind": "build", "scene": spec.name, "triangles": triangles, **stats}
+            records.append(record | {"seconds": seconds, "wall_seconds": stats["seconds"], "clock": clock_name})
     oracle = EmbreeOracle(mesh.vertices, mesh.indices)
     records.append(
         {
