@@ -31,17 +31,22 @@ PACKET_SIZES = (
     ("16x16", "bundle", 16),
 )
 TREES = ("bsp", "bvh")
+# Beyond the paper: the BVH's wide packets (mode "wide": 16 rays per AVX-512 packet, 8
+# with AVX2), on rays in 8x8 tiles, so a packet is a 16 x 1 (or 8 x 1) strip of 2x2 packets.
+WIDE_TREES = ("bvh",)
 # Views per scene: enough to show the spread between an open and a cluttered view, few
 # enough that the full run stays in minutes.
 VIEWS = 4
 
 
-def _time(fn, repeat):
+def _time(fn, repeat, threads=1):
+    # One-thread calls trace on this thread: its CPU time, which other load does not inflate.
+    clock = time.thread_time if threads == 1 else time.perf_counter
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 
@@ -80,8 +85,9 @@ def run_packet_sizes(name, args, records, oracle_factory):
                 "bundle_fallbacks": 0,
             }
         )
+        wide = (f"wide {tandem_core.build_info()['wide_packet_width']}", "wide", 8)
         for tree in TREES:
-            for label, mode, side in PACKET_SIZES:
+            for label, mode, side in (*PACKET_SIZES, *([wide] if tree in WIDE_TREES else [])):
                 r = rays_by_side[side]
 
                 def call(r=r, tree=tree, mode=mode, side=side):
@@ -89,7 +95,7 @@ def run_packet_sizes(name, args, records, oracle_factory):
                         r.origins, r.directions, tree=tree, mode=mode, threads=args.threads, bundle_size=side
                     )
 
-                seconds = _time(call, args.repeat)
+                seconds = _time(call, args.repeat, args.threads)
                 stats = scene.last_stats()
                 records.append(
                     base

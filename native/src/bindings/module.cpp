@@ -786,6 +786,7 @@ NB_MODULE(tandem_core, m) {
         d["isa_compiled"] = isa.compiled;
         d["isa_supported"] = isa.supported;
         d["isa_note"] = isa.note;
+        d["wide_packet_width"] = active_trace_kernels().wide_packet_width;  // rays in a mode='wide' packet
         static constexpr std::pair<const char*, const char*> kNames[] = {
             {"sse42", "SSE4.2 (x86-64-v2)"}, {"avx2", "AVX2 (x86-64-v3)"}, {"avx512", "AVX-512 (x86-64-v4)"},
             {"generic", "portable scalar"}};
