@@ -229,7 +229,10 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
         assert mine[-1]["relative_rmse"] < 0.5 * mine[0]["relative_rmse"]
     assert "Cycles / Tandem time" in summary
     sizes = [r for r in records if r["kind"] == "packet_size"]
-    assert {(r["tree"], r["packet"]) for r in sizes} == {("embree", "single")} | {
+    import tandem_core
+
+    wide = f"wide {tandem_core.build_info()['wide_packet_width']}"
+    assert {(r["tree"], r["packet"]) for r in sizes} == {("embree", "single"), ("bvh", wide)} | {
         (tree, packet) for tree in ("bsp", "bvh") for packet in ("single", "2x2", "4x4", "8x8", "16x16")
     }
     assert {r["view"] for r in sizes} == {0, 1} and all(r["mrays_per_s"] > 0 for r in sizes)
