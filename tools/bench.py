@@ -6,7 +6,8 @@ record per measurement, plus a Markdown summary.
 Records (a JSON list):
   {"kind": "trace", "scene", "triangles", "ray_type", "tree", "mode", "threads", "rays",
    "seconds", "mrays_per_s", "box_tests_per_ray", "tri_tests_per_ray", "agree_vs_embree"}
-  {"kind": "build", "scene", "tree", "seconds", "bytes", "nodes", "tri_refs", "max_depth", ...}
+  {"kind": "build", "scene", "tree", "seconds" (CPU time with one thread, as traces), "wall_seconds",
+   "build_threads", "bytes", "nodes", "tri_refs", "max_depth", ...}
   {"kind": "machine", ...} once per run.
   {"kind": "walkthrough", "scene", "triangles", "strategy", "ray_type", "views", "rays",
    "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
@@ -19,8 +20,11 @@ Records (a JSON list):
    tools/packet_sizes.py).
 PNG plots of the packet sizes, the walkthrough and of error against time go next to the JSON.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
-(coincident duplicate triangles) as agreeing. Seconds are wall time of one call on arrays
-already in memory (ray generation is not timed), the best of --repeat calls.
+(coincident duplicate triangles) as agreeing. Seconds are one call on arrays already in
+memory (ray generation is not timed), the best of --repeat calls: the calling thread's CPU
+time for one-thread calls (Embree, and Tandem with one thread: both trace on the calling
+thread; the machine's other load does not inflate it), wall time for more threads
+("clock" in each trace record).
 """
 
 import argparse
@@ -53,7 +57,9 @@ from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_m
 
 RAY_TYPES = ("primary", "shadow", "secondary", "ao")
 TANDEM_TREES = ("bvh", "bsp", "coupled")
-TANDEM_MODES = ("single", "simd", "bundle")
+TANDEM_MODES = ("single", "simd", "bundle", "wide")
+# The ISA's wide packets (8 or 16 rays) exist for the BVH only.
+WIDE_TREES = ("bvh",)
 # AO rays reach 10 % of the scene diagonal: local occlusion, as in the paper's AO setup.
 AO_LENGTH_FRACTION = 0.1
 
@@ -98,13 +104,11 @@ def agreement(result, reference, query):
     return float(np.mean(same_prim)), float(np.mean(same_prim | (both_hit & close)))
 
 
-def best_time(fn, repeat):
-    best, value = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, value
+def clock_for(threads):
+    """One-thread calls (Embree's, and Tandem's with threads=1, which trace on the calling
+    thread) are timed by that thread's CPU time, which the machine's other load does not
+    inflate; several threads need wall time."""
+    return (time.thread_time, "thread cpu") if threads == 1 else (time.perf_counter, "wall")
 
 
 def machine_record():
@@ -155,12 +159,22 @@ def bench_scene(name, args, records):
         print(f"skipping {name}: {error}", file=sys.stderr)
         return
     triangles = mesh.triangle_count
-    scene = tandem_core.Scene(mesh.vertices, mesh.indices)
+    # The traced trees are built on one thread; the other --threads counts rebuild them
+    # in scenes of their own, for the build records only (the trees are the same).
+    scene = tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=1)
     # "coupled" uses both trees.
     built = ("bvh", "bsp") if "coupled" in args.tandem_trees else args.tandem_trees
-    for tree in dict.fromkeys(t for t in built if t != "coupled"):
-        record = {"kind": "build", "scene": spec.name, "triangles": triangles, **scene.tree_stats(tree)}
-        records.append(record)
+    for threads in sorted(set(args.thread_counts) | {1}):
+        builder = scene if threads == 1 else tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=threads)
+        clock, clock_name = clock_for(threads)  # a one-thread build runs on this thread
+        for tree in dict.fromkeys(t for t in built if t != "coupled"):
+            t0 = clock()
+            stats = builder.tree_stats(tree)
+            seconds = clock() - t0
+            if stats["build_threads"] != threads:
+                continue  # this tree's builder does not take that many threads
+            record = {"kind": "build", "scene": spec.name, "triangles": triangles, **stats}
+            records.append(record | {"seconds": seconds, "wall_seconds": stats["seconds"], "clock": clock_name})
     oracle = EmbreeOracle(mesh.vertices, mesh.indices)
     records.append(
         {
@@ -169,6 +183,7 @@ def bench_scene(name, args, records):
             "triangles": triangles,
             "tree": "embree",
             "seconds": oracle.build_seconds,
+            "build_threads": 1,
             "bytes": None,
             "nodes": None,
             "tri_refs": None,
@@ -178,33 +193,66 @@ def bench_scene(name, args, records):
     fast = EmbreeOracle(mesh.vertices, mesh.indices, robust=False) if "embree" in args.trees else None
     ray_sets = build_ray_sets(spec, mesh, scene, args.rays, *args.resolution)
     for ray_type, rays in ray_sets.items():
-        seconds, reference = best_time(lambda r=rays: oracle.trace(r), args.repeat)
-        if "embree" in args.trees:
-            records.append(
-                trace_record(spec.name, triangles, ray_type, "embree", "single", 1, rays, seconds, None, (1.0, 1.0))
-            )
-            seconds, result = best_time(lambda r=rays: fast.trace(r), args.repeat)
-            agree = agreement(result, reference, rays.query)
-            records.append(
-                trace_record(spec.name, triangles, ray_type, "embree-fast", "single", 1, rays, seconds, None, agree)
-            )
-        query = scene.intersect if rays.query == "intersect" else scene.occluded
-        for isa in args.isas:
-            tandem_core.use_isa(isa)
-            for threads in args.thread_counts:
-                for tree, mode, label in tandem_routes(args, ray_type):
+        records.extend(measure_ray_set(spec.name, triangles, ray_type, rays, scene, oracle, fast, args))
 
-                    def call(q=query, r=rays, t=tree, m=mode, n=threads):
-                        return q(r.origins, r.directions, tmax=r.tmax, tree=t, mode=m, threads=n)
 
-                    seconds, result = best_time(call, args.repeat)
-                    stats = scene.last_stats()
-                    agree = agreement(result, reference, rays.query)
-                    record = trace_record(
-                        spec.name, triangles, ray_type, label, mode, threads, rays, seconds, stats, agree
-                    )
-                    records.append(record | {"isa": isa, "route": f"{tree} {mode}"})
+class Measurement:
+    """One traced configuration of a ray set: its call, its clock, its best time, and its
+    agreement with the reference (taken from its first call, whose answers are then
+    dropped: every call returns the same ones)."""
+
+    def __init__(self, fn, threads, isa=None):
+        self.fn, self.isa, self.best, self.stats, self.agree = fn, isa, float("inf"), None, None
+        self.clock = clock_for(threads)[0]
+
+    def run(self, scene, reference, query):
+        if self.isa:
+            tandem_core.use_isa(self.isa)
+        t0 = self.clock()
+        value = self.fn()
+        seconds = self.clock() - t0
+        if self.agree is None:
+            self.agree = agreement(value, reference, query) if reference is not None else (1.0, 1.0)
+        if seconds < self.best:
+            self.best = seconds
+            self.stats = scene.last_stats() if self.isa else None
+        return value
+
+
+def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, args):
+    """Trace records of one ray set: Embree (robust, and fast if asked) and every Tandem
+    configuration, timed in interleaved rounds (each round calls every configuration once;
+    each keeps its best), so a change in the machine's load over the run hits all of them
+    alike and the ratios within the run stay fair."""
+    query = scene.intersect if rays.query == "intersect" else scene.occluded
+    robust = Measurement(lambda: oracle.trace(rays), 1)
+    embree_fast = Measurement(lambda: fast.trace(rays), 1) if "embree" in args.trees else None
+    tandem = []
+    for isa in args.isas:
+        tandem_core.use_isa(isa)  # the coupled route depends on the ISA's packet width
+        for threads in args.thread_counts:
+            for tree, mode, label in tandem_routes(args, ray_type):
+
+                def call(t=tree, m=mode, n=threads):
+                    return query(rays.origins, rays.directions, tmax=rays.tmax, tree=t, mode=m, threads=n)
+
+                tandem.append(((isa, threads, tree, mode, label), Measurement(call, threads, isa)))
+    reference = robust.run(scene, None, rays.query)  # the first round's reference answers
+    others = [*([embree_fast] if embree_fast else []), *(m for _, m in tandem)]
+    for round_index in range(args.repeat):
+        if round_index:
+            robust.run(scene, reference, rays.query)
+        for measurement in others:
+            measurement.run(scene, reference, rays.query)
     tandem_core.use_isa("auto")
+    out = []
+    if embree_fast:
+        for label, m in (("embree", robust), ("embree-fast", embree_fast)):
+            out.append(trace_record(scene_name, triangles, ray_type, label, "single", 1, rays, m.best, None, m.agree))
+    for (isa, threads, tree, mode, label), m in tandem:
+        record = trace_record(scene_name, triangles, ray_type, label, mode, threads, rays, m.best, m.stats, m.agree)
+        out.append(record | {"isa": isa, "route": f"{tree} {mode}"})
+    return out
 
 
 # The coupled renderer's route per ray type (tandem_core.route, the paper's Fig. 5): shadow
@@ -217,7 +265,13 @@ COHERENT_RAY_SETS = {"primary": True, "shadow": True, "secondary": False, "ao": 
 def tandem_routes(args, ray_type):
     """(tree, mode, record tree) of each Tandem measurement of a ray set: every tree and
     mode asked for, and with --trees coupled the one route the coupled dispatcher takes."""
-    routes = [(tree, mode, tree) for tree in args.tandem_trees if tree != "coupled" for mode in args.modes]
+    routes = [
+        (tree, mode, tree)
+        for tree in args.tandem_trees
+        if tree != "coupled"
+        for mode in args.modes
+        if mode != "wide" or tree in WIDE_TREES
+    ]
     if "coupled" in args.trees:
         tree, mode = tandem_core.route("coupled", ray_type, COHERENT_RAY_SETS[ray_type])
         routes.append((tree, mode, "coupled"))
@@ -235,6 +289,7 @@ def trace_record(scene, triangles, ray_type, tree, mode, threads, rays, seconds,
         "tree": tree,
         "mode": mode,
         "threads": threads,
+        "clock": clock_for(threads)[1],
         "rays": rays.count,
         "seconds": seconds,
         "mrays_per_s": rays.count / seconds * 1e-6 if seconds > 0 else None,
@@ -257,10 +312,10 @@ def markdown(records):
             f"{machine['date']}\n"
         )
     lines.append(
-        "| scene | triangles | tree | build s | MB | bytes / tri | nodes (K) | tri refs (K) | max depth "
-        "| mean leaf depth | tris / non-empty leaf |"
+        "| scene | triangles | tree | build threads | build s | MB | bytes / tri | nodes (K) | tri refs (K) "
+        "| max depth | mean leaf depth | tris / non-empty leaf |"
     )
-    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def number(r, key, fmt):
         return fmt.format(r[key]) if r.get(key) is not None else "n/a"
@@ -271,7 +326,8 @@ def markdown(records):
         nodes = f"{r['nodes'] / 1000:,.0f}" if r.get("nodes") else "n/a"
         refs = f"{r['tri_refs'] / 1000:,.0f}" if r.get("tri_refs") else "n/a"
         lines.append(
-            f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r['seconds']:.3f} | {mb} | {per_tri} "
+            f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r.get('build_threads', 1)} | {r['seconds']:.3f} "
+            f"| {mb} | {per_tri} "
             f"| {nodes} | {refs} "
             f"| {number(r, 'max_depth', '{}')} | {number(r, 'mean_leaf_depth', '{:.1f}')} "
             f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} |"

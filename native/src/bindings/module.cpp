@@ -62,7 +62,7 @@ struct PyScene {
     LastTrace last;
 };
 
-PyScene make_scene(nb::handle vertices_obj, nb::handle indices_obj) {
+PyScene make_scene(nb::handle vertices_obj, nb::handle indices_obj, unsigned build_threads) {
     std::size_t vertex_rows = 0;
     std::vector<float> flat = float_rows(vertices_obj, "vertices", 3, vertex_rows);
     std::vector<Vec3f> vertices(vertex_rows);
@@ -81,7 +81,7 @@ PyScene make_scene(nb::handle vertices_obj, nb::handle indices_obj) {
     std::size_t tri_rows = 0;
     std::vector<std::uint32_t> indices = index_rows(indices_obj, "indices", 3, tri_rows, vertex_rows, "vertex count");
     if (tri_rows >= std::numeric_limits<std::int32_t>::max()) fail("too many triangles for 32-bit primitive ids");
-    return PyScene{std::make_shared<Scene>(std::move(vertices), std::move(indices)), {}};
+    return PyScene{std::make_shared<Scene>(std::move(vertices), std::move(indices), build_threads), {}};
 }
 
 // Ray arrays over the caller's buffers; the views keep them alive for the call.
@@ -183,6 +183,8 @@ nb::dict tree_stats_dict(const TreeStats& s) {
     nb::dict d;
     d["tree"] = s.tree;
     d["seconds"] = s.seconds;
+    d["build_threads"] = s.build_threads;
+    d["parallel_subtrees"] = s.parallel_subtrees;
     d["bytes"] = s.bytes;
     d["nodes"] = s.nodes;
     d["leaves"] = s.leaves;
@@ -669,7 +671,7 @@ nb::dict tree_report(const Scene& scene, TreeKind tree) {
 }
 
 const char* mode_name(std::size_t mode) {
-    static constexpr const char* kNames[kModeCount] = {"single", "simd", "bundle"};
+    static constexpr const char* kNames[kModeCount] = {"single", "simd", "bundle", "wide"};
     return kNames[mode];
 }
 
@@ -790,6 +792,7 @@ NB_MODULE(tandem_core, m) {
         d["isa_compiled"] = isa.compiled;
         d["isa_supported"] = isa.supported;
         d["isa_note"] = isa.note;
+        d["wide_packet_width"] = active_trace_kernels().wide_packet_width;  // rays in a mode='wide' packet
         static constexpr std::pair<const char*, const char*> kNames[] = {
             {"sse42", "SSE4.2 (x86-64-v2)"}, {"avx2", "AVX2 (x86-64-v3)"}, {"avx512", "AVX-512 (x86-64-v4)"},
             {"generic", "portable scalar"}};
@@ -825,16 +828,17 @@ NB_MODULE(tandem_core, m) {
             for (const RayType type : {RayType::Primary, RayType::Shadow, RayType::Secondary,
                                        RayType::AmbientOcclusion, RayType::DiffuseBounce}) {
                 if (ray_type == ray_type_name(type)) {
-                    const TraceRoute r = route(parsed, type, coherent);
-                    static constexpr const char* kModes[] = {"single", "simd", "bundle"};
+                    const TraceRoute r = route(parsed, type, coherent, active_trace_kernels().wide_packet_width);
+                    static constexpr const char* kModes[] = {"single", "simd", "bundle", "wide"};
                     return nb::make_tuple(tree_name(r.tree), kModes[static_cast<int>(r.mode)]);
                 }
             }
             fail("unknown ray type '" + ray_type + "' (primary, shadow, secondary, ao, gi)");
         },
         "strategy"_a, "ray_type"_a, "coherent"_a = false,
-        "(tree, mode) the renderer's dispatcher sends `ray_type` rays to under `strategy` (the paper's Fig. 5 "
-        "for 'coupled'); `coherent`: a shadow or secondary bundle whose rays are coherent.");
+        "(tree, mode) the renderer's dispatcher sends `ray_type` rays to under `strategy` with the kernels in use "
+        "('coupled': the paper's Fig. 5 with 4-wide SIMD, the BVH's wide packets where they measured faster "
+        "with 8 or 16 lanes); `coherent`: a shadow or secondary bundle whose rays are coherent.");
     m.def(
         "use_isa",
         [](const std::string& isa) {
@@ -852,11 +856,12 @@ NB_MODULE(tandem_core, m) {
 
     nb::class_<PyScene>(m, "Scene", "An indexed triangle mesh with lazily built acceleration trees.")
         .def("__init__",
-             [](PyScene* self, nb::handle vertices, nb::handle indices) {
-                 new (self) PyScene(make_scene(vertices, indices));
+             [](PyScene* self, nb::handle vertices, nb::handle indices, unsigned build_threads) {
+                 new (self) PyScene(make_scene(vertices, indices, build_threads));
              },
-             "vertices"_a, "indices"_a,
-             "vertices: float array (N, 3); indices: integer array (M, 3) of vertex indices.")
+             "vertices"_a, "indices"_a, "build_threads"_a = 0u,
+             "vertices: float array (N, 3); indices: integer array (M, 3) of vertex indices. build_threads: "
+             "threads the lazy tree builds may use (0 = all cores); the trees are the same for any count.")
         .def_prop_ro("triangle_count", [](const PyScene& s) { return s.scene->triangle_count(); })
         .def_prop_ro("vertex_count", [](const PyScene& s) { return s.scene->vertex_count(); })
         .def("intersect", &intersect, "origins"_a, "directions"_a, "tmin"_a = 0.0f, "tmax"_a = kInfinity,

@@ -28,6 +28,8 @@ enum class TraceMode {
     Simd,    // 2x2 SIMD packets: groups of 4 consecutive rays
     Bundle,  // bundles of side x side rays (8x8 by default): groups of side^2 consecutive rays,
              // each a run of packets of 4 consecutive rays
+    Wide,    // BVH only: the widest packets of the ISA in use, groups of 16 (AVX-512), 8 (AVX2)
+             // or 4 (SSE4.2) consecutive rays, one node or triangle test for all of them
 };
 
 // Rays per side of a bundle: the paper's 8x8 by default; 4x4 and 16x16 for the packet-size
@@ -70,7 +72,9 @@ struct HitArrays {
 class Scene {
 public:
     // Takes ownership of validated data: the caller (the bindings) checks ranges and finiteness.
-    Scene(std::vector<Vec3f> vertices, std::vector<std::uint32_t> indices);
+    // `build_threads`: threads the tree builds may use (0 = all cores); the trees are the
+    // same for any count.
+    Scene(std::vector<Vec3f> vertices, std::vector<std::uint32_t> indices, unsigned build_threads = 0);
 
     std::size_t triangle_count() const { return indices_.size() / 3; }
     std::size_t vertex_count() const { return vertices_.size(); }
@@ -103,6 +107,7 @@ public:
 private:
     std::vector<Vec3f> vertices_;
     std::vector<std::uint32_t> indices_;
+    unsigned build_threads_;
     mutable std::mutex build_mutex_;
     mutable std::unique_ptr<Bvh> bvh_;
     mutable std::unique_ptr<KdTree> kd_;
