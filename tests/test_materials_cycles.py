@@ -88,21 +88,25 @@ def test_rough_metal_matches_cycles(roughness, light, tmp_path):
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 
 
-@pytest.mark.parametrize("roughness", [0.2, 0.5])
-def test_rough_glass_pane_matches_cycles(roughness, tmp_path):
-    """A rough glass slab (IOR 1.5, 0.1 thick) over a checkered floor that a point light
-    beside it lights from under the slab's edge (glass casts full shadows in both): the
-    floor is seen blurred through two rough refractions (Cycles with two transmission
-    bounces), and the slab's top reflects the light (light sampling)."""
+@pytest.mark.parametrize(
+    ("roughness", "tint"),
+    [(0.2, (1.0, 1.0, 1.0)), (0.5, (1.0, 1.0, 1.0)), (0.2, (0.5, 0.8, 1.0)), (0.0, (0.5, 0.8, 1.0))],
+)
+def test_rough_glass_pane_matches_cycles(roughness, tint, tmp_path):
+    """A glass slab (IOR 1.5, 0.1 thick; rough or smooth, clear or tinted) over a checkered
+    floor that a point light beside it lights from under the slab's edge (glass casts full
+    shadows in both): the floor is seen through two refractions (Cycles with two
+    transmission bounces), each tinted by the square root of the base colour, and the slab's
+    top reflects the light (light sampling, where rough)."""
     scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
     _checker_floor()
-    glass = blender_scenes._principled("Glass", (1.0, 1.0, 1.0), transmission=1.0, ior=1.5, roughness=roughness)
+    glass = blender_scenes._principled("Glass", tint, transmission=1.0, ior=1.5, roughness=roughness)
     blender_scenes._add_mesh_object("Pane", *blender_scenes._box((-0.6, -0.6, 0.5), (0.6, 0.6, 0.6)), glass)
     helpers.add_light("POINT", (4.0, 0.5, 1.5), glossy=True, energy=400.0, shadow_soft_size=0.0)
     tandem, cycles = helpers.render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_depth=2, max_bounces=2, glossy_bounces=2, transmission_bounces=2
     )
-    m = MEASURED.compare(f"glass {roughness}", tandem, cycles)
+    m = MEASURED.compare(f"glass {roughness} {tint}", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     # Two rough refractions leave more noise at these samples than one reflection.
     assert m["median"] < 0.01 and m["p95"] < 0.05, m

@@ -436,7 +436,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     Vec3f t;
     bool refracted = refract(d, ns, eta, t) && dot(t, ng) < 0.0f;
     if (!refracted) refracted = refract(d, ng, eta, t);
-    c.throughput = path.throughput * tint * (m.glass_weight() * (1.0f - fresnel));
+    c.throughput = path.throughput * glass_crossing_tint(tint) * (m.glass_weight() * (1.0f - fresnel));
     ray = {offset_ray_origin(p, -ng), t, 0.0f, kInfinity};
     return refracted && max_component(c.throughput) > 0.0f;
 }

@@ -3,7 +3,8 @@
 // (Material::metal_weight) with Schlick's Fresnel from F0 = the base colour clamped to [0, 1]
 // (Cycles' F82-tint model with the default white Specular Tint), and glass of weight
 // Alpha * (1 - Metallic) * Transmission with the dielectric Fresnel factor, reflecting
-// white and refracting tinted by the base colour (as Tandem's ideal glass does). The
+// white and refracting tinted by the square root of the base colour per crossing (as
+// Tandem's ideal glass does, and Cycles). The
 // integrator evaluates them for light directions (next-event estimation) and samples one
 // microfacet normal per hit, about which it reflects (and, for glass, refracts) one child
 // ray each.
@@ -25,7 +26,7 @@ struct RoughLobes {
     float metal = 0.0f;   // lobe weights (Material::metal_weight, glass_weight)
     float glass = 0.0f;
     Vec3f f0;             // metal reflectance at normal incidence: the base colour in [0, 1]
-    Vec3f glass_tint;     // glass refraction tint: the base colour
+    Vec3f glass_tint;     // glass refraction tint per crossing (glass_crossing_tint)
     float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
 
     // The lobes of material `m` (rough: Material::is_rough) at a hit of a ray with unit
@@ -42,7 +43,7 @@ struct RoughLobes {
         lobes.metal = m.metal_weight();
         lobes.glass = m.glass_weight();
         lobes.f0 = vmax(vmin(base, Vec3f(1.0f)), Vec3f(0.0f));
-        lobes.glass_tint = base;
+        lobes.glass_tint = glass_crossing_tint(base);
         lobes.eta_i = entering ? 1.0f / m.ior : m.ior;
         return lobes;
     }

@@ -1,6 +1,8 @@
 // What the integrator needs to shade a hit: materials, lights and the world.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -45,6 +47,13 @@ struct Material {
     bool is_transparent() const { return alpha < 1.0f; }
     bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
 };
+
+// The tint of one crossing of a glass surface: the square root of the base colour, as
+// Cycles' Principled BSDF applies it, so light through a pane (in and out) takes on the
+// base colour itself.
+inline Vec3f glass_crossing_tint(const Vec3f& base) {
+    return {std::sqrt(std::max(base.x, 0.0f)), std::sqrt(std::max(base.y, 0.0f)), std::sqrt(std::max(base.z, 0.0f))};
+}
 
 struct ShadingInputs {
     std::vector<Material> materials;               // at least one
