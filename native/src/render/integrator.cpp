@@ -426,8 +426,10 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
     const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
     if (child == kReflectionChild) {
-        // Metal reflects tinted, glass reflects white with the Fresnel weight.
-        c.throughput = path.throughput * (tint * m.metal_weight() + Vec3f(m.glass_weight() * fresnel));
+        // Metal reflects with Schlick's Fresnel from F0 = its base colour (as rough metal
+        // and Cycles do), glass reflects white with the dielectric Fresnel weight.
+        const Vec3f metal = schlick_fresnel(vmax(vmin(tint, Vec3f(1.0f)), Vec3f(0.0f)), cos_i);
+        c.throughput = path.throughput * (metal * m.metal_weight() + Vec3f(m.glass_weight() * fresnel));
         Vec3f r = reflect(d, ns);
         if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
         ray = {offset_ray_origin(p, ng), r, 0.0f, kInfinity};
