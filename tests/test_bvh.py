@@ -28,6 +28,8 @@ def test_tree_stats_describe_the_tree():
     assert stats["bytes"] >= 32 * stats["nodes"]
     assert 1.0 <= stats["mean_tris_per_leaf"] <= 8.0
     assert stats["max_depth"] <= 2 * np.log2(triangles) + 4
+    # A ray through the root tests its two children's boxes and at least one leaf's triangles.
+    assert 2.0 <= stats["sah_cost"] < triangles
 
 
 def test_coincident_triangles_build_with_bounded_depth():
@@ -40,6 +42,7 @@ def test_coincident_triangles_build_with_bounded_depth():
     assert time.perf_counter() - t0 < 5.0
     # Median splits on identical centroids halve the range: depth ~ log2(N / leaf size).
     assert stats["max_depth"] <= int(np.ceil(np.log2(count))) + 1
+    assert np.isfinite(stats["sah_cost"])
     hits = scene.intersect([[0.2, 0.2, 1.0]], [[0.0, 0.0, -1.0]])
     assert hits["prim"][0] >= 0 and hits["t"][0] == 1.0
 

@@ -258,9 +258,9 @@ def markdown(records):
         )
     lines.append(
         "| scene | triangles | tree | build s | MB | bytes / tri | nodes (K) | tri refs (K) | max depth "
-        "| mean leaf depth | tris / non-empty leaf |"
+        "| mean leaf depth | tris / non-empty leaf | SAH cost |"
     )
-    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def number(r, key, fmt):
         return fmt.format(r[key]) if r.get(key) is not None else "n/a"
@@ -274,7 +274,7 @@ def markdown(records):
             f"| {r['scene']} | {r['triangles']:,} | {r['tree']} | {r['seconds']:.3f} | {mb} | {per_tri} "
             f"| {nodes} | {refs} "
             f"| {number(r, 'max_depth', '{}')} | {number(r, 'mean_leaf_depth', '{:.1f}')} "
-            f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} |"
+            f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} | {number(r, 'sah_cost', '{:.1f}')} |"
         )
     lines.append("")
     lines.append(

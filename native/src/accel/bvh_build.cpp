@@ -89,7 +89,25 @@ SplitChoice best_binned_split(std::span<const BBox> boxes, std::span<const Vec3f
     return best;
 }
 
+double half_area_in_double(const BvhNode& node) {
+    double e[3];
+    for (int a = 0; a < 3; ++a) e[a] = std::max(0.0, static_cast<double>(node.upper[a]) - node.lower[a]);
+    return e[0] * e[1] + e[1] * e[2] + e[2] * e[0];
+}
+
 }  // namespace
+
+double bvh_sah_cost(std::span<const BvhNode> nodes, float traversal_cost, float intersection_cost) {
+    if (nodes.empty() || nodes[0].bounds().empty()) return 0.0;
+    const double root_area = half_area_in_double(nodes[0]);
+    double cost = 0.0;
+    for (const BvhNode& node : nodes) {
+        // Children lie inside their parent, so a root without area has none below it either.
+        const double weight = root_area > 0.0 ? half_area_in_double(node) / root_area : 1.0;
+        cost += weight * (node.is_leaf() ? intersection_cost * node.count : traversal_cost);
+    }
+    return cost;
+}
 
 BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildConfig& config) {
     const int bins = std::clamp(config.bins, 2, kMaxBins);
@@ -235,6 +253,7 @@ Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> in
     s.max_depth = topo.max_depth;
     s.mean_leaf_depth = topo.mean_leaf_depth;
     s.mean_tris_per_leaf = topo.leaves ? static_cast<double>(tri_count) / static_cast<double>(topo.leaves) : 0.0;
+    s.sah_cost = bvh_sah_cost(bvh.nodes, config.traversal_cost, config.intersection_cost);
     return bvh;
 }
 

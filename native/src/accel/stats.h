@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 
 namespace tandem {
@@ -40,6 +41,9 @@ struct TreeStats {
     std::uint32_t max_depth = 0;
     double mean_leaf_depth = 0.0;
     double mean_tris_per_leaf = 0.0;
+    // Expected cost of a random ray through the tree under the builder's SAH model, in
+    // triangle tests (surface areas relative to the root's); only for trees that report it.
+    std::optional<double> sah_cost;
 };
 
 }  // namespace tandem

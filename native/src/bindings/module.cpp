@@ -190,6 +190,7 @@ nb::dict tree_stats_dict(const TreeStats& s) {
     d["max_depth"] = s.max_depth;
     d["mean_leaf_depth"] = s.mean_leaf_depth;
     d["mean_tris_per_leaf"] = s.mean_tris_per_leaf;
+    if (s.sah_cost) d["sah_cost"] = *s.sah_cost;
     return d;
 }
 
