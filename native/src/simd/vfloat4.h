@@ -102,6 +102,12 @@ TANDEM_SIMD_INLINE vfloat4 vmax(vfloat4 a, vfloat4 b) { return vfloat4(_mm_max_p
 TANDEM_SIMD_INLINE vbool4 select(vbool4 mask, vbool4 a, vbool4 b) { return vbool4(_mm_blendv_ps(b.m, a.m, mask.m)); }
 TANDEM_SIMD_INLINE vbool4 signbit(vfloat4 a) { return vbool4(_mm_castsi128_ps(_mm_srai_epi32(_mm_castps_si128(a.m), 31))); }
 TANDEM_SIMD_INLINE vfloat4 vabs(vfloat4 a) { return vfloat4(_mm_andnot_ps(_mm_set1_ps(-0.0f), a.m)); }
+// Lanes 0-2 of a, lane 3 zero (for 3-vectors whose fourth lane carries other data).
+TANDEM_SIMD_INLINE vfloat4 clear_lane3(vfloat4 a) { return vfloat4(_mm_blend_ps(a.m, _mm_setzero_ps(), 0x8)); }
+// Each lane converted to int32 toward zero; lanes must lie within the int32 range.
+TANDEM_SIMD_INLINE void store_truncated(vfloat4 a, std::int32_t* out) {
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_cvttps_epi32(a.m));
+}
 
 #else  // portable fallback: plain per-lane arithmetic with the same semantics
 
@@ -173,6 +179,10 @@ inline vbool4 signbit(vfloat4 a) {
     return vbool4::from_bits(bits);
 }
 inline vfloat4 vabs(vfloat4 a) { return {std::fabs(a.v[0]), std::fabs(a.v[1]), std::fabs(a.v[2]), std::fabs(a.v[3])}; }
+inline vfloat4 clear_lane3(vfloat4 a) { return {a.v[0], a.v[1], a.v[2], 0.0f}; }
+inline void store_truncated(vfloat4 a, std::int32_t* out) {
+    for (int i = 0; i < 4; ++i) out[i] = static_cast<std::int32_t>(a.v[i]);
+}
 
 #endif
 
