@@ -4,6 +4,7 @@
 #include "../simd/vfloat4.h"
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -61,11 +62,6 @@ float half_area(const Box4& b) {
     return ex * ey + ey * ez + ez * ex;
 }
 
-// A box's area times the primitives in it: a term of the SAH split cost (0 for no primitives).
-float area_times_count(const Box4& b, std::uint32_t count) {
-    return count ? half_area(b) * static_cast<float>(count) : 0.0f;
-}
-
 void store_box(const Box4& b, BvhNode& node) {
     float lo[4], hi[4];
     b.lower.store(lo);
@@ -83,7 +79,7 @@ struct CentroidBinning {
     float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // 0 on an axis that cannot be binned: all in bin 0
     vfloat4 origin4, scale4, last_bin4;
     int bins = 0;
-    bool usable[kAxes] = {false, false, false};
+    int usable_bits = 0;  // bit a: axis a can be binned
 
     CentroidBinning(const Box4& centroids, int bin_count) : bins(bin_count) {
         float extent[4];
@@ -93,8 +89,10 @@ struct CentroidBinning {
             const float s = static_cast<float>(bins) / extent[a];
             // An axis without extent, or with one so large or so small that the scale is not
             // finite, has no usable bins.
-            usable[a] = extent[a] > 0.0f && std::isfinite(extent[a]) && std::isfinite(s);
-            if (usable[a]) scale[a] = s;
+            if (extent[a] > 0.0f && std::isfinite(extent[a]) && std::isfinite(s)) {
+                usable_bits |= 1 << a;
+                scale[a] = s;
+            }
         }
         origin4 = vfloat4::load(origin);
         scale4 = vfloat4::load(scale);
@@ -149,103 +147,79 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
 
 struct SplitChoice {
     int axis = -1;
-    int bin = 0;  // primitives in bins [0, bin) go left
+    // Binned: primitives in bins [0, position) go left. Exact: the first `position` in the
+    // axis' centroid order go left.
+    std::uint32_t position = 0;
     float cost = kInfinity;  // area-weighted primitive counts; constant factors are the caller's
+};
+
+// The half areas of three boxes at once (lane a: boxes[a]), with BBox::half_area's
+// arithmetic lane by lane.
+vfloat4 half_areas(const Box4 (&boxes)[kAxes]) {
+    vfloat4 x, y, z;
+    transpose3(boxes[0].extent(), boxes[1].extent(), boxes[2].extent(), x, y, z);
+    return x * y + y * z + z * x;
+}
+
+// The sweeps of the three axes run side by side, one SIMD lane per axis. This keeps, per
+// axis, the first split position of lowest cost, so the choice is the one a sweep axis by
+// axis and position by position would make.
+struct AxisSweepMinimum {
+    vfloat4 cost{kInfinity};
+    vfloat4 position{0.0f};
+
+    // `usable` lanes take part; NaN costs never win.
+    void update(vfloat4 costs, vbool4 usable, std::uint32_t at) {
+        const vbool4 better = usable & (costs < cost);
+        cost = select(better, costs, cost);
+        position = select(better, vfloat4(static_cast<float>(at)), position);
+    }
+    // The lowest cost over the axes; a tie goes to the lower axis.
+    SplitChoice choice() const {
+        float costs[4], positions[4];
+        cost.store(costs);
+        position.store(positions);
+        SplitChoice best;
+        for (int a = 0; a < kAxes; ++a) {
+            if (costs[a] < best.cost) best = {a, static_cast<std::uint32_t>(positions[a]), costs[a]};
+        }
+        return best;
+    }
 };
 
 // Sweeps the bins of every usable axis and returns the split with the lowest SAH cost.
 SplitChoice best_binned_split(const Bins& bins, const CentroidBinning& map) {
-    SplitChoice best;
     const int n = map.bins;
-    for (int axis = 0; axis < kAxes; ++axis) {
-        if (!map.usable[axis]) continue;
-        float right_cost[kMaxBins];  // right_cost[b]: area * count of bins [b, n)
-        Box4 acc;
-        std::uint32_t count = 0;
-        for (int b = n - 1; b > 0; --b) {
-            acc.grow(bins.box[axis][b]);
-            count += bins.count[axis][b];
-            right_cost[b] = area_times_count(acc, count);
+    const vbool4 usable = vbool4::from_bits(map.usable_bits);
+    // area * count of a side per axis; 0 for a side without primitives, whose box is empty.
+    const auto side_costs = [](const Box4 (&side)[kAxes], const std::uint32_t (&counts)[kAxes]) {
+        const vfloat4 c(static_cast<float>(counts[0]), static_cast<float>(counts[1]), static_cast<float>(counts[2]),
+                        0.0f);
+        return select(c > vfloat4(0.0f), half_areas(side) * c, vfloat4(0.0f));
+    };
+    vfloat4 right_cost[kMaxBins];  // right_cost[b]: per axis, area * count of bins [b, n)
+    Box4 side[kAxes];
+    std::uint32_t counts[kAxes] = {0, 0, 0};
+    for (int b = n - 1; b > 0; --b) {
+        for (int a = 0; a < kAxes; ++a) {
+            side[a].grow(bins.box[a][b]);
+            counts[a] += bins.count[a][b];
         }
-        acc = Box4{};
-        count = 0;
-        for (int b = 1; b < n; ++b) {
-            acc.grow(bins.box[axis][b - 1]);
-            count += bins.count[axis][b - 1];
-            const float cost = area_times_count(acc, count) + right_cost[b];
-            if (cost < best.cost) best = {axis, b, cost};
+        right_cost[b] = side_costs(side, counts);
+    }
+    AxisSweepMinimum best;
+    for (int a = 0; a < kAxes; ++a) {
+        side[a] = Box4{};
+        counts[a] = 0;
+    }
+    for (int b = 1; b < n; ++b) {
+        for (int a = 0; a < kAxes; ++a) {
+            side[a].grow(bins.box[a][b - 1]);
+            counts[a] += bins.count[a][b - 1];
         }
+        best.update(side_costs(side, counts) + right_cost[b], usable, static_cast<std::uint32_t>(b));
     }
-    return best;
-}
-
-// Nodes of up to this many primitives are split by an exact SAH sweep over every split
-// position instead of by bins. Most nodes are this small (on conference 192K of the 222K
-// nodes that get a split evaluated have at most 16 primitives), and for them sorting a few
-// centroids costs less than clearing and sweeping 3 x 32 bins; the sweep also sees every
-// split the bins see, so its choice is never worse.
-constexpr std::uint32_t kExactSweepMaxPrims = 16;
-
-// A small range gathered into local arrays, with its exact best split.
-struct SmallRange {
-    std::uint32_t count = 0;
-    Box4 box[kExactSweepMaxPrims];
-    float centroid[kAxes][kExactSweepMaxPrims];
-    std::uint8_t order[kAxes][kExactSweepMaxPrims];  // per axis: local indices by centroid
-    int axis = -1;                                   // the best split: the first left_count of
-    std::uint32_t left_count = 0;                    // order[axis] go left,
-    float cost = kInfinity;                          // at this area-weighted cost
-};
-
-// Stable insertion sort of the local indices by one axis' centroids (a few elements).
-void sort_by_centroid(SmallRange& r, int axis) {
-    std::uint8_t* order = r.order[axis];
-    const float* key = r.centroid[axis];
-    for (std::uint32_t i = 0; i < r.count; ++i) {
-        const std::uint8_t item = static_cast<std::uint8_t>(i);
-        std::uint32_t j = i;
-        for (; j > 0 && key[order[j - 1]] > key[item]; --j) order[j] = order[j - 1];
-        order[j] = item;
-    }
-}
-
-// Gathers [refs, refs + count) and finds the split with the lowest SAH cost among all
-// positions in each usable axis' centroid order.
-void best_exact_split(const PrimRef* refs, std::uint32_t count, const Box4& centroids, SmallRange& r) {
-    r.count = count;
-    r.axis = -1;
-    r.left_count = 0;
-    r.cost = kInfinity;
-    for (std::uint32_t i = 0; i < count; ++i) {
-        const vfloat4 lo = lower_of(refs[i]), hi = upper_of(refs[i]);
-        r.box[i] = {lo, hi};
-        float c[4];
-        centroid_of(lo, hi).store(c);
-        for (int a = 0; a < kAxes; ++a) r.centroid[a][i] = c[a];
-    }
-    float extent[4];
-    centroids.extent().store(extent);
-    for (int axis = 0; axis < kAxes; ++axis) {
-        if (!(extent[axis] > 0.0f)) continue;  // all centroids level: no order to split by
-        sort_by_centroid(r, axis);
-        const std::uint8_t* order = r.order[axis];
-        float right_cost[kExactSweepMaxPrims];  // right_cost[i]: area * count of [i, count)
-        Box4 acc;
-        for (std::uint32_t i = count - 1; i > 0; --i) {
-            acc.grow(r.box[order[i]]);
-            right_cost[i] = area_times_count(acc, count - i);
-        }
-        acc = Box4{};
-        for (std::uint32_t i = 1; i < count; ++i) {
-            acc.grow(r.box[order[i - 1]]);
-            const float cost = area_times_count(acc, i) + right_cost[i];
-            if (cost < r.cost) {
-                r.axis = axis;
-                r.left_count = i;
-                r.cost = cost;
-            }
-        }
-    }
+    return best.choice();
 }
 
 struct BuildTask {
@@ -295,24 +269,6 @@ SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t e
     return out;
 }
 
-// Reorders [refs, refs + r.count) by the chosen axis' centroid order; the first
-// r.left_count go left.
-SplitRanges split_small_range(PrimRef* refs, std::uint32_t begin, const SmallRange& r) {
-    PrimRef gathered[kExactSweepMaxPrims];
-    std::copy(refs + begin, refs + begin + r.count, gathered);
-    SplitRanges out{};
-    out.mid = begin + r.left_count;
-    const std::uint8_t* order = r.order[r.axis];
-    for (std::uint32_t k = 0; k < r.count; ++k) {
-        const std::uint32_t i = order[k];
-        refs[begin + k] = gathered[i];
-        const bool left = k < r.left_count;
-        (left ? out.left_bounds : out.right_bounds).grow(r.box[i]);
-        (left ? out.left_centroids : out.right_centroids).grow(centroid_of(r.box[i].lower, r.box[i].upper));
-    }
-    return out;
-}
-
 // The boxes and centroid bounds of a range, in one pass.
 void bounds_of(const PrimRef* refs, std::uint32_t begin, std::uint32_t end, Box4& bounds, Box4& centroids) {
     bounds = Box4{};
@@ -347,101 +303,258 @@ bool centroids_coincide(const Box4& centroids) {
     return !(std::max(e[0], std::max(e[1], e[2])) > 0.0f);
 }
 
-// Top-down binned SAH over a PrimRef array, partitioned in place; nodes go straight into
-// the flattened depth-first layout (children adjacent, the left subtree first).
+// The builder's settings, clamped, and the SAH termination test.
+struct BuildParams {
+    int bins;
+    std::uint32_t max_leaf;
+    std::uint32_t sah_depth_limit;
+    float traversal_cost, intersection_cost;
+
+    explicit BuildParams(const BvhBuildConfig& config)
+        : bins(std::clamp(config.bins, 2, kMaxBins)),
+          max_leaf(std::clamp<std::uint32_t>(config.max_leaf_size, 1, kMaxLeafTriangles)),
+          sah_depth_limit(config.sah_depth_limit),
+          traversal_cost(config.traversal_cost),
+          intersection_cost(config.intersection_cost) {}
+
+    // A node of at most max_leaf primitives becomes a leaf when testing them all costs no
+    // more than traversing its best split (of area-weighted cost `split_area_cost`).
+    bool leaf_is_cheaper(std::uint32_t count, const Box4& bounds, float split_area_cost) const {
+        if (count > max_leaf) return false;
+        const float node_area = half_area(bounds);
+        const float leaf_cost = intersection_cost * static_cast<float>(count);
+        const float split_cost =
+            node_area > 0.0f ? traversal_cost + intersection_cost * split_area_cost / node_area : kInfinity;
+        return leaf_cost <= split_cost;
+    }
+};
+
+// Fills the flattened node array in depth-first order (children adjacent, the left
+// subtree first) and keeps the leaf statistics.
+struct NodeWriter {
+    BvhTopology topo;
+    double leaf_depth_sum = 0.0;
+
+    void make_leaf(std::uint32_t node, std::uint32_t first, std::uint32_t count, std::uint32_t depth) {
+        topo.nodes[node].first = first;
+        topo.nodes[node].count = count;
+        ++topo.leaves;
+        leaf_depth_sum += depth;
+        topo.max_depth = std::max(topo.max_depth, depth);
+    }
+    // Returns the left child's index; the right child's is one more.
+    std::uint32_t make_children(std::uint32_t node, const Box4& left_bounds, const Box4& right_bounds) {
+        const auto left = static_cast<std::uint32_t>(topo.nodes.size());
+        topo.nodes.emplace_back();
+        topo.nodes.emplace_back();
+        store_box(left_bounds, topo.nodes[left]);
+        store_box(right_bounds, topo.nodes[left + 1]);
+        topo.nodes[node].first = left;
+        topo.nodes[node].count = 0;
+        return left;
+    }
+};
+
+// Subtrees of at most this many primitives are built by exact SAH sweeps over every split
+// position instead of by bins. Most nodes are in such subtrees (on conference 192K of the
+// 222K nodes that get a split evaluated have at most 16 primitives), and for them sorting
+// a few centroids costs less than clearing and sweeping 3 x 32 bins. The sweep sees every
+// split the bins see, so its choice is never worse.
+constexpr std::uint32_t kSmallSubtreePrims = 16;
+
+// Builds a small subtree from local copies of its primitives. The centroids are sorted
+// once per axis; a split hands each child its part of every axis' order by a stable
+// filter, so no node below sorts again. A node is a range [b, e) of positions that holds
+// the same primitives in all three orders.
+class SmallSubtreeBuilder {
+public:
+    SmallSubtreeBuilder(const BuildParams& params, NodeWriter& out) : params_(params), out_(out) {}
+
+    void build(PrimRef* refs, std::uint32_t begin, std::uint32_t count, std::uint32_t node, std::uint32_t depth,
+               const Box4& bounds) {
+        first_ = begin;
+        gather(refs + begin, count);
+        build_node(node, 0, count, depth, bounds);
+        // Every leaf is a range of positions, so writing the primitives back in any one
+        // axis' order makes each leaf's primitives contiguous.
+        for (std::uint32_t i = 0; i < count; ++i) refs[begin + i] = ref_[order_[0][i]];
+    }
+
+private:
+    void gather(const PrimRef* refs, std::uint32_t count) {
+        for (std::uint32_t i = 0; i < count; ++i) {
+            ref_[i] = refs[i];
+            box_[i] = {lower_of(refs[i]), upper_of(refs[i])};
+            float c[4];
+            centroid_of(box_[i].lower, box_[i].upper).store(c);
+            for (int a = 0; a < kAxes; ++a) key_[a][i] = c[a];
+        }
+        // Past the end the keys are +inf, above every (finite) centroid: they rank last,
+        // and the rank count below can read whole vectors.
+        for (int a = 0; a < kAxes; ++a) std::fill(key_[a] + count, key_[a] + kSmallSubtreePrims, kInfinity);
+        for (int a = 0; a < kAxes; ++a) sort_by_key(a, count);
+    }
+
+    // Stable sort of the local indices by one axis' centroids, by counting ranks: element i
+    // goes after every j < i with key_j <= key_i and every j > i with key_j < key_i. Four
+    // comparisons per SIMD step and no data-dependent branch, where an insertion sort
+    // mispredicted about once per element.
+    void sort_by_key(int axis, std::uint32_t count) {
+        // All vectors every time (the padding ranks last): a fixed trip count is one
+        // predictable branch pattern whatever the subtree's size.
+        static constexpr float kPosition[kSmallSubtreePrims] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15};
+        const float* key = key_[axis];
+        for (std::uint32_t i = 0; i < count; ++i) {
+            const vfloat4 ki(key[i]);
+            const vfloat4 position(static_cast<float>(i));
+            int rank = 0;
+            for (std::uint32_t v = 0; v < kSmallSubtreePrims; v += 4) {
+                const vfloat4 kj = vfloat4::load(key + v);
+                const vbool4 before = vfloat4::load(kPosition + v) < position;
+                rank += std::popcount(static_cast<unsigned>(select(before, kj <= ki, kj < ki).bits()));
+            }
+            order_[axis][rank] = static_cast<std::uint8_t>(i);
+        }
+    }
+
+    void build_node(std::uint32_t node, std::uint32_t b, std::uint32_t e, std::uint32_t depth, const Box4& bounds) {
+        const std::uint32_t count = e - b;
+        if (count <= 1) return out_.make_leaf(node, first_ + b, count, depth);
+        float extent[kAxes];
+        for (int a = 0; a < kAxes; ++a) extent[a] = key_[a][order_[a][e - 1]] - key_[a][order_[a][b]];
+        const bool coincide = !(std::max(extent[0], std::max(extent[1], extent[2])) > 0.0f);
+        SplitChoice best;
+        if (!coincide && depth < params_.sah_depth_limit) {
+            best = best_split(b, e, extent);
+            if (params_.leaf_is_cheaper(count, bounds, best.cost)) return out_.make_leaf(node, first_ + b, count, depth);
+        } else if (coincide && count <= params_.max_leaf) {
+            return out_.make_leaf(node, first_ + b, count, depth);
+        }
+        if (best.axis < 0) {
+            // The median along the widest centroid axis, as the binned builder's fallback:
+            // halving keeps the depth bounded.
+            best.axis = max_axis({extent[0], extent[1], extent[2]});
+            best.position = count / 2;
+        }
+        split(node, b, e, depth, best);
+    }
+
+    SplitChoice best_split(std::uint32_t b, std::uint32_t e, const float* extent) const {
+        const std::uint32_t count = e - b;
+        // All centroids level on an axis: nothing to split by there.
+        const vbool4 usable = vfloat4(extent[0], extent[1], extent[2], 0.0f) > vfloat4(0.0f);
+        vfloat4 right_cost[kSmallSubtreePrims];  // right_cost[i]: per axis, area * count of [i, count)
+        Box4 side[kAxes];
+        for (std::uint32_t i = count - 1; i > 0; --i) {
+            for (int a = 0; a < kAxes; ++a) side[a].grow(box_[order_[a][b + i]]);
+            right_cost[i] = half_areas(side) * vfloat4(static_cast<float>(count - i));
+        }
+        for (Box4& s : side) s = Box4{};
+        AxisSweepMinimum best;
+        for (std::uint32_t i = 1; i < count; ++i) {
+            for (int a = 0; a < kAxes; ++a) side[a].grow(box_[order_[a][b + i - 1]]);
+            best.update(half_areas(side) * vfloat4(static_cast<float>(i)) + right_cost[i], usable, i);
+        }
+        return best.choice();
+    }
+
+    void split(std::uint32_t node, std::uint32_t b, std::uint32_t e, std::uint32_t depth, const SplitChoice& s) {
+        const std::uint32_t mid = b + s.position;
+        bool goes_left[kSmallSubtreePrims];
+        Box4 left_bounds, right_bounds;
+        for (std::uint32_t i = b; i < e; ++i) {
+            const std::uint8_t p = order_[s.axis][i];
+            goes_left[p] = i < mid;
+            (i < mid ? left_bounds : right_bounds).grow(box_[p]);
+        }
+        for (int a = 0; a < kAxes; ++a) {
+            if (a != s.axis) stable_partition_positions(order_[a], b, e, goes_left);
+        }
+        const std::uint32_t left = out_.make_children(node, left_bounds, right_bounds);
+        build_node(left, b, mid, depth + 1, left_bounds);
+        build_node(left + 1, mid, e, depth + 1, right_bounds);
+    }
+
+    // Branch-free: each element is written to both sides' next slot and only one advances.
+    static void stable_partition_positions(std::uint8_t* order, std::uint32_t b, std::uint32_t e,
+                                           const bool* goes_left) {
+        std::uint8_t right[kSmallSubtreePrims];
+        std::uint32_t lefts = b, rights = 0;
+        for (std::uint32_t i = b; i < e; ++i) {
+            const std::uint8_t p = order[i];
+            order[lefts] = p;
+            right[rights] = p;
+            lefts += goes_left[p] ? 1 : 0;
+            rights += goes_left[p] ? 0 : 1;
+        }
+        std::copy(right, right + rights, order + lefts);
+    }
+
+    const BuildParams& params_;
+    NodeWriter& out_;
+    std::uint32_t first_ = 0;  // where the subtree's primitives start in the PrimRef array
+    PrimRef ref_[kSmallSubtreePrims];
+    Box4 box_[kSmallSubtreePrims];
+    alignas(16) float key_[kAxes][kSmallSubtreePrims];
+    std::uint8_t order_[kAxes][kSmallSubtreePrims];  // per axis: local indices by centroid
+};
+
+// Top-down binned SAH over a PrimRef array partitioned in place, down to small subtrees.
 class BvhBuilder {
 public:
     BvhBuilder(std::vector<PrimRef>& refs, const BvhBuildConfig& config)
-        : refs_(refs.data()),
-          config_(config),
-          bins_(std::clamp(config.bins, 2, kMaxBins)),
-          max_leaf_(std::clamp<std::uint32_t>(config.max_leaf_size, 1, kMaxLeafTriangles)) {}
+        : refs_(refs.data()), params_(config), cancel_(config.cancel), small_(params_, out_) {}
 
     BvhTopology build(std::uint32_t count, const Box4& bounds, const Box4& centroids) {
-        topo_.nodes.reserve(2 * static_cast<std::size_t>(count) - 1);
-        topo_.nodes.push_back({});
-        store_box(bounds, topo_.nodes[0]);
+        out_.topo.nodes.reserve(2 * static_cast<std::size_t>(count) - 1);
+        out_.topo.nodes.emplace_back();
+        store_box(bounds, out_.topo.nodes[0]);
         stack_.push_back({0, 0, count, 0, bounds, centroids});
-        // Cancellation is polled every this many nodes: often enough to stop a multi-second
-        // build within milliseconds, rarely enough to cost nothing.
-        constexpr std::uint32_t kCancelPollNodes = 1024;
+        // Cancellation is polled every this many binned nodes: often enough to stop a
+        // multi-second build within milliseconds, rarely enough to cost nothing.
+        constexpr std::uint32_t kCancelPollNodes = 256;
         std::uint32_t until_poll = kCancelPollNodes;
         while (!stack_.empty()) {
             if (--until_poll == 0) {
                 until_poll = kCancelPollNodes;
-                throw_if_cancelled(config_.cancel);
+                throw_if_cancelled(cancel_);
             }
             const BuildTask task = stack_.back();
             stack_.pop_back();
             build_node(task);
         }
-        topo_.mean_leaf_depth = topo_.leaves ? leaf_depth_sum_ / static_cast<double>(topo_.leaves) : 0.0;
-        return std::move(topo_);
+        BvhTopology& topo = out_.topo;
+        topo.mean_leaf_depth = topo.leaves ? out_.leaf_depth_sum / static_cast<double>(topo.leaves) : 0.0;
+        return std::move(topo);
     }
 
 private:
     void build_node(const BuildTask& task) {
         const std::uint32_t count = task.end - task.begin;
-        if (count <= 1) return make_leaf(task);
+        if (count <= kSmallSubtreePrims)
+            return small_.build(refs_, task.begin, count, task.node, task.depth, task.bounds);
         const bool coincide = centroids_coincide(task.centroids);
-        if (coincide || task.depth >= config_.sah_depth_limit) {
-            if (coincide && count <= max_leaf_) return make_leaf(task);
-            return split(task, median_split(refs_, task.begin, task.end, task.centroids));
-        }
+        if (coincide || task.depth >= params_.sah_depth_limit) return split(task, median(task));
 
-        if (count <= kExactSweepMaxPrims) return build_small_node(task);
-        const CentroidBinning map(task.centroids, bins_);
-        bin_primitives(refs_ + task.begin, count, map, scratch_);
-        const SplitChoice choice = best_binned_split(scratch_, map);
-        if (leaf_is_cheaper(task, choice.cost)) return make_leaf(task);
-        if (choice.axis < 0) return split(task, median_split(refs_, task.begin, task.end, task.centroids));
+        const CentroidBinning map(task.centroids, params_.bins);
+        bin_primitives(refs_ + task.begin, count, map, bins_);
+        const SplitChoice choice = best_binned_split(bins_, map);
+        if (params_.leaf_is_cheaper(count, task.bounds, choice.cost))
+            return out_.make_leaf(task.node, task.begin, count, task.depth);
+        if (choice.axis < 0) return split(task, median(task));
 
-        SplitRanges halves = partition_by_bin(refs_, task.begin, task.end, map, choice.axis, choice.bin);
-        if (halves.mid == task.begin || halves.mid == task.end)
-            return split(task, median_split(refs_, task.begin, task.end, task.centroids));
+        const auto split_bin = static_cast<int>(choice.position);
+        SplitRanges halves = partition_by_bin(refs_, task.begin, task.end, map, choice.axis, split_bin);
+        if (halves.mid == task.begin || halves.mid == task.end) return split(task, median(task));
         for (int b = 0; b < map.bins; ++b)
-            (b < choice.bin ? halves.left_bounds : halves.right_bounds).grow(scratch_.box[choice.axis][b]);
+            (b < split_bin ? halves.left_bounds : halves.right_bounds).grow(bins_.box[choice.axis][b]);
         split(task, halves);
     }
 
-    void build_small_node(const BuildTask& task) {
-        best_exact_split(refs_ + task.begin, task.end - task.begin, task.centroids, small_);
-        if (leaf_is_cheaper(task, small_.cost)) return make_leaf(task);
-        if (small_.axis < 0) return split(task, median_split(refs_, task.begin, task.end, task.centroids));
-        split(task, split_small_range(refs_, task.begin, small_));
-    }
-
-    // The SAH termination test: a leaf of at most max_leaf_ primitives when testing them all
-    // costs no more than traversing the best split (area-weighted cost `split_area_cost`).
-    bool leaf_is_cheaper(const BuildTask& task, float split_area_cost) const {
-        const std::uint32_t count = task.end - task.begin;
-        if (count > max_leaf_) return false;
-        const float node_area = half_area(task.bounds);
-        const float leaf_cost = config_.intersection_cost * static_cast<float>(count);
-        const float split_cost = node_area > 0.0f
-                                     ? config_.traversal_cost + config_.intersection_cost * split_area_cost / node_area
-                                     : kInfinity;
-        return leaf_cost <= split_cost;
-    }
-
-    void make_leaf(const BuildTask& task) {
-        BvhNode& node = topo_.nodes[task.node];
-        node.first = task.begin;
-        node.count = task.end - task.begin;
-        ++topo_.leaves;
-        leaf_depth_sum_ += task.depth;
-        topo_.max_depth = std::max(topo_.max_depth, task.depth);
-    }
+    SplitRanges median(const BuildTask& task) { return median_split(refs_, task.begin, task.end, task.centroids); }
 
     void split(const BuildTask& task, const SplitRanges& halves) {
-        const auto left = static_cast<std::uint32_t>(topo_.nodes.size());
-        topo_.nodes.push_back({});
-        topo_.nodes.push_back({});
-        store_box(halves.left_bounds, topo_.nodes[left]);
-        store_box(halves.right_bounds, topo_.nodes[left + 1]);
-        BvhNode& node = topo_.nodes[task.node];
-        node.first = left;
-        node.count = 0;
+        const std::uint32_t left = out_.make_children(task.node, halves.left_bounds, halves.right_bounds);
         // Right child pushed first so the left subtree is laid out first (depth-first order).
         const std::uint32_t depth = task.depth + 1;
         stack_.push_back({left + 1, halves.mid, task.end, depth, halves.right_bounds, halves.right_centroids});
@@ -449,14 +562,12 @@ private:
     }
 
     PrimRef* refs_;
-    const BvhBuildConfig& config_;
-    const int bins_;
-    const std::uint32_t max_leaf_;
-    BvhTopology topo_;
+    const BuildParams params_;
+    const std::atomic<bool>* cancel_;
+    NodeWriter out_;
+    SmallSubtreeBuilder small_;
     std::vector<BuildTask> stack_;
-    Bins scratch_;
-    SmallRange small_;
-    double leaf_depth_sum_ = 0.0;
+    Bins bins_;
 };
 
 // An empty scene still has a root: an empty leaf that every ray misses.

@@ -104,6 +104,17 @@ TANDEM_SIMD_INLINE vbool4 signbit(vfloat4 a) { return vbool4(_mm_castsi128_ps(_m
 TANDEM_SIMD_INLINE vfloat4 vabs(vfloat4 a) { return vfloat4(_mm_andnot_ps(_mm_set1_ps(-0.0f), a.m)); }
 // Lanes 0-2 of a, lane 3 zero (for 3-vectors whose fourth lane carries other data).
 TANDEM_SIMD_INLINE vfloat4 clear_lane3(vfloat4 a) { return vfloat4(_mm_blend_ps(a.m, _mm_setzero_ps(), 0x8)); }
+// The xyz lanes of three vectors transposed: x = (a0, b0, c0, 0), y = (a1, b1, c1, 0),
+// z = (a2, b2, c2, 0).
+TANDEM_SIMD_INLINE void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, vfloat4& y, vfloat4& z) {
+    const __m128 ab_low = _mm_unpacklo_ps(a.m, b.m);   // a0 b0 a1 b1
+    const __m128 ab_high = _mm_unpackhi_ps(a.m, b.m);  // a2 b2 a3 b3
+    const __m128 c_low = _mm_unpacklo_ps(c.m, _mm_setzero_ps());   // c0 0 c1 0
+    const __m128 c_high = _mm_unpackhi_ps(c.m, _mm_setzero_ps());  // c2 0 c3 0
+    x = vfloat4(_mm_movelh_ps(ab_low, c_low));
+    y = vfloat4(_mm_movehl_ps(c_low, ab_low));
+    z = vfloat4(_mm_movelh_ps(ab_high, c_high));
+}
 // Each lane converted to int32 toward zero; lanes must lie within the int32 range.
 TANDEM_SIMD_INLINE void store_truncated(vfloat4 a, std::int32_t* out) {
     _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_cvttps_epi32(a.m));
@@ -180,6 +191,11 @@ inline vbool4 signbit(vfloat4 a) {
 }
 inline vfloat4 vabs(vfloat4 a) { return {std::fabs(a.v[0]), std::fabs(a.v[1]), std::fabs(a.v[2]), std::fabs(a.v[3])}; }
 inline vfloat4 clear_lane3(vfloat4 a) { return {a.v[0], a.v[1], a.v[2], 0.0f}; }
+inline void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, vfloat4& y, vfloat4& z) {
+    x = {a.v[0], b.v[0], c.v[0], 0.0f};
+    y = {a.v[1], b.v[1], c.v[1], 0.0f};
+    z = {a.v[2], b.v[2], c.v[2], 0.0f};
+}
 inline void store_truncated(vfloat4 a, std::int32_t* out) {
     for (int i = 0; i < 4; ++i) out[i] = static_cast<std::int32_t>(a.v[i]);
 }
