@@ -19,7 +19,7 @@ constexpr int kAxes = 3;
 // primitive's index in the lower corner's spare fourth word. Partitioning moves box and
 // index together, so every pass streams through one array instead of gathering boxes
 // through a permutation.
-struct alignas(32) PrimRef {
+struct alignas(16) PrimRef {
     float lower[3];
     std::uint32_t prim;
     float upper[3];
@@ -111,35 +111,52 @@ struct CentroidBinning {
     }
 };
 
+// Per axis and bin: the box of the primitives whose centroids fall in it, and their count.
+// Bin b of an axis sits at index kBinStride * b of both flat arrays, so binning computes
+// that one index per primitive and axis in SIMD and grows the bin at base + index.
+constexpr int kBinStride = 8;  // the floats of one bin's box (lower xyz_, upper xyz_)
 struct Bins {
-    Box4 box[kAxes][kMaxBins];
-    std::uint32_t count[kAxes][kMaxBins];
+    alignas(16) float box[kAxes][kMaxBins * kBinStride];
+    std::uint32_t count[kAxes][kMaxBins * kBinStride];  // every kBinStride-th entry is a bin's
+
+    Box4 bin_box(int axis, int bin) const {
+        const float* at = box[axis] + kBinStride * bin;
+        return {vfloat4::load(at), vfloat4::load(at + 4)};
+    }
+    std::uint32_t bin_count(int axis, int bin) const { return count[axis][kBinStride * bin]; }
 };
 
 // One pass over the range: every primitive's box grows its centroid's bin on each axis.
-// The bin numbers of a block of primitives are computed first and the bins grown after:
+// The bin indices of a block of primitives are computed first and the bins grown after:
 // with the addresses known early, a bin grown by consecutive primitives (the common case
 // in a coherent mesh) forwards from the store to the next load, where computing each
 // address just before its load made the CPU mispredict the dependence (2.6x slower).
 void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinning& map, Bins& bins) {
+    const Box4 empty;
     for (int a = 0; a < kAxes; ++a) {
         for (int b = 0; b < map.bins; ++b) {
-            bins.box[a][b] = Box4{};
-            bins.count[a][b] = 0;
+            empty.lower.store(bins.box[a] + kBinStride * b);
+            empty.upper.store(bins.box[a] + kBinStride * b + 4);
+            bins.count[a][kBinStride * b] = 0;
         }
     }
-    constexpr std::uint32_t kBlock = 64;  // 1 KiB of bin numbers: stays in L1 beside the bins
-    std::int32_t bin[kBlock][4];
+    constexpr std::uint32_t kBlock = 64;  // 1 KiB of indices: stays in L1 beside the bins
+    const vfloat4 stride(static_cast<float>(kBinStride));
+    std::int32_t index[kBlock][4];
     for (std::uint32_t start = 0; start < count; start += kBlock) {
         const PrimRef* block = refs + start;
         const std::uint32_t size = std::min(kBlock, count - start);
-        for (std::uint32_t k = 0; k < size; ++k)
-            store_truncated(map.bin_coordinates(centroid_of(lower_of(block[k]), upper_of(block[k]))), bin[k]);
+        for (std::uint32_t k = 0; k < size; ++k) {
+            const vfloat4 bin = truncate(map.bin_coordinates(centroid_of(lower_of(block[k]), upper_of(block[k]))));
+            store_truncated(bin * stride, index[k]);  // exact: small integers
+        }
         for (std::uint32_t k = 0; k < size; ++k) {
             const vfloat4 lo = lower_of(block[k]), hi = upper_of(block[k]);
             for (int a = 0; a < kAxes; ++a) {
-                bins.box[a][bin[k][a]].grow(lo, hi);
-                ++bins.count[a][bin[k][a]];
+                float* at = bins.box[a] + index[k][a];
+                vmin(vfloat4::load(at), lo).store(at);
+                vmax(vfloat4::load(at + 4), hi).store(at + 4);
+                ++bins.count[a][index[k][a]];
             }
         }
     }
@@ -202,8 +219,8 @@ SplitChoice best_binned_split(const Bins& bins, const CentroidBinning& map) {
     std::uint32_t counts[kAxes] = {0, 0, 0};
     for (int b = n - 1; b > 0; --b) {
         for (int a = 0; a < kAxes; ++a) {
-            side[a].grow(bins.box[a][b]);
-            counts[a] += bins.count[a][b];
+            side[a].grow(bins.bin_box(a, b));
+            counts[a] += bins.bin_count(a, b);
         }
         right_cost[b] = side_costs(side, counts);
     }
@@ -214,8 +231,8 @@ SplitChoice best_binned_split(const Bins& bins, const CentroidBinning& map) {
     }
     for (int b = 1; b < n; ++b) {
         for (int a = 0; a < kAxes; ++a) {
-            side[a].grow(bins.box[a][b - 1]);
-            counts[a] += bins.count[a][b - 1];
+            side[a].grow(bins.bin_box(a, b - 1));
+            counts[a] += bins.bin_count(a, b - 1);
         }
         best.update(side_costs(side, counts) + right_cost[b], usable, static_cast<std::uint32_t>(b));
     }
@@ -487,7 +504,7 @@ private:
             lefts += goes_left[p] ? 1 : 0;
             rights += goes_left[p] ? 0 : 1;
         }
-        std::copy(right, right + rights, order + lefts);
+        for (std::uint32_t k = 0; k < rights; ++k) order[lefts + k] = right[k];
     }
 
     const BuildParams& params_;
@@ -547,7 +564,7 @@ private:
         SplitRanges halves = partition_by_bin(refs_, task.begin, task.end, map, choice.axis, split_bin);
         if (halves.mid == task.begin || halves.mid == task.end) return split(task, median(task));
         for (int b = 0; b < map.bins; ++b)
-            (b < split_bin ? halves.left_bounds : halves.right_bounds).grow(bins_.box[choice.axis][b]);
+            (b < split_bin ? halves.left_bounds : halves.right_bounds).grow(bins_.bin_box(choice.axis, b));
         split(task, halves);
     }
 
@@ -614,8 +631,10 @@ double bvh_sah_cost(std::span<const BvhNode> nodes, float traversal_cost, float 
 }
 
 BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildConfig& config) {
-    std::vector<PrimRef> refs(prim_boxes.size());
-    for (std::size_t i = 0; i < prim_boxes.size(); ++i) refs[i] = prim_ref(prim_boxes[i], static_cast<std::uint32_t>(i));
+    std::vector<PrimRef> refs;
+    refs.reserve(prim_boxes.size());
+    for (std::size_t i = 0; i < prim_boxes.size(); ++i)
+        refs.push_back(prim_ref(prim_boxes[i], static_cast<std::uint32_t>(i)));
     BvhTopology topo = build_over_refs(refs, config);
     topo.prim_order.resize(refs.size());
     for (std::size_t i = 0; i < refs.size(); ++i) topo.prim_order[i] = refs[i].prim;
@@ -625,23 +644,25 @@ BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildC
 Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices, const BvhBuildConfig& config) {
     const auto start = std::chrono::steady_clock::now();
     const std::size_t tri_count = indices.size() / 3;
-    std::vector<PrimRef> refs(tri_count);
+    // reserve + push_back rather than sized construction: no pass that zeroes the arrays
+    // before they are written.
+    std::vector<PrimRef> refs;
+    refs.reserve(tri_count);
     for (std::size_t i = 0; i < tri_count; ++i) {
         BBox box;
         box.grow(vertices[indices[3 * i + 0]]);
         box.grow(vertices[indices[3 * i + 1]]);
         box.grow(vertices[indices[3 * i + 2]]);
-        refs[i] = prim_ref(box, static_cast<std::uint32_t>(i));
+        refs.push_back(prim_ref(box, static_cast<std::uint32_t>(i)));
     }
     BvhTopology topo = build_over_refs(refs, config);
 
     Bvh bvh;
     bvh.nodes = std::move(topo.nodes);
-    bvh.tris.resize(tri_count);
-    for (std::size_t i = 0; i < tri_count; ++i) {
-        const std::uint32_t p = refs[i].prim;
-        const std::size_t k = 3 * static_cast<std::size_t>(p);
-        bvh.tris[i] = {vertices[indices[k]], vertices[indices[k + 1]], vertices[indices[k + 2]], p};
+    bvh.tris.reserve(tri_count);
+    for (const PrimRef& r : refs) {
+        const std::size_t k = 3 * static_cast<std::size_t>(r.prim);
+        bvh.tris.push_back({vertices[indices[k]], vertices[indices[k + 1]], vertices[indices[k + 2]], r.prim});
     }
     const auto stop = std::chrono::steady_clock::now();
 

@@ -115,6 +115,8 @@ TANDEM_SIMD_INLINE void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, 
     y = vfloat4(_mm_movehl_ps(c_low, ab_low));
     z = vfloat4(_mm_movelh_ps(ab_high, c_high));
 }
+// Each lane rounded toward zero (to an integer-valued float).
+TANDEM_SIMD_INLINE vfloat4 truncate(vfloat4 a) { return vfloat4(_mm_round_ps(a.m, _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC)); }
 // Each lane converted to int32 toward zero; lanes must lie within the int32 range.
 TANDEM_SIMD_INLINE void store_truncated(vfloat4 a, std::int32_t* out) {
     _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_cvttps_epi32(a.m));
@@ -196,6 +198,7 @@ inline void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, vfloat4& y, 
     y = {a.v[1], b.v[1], c.v[1], 0.0f};
     z = {a.v[2], b.v[2], c.v[2], 0.0f};
 }
+inline vfloat4 truncate(vfloat4 a) { return {std::trunc(a.v[0]), std::trunc(a.v[1]), std::trunc(a.v[2]), std::trunc(a.v[3])}; }
 inline void store_truncated(vfloat4 a, std::int32_t* out) {
     for (int i = 0; i < 4; ++i) out[i] = static_cast<std::int32_t>(a.v[i]);
 }
