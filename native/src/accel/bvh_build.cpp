@@ -4,6 +4,7 @@
 #include "../simd/vfloat4.h"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <chrono>
 #include <cmath>
@@ -379,25 +380,39 @@ struct NodeWriter {
 // split the bins see, so its choice is never worse.
 constexpr std::uint32_t kSmallSubtreePrims = 16;
 
-// Builds a small subtree from local copies of its primitives. The centroids are sorted
-// once per axis; a split hands each child its part of every axis' order by a stable
-// filter, so no node below sorts again. A node is a range [b, e) of positions that holds
-// the same primitives in all three orders.
+// The positions 0, 1, ..., kSmallSubtreePrims - 1 as floats, for lane-wise comparisons.
+constexpr std::array<float, kSmallSubtreePrims> kLanePositions = [] {
+    std::array<float, kSmallSubtreePrims> p{};
+    for (std::uint32_t i = 0; i < kSmallSubtreePrims; ++i) p[i] = static_cast<float>(i);
+    return p;
+}();
+
+// One bit per rank in an axis' centroid order.
+using RankSet = std::uint32_t;
+static_assert(kSmallSubtreePrims <= 32, "a subtree's ranks must fit a RankSet");
+
+// Builds a small subtree from local copies of its primitives. The centroids are ranked
+// once per axis. A node is then, per axis, the set of ranks its primitives hold: walking
+// the set bits in order visits them in that axis' centroid order, and a split builds its
+// children's sets with a few bit operations, so no node below sorts or moves anything.
 class SmallSubtreeBuilder {
 public:
     SmallSubtreeBuilder(const BuildParams& params, NodeWriter& out) : params_(params), out_(out) {}
 
     void build(PrimRef* refs, std::uint32_t begin, std::uint32_t count, std::uint32_t node, std::uint32_t depth,
                const Box4& bounds) {
-        first_ = begin;
+        refs_ = refs;
+        next_leaf_prim_ = begin;
         gather(refs + begin, count);
-        build_node(node, 0, count, depth, bounds);
-        // Every leaf is a range of positions, so writing the primitives back in any one
-        // axis' order makes each leaf's primitives contiguous.
-        for (std::uint32_t i = 0; i < count; ++i) refs[begin + i] = ref_[order_[0][i]];
+        const RankSet all = count == 32 ? ~RankSet{0} : (RankSet{1} << count) - 1;
+        build_node(node, {all, all, all}, depth, bounds);
     }
 
 private:
+    struct NodeSet {
+        RankSet ranks[kAxes];  // bit r of ranks[a]: the primitive at rank r on axis a is in the node
+    };
+
     void gather(const PrimRef* refs, std::uint32_t count) {
         for (std::uint32_t i = 0; i < count; ++i) {
             ref_[i] = refs[i];
@@ -409,17 +424,14 @@ private:
         // Past the end the keys are +inf, above every (finite) centroid: they rank last,
         // and the rank count below can read whole vectors.
         for (int a = 0; a < kAxes; ++a) std::fill(key_[a] + count, key_[a] + kSmallSubtreePrims, kInfinity);
-        for (int a = 0; a < kAxes; ++a) sort_by_key(a, count);
+        for (int a = 0; a < kAxes; ++a) rank_by_key(a, count);
     }
 
-    // Stable sort of the local indices by one axis' centroids, by counting ranks: element i
-    // goes after every j < i with key_j <= key_i and every j > i with key_j < key_i. Four
-    // comparisons per SIMD step and no data-dependent branch, where an insertion sort
-    // mispredicted about once per element.
-    void sort_by_key(int axis, std::uint32_t count) {
-        // All vectors every time (the padding ranks last): a fixed trip count is one
-        // predictable branch pattern whatever the subtree's size.
-        static constexpr float kPosition[kSmallSubtreePrims] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15};
+    // Ranks the primitives by one axis' centroids, stably: primitive i comes after every
+    // j < i with key_j <= key_i and every j > i with key_j < key_i. Counted four at a time
+    // in SIMD over all kSmallSubtreePrims keys (the padding ranks last): no data-dependent
+    // branch, where an insertion sort mispredicted about once per element.
+    void rank_by_key(int axis, std::uint32_t count) {
         const float* key = key_[axis];
         for (std::uint32_t i = 0; i < count; ++i) {
             const vfloat4 ki(key[i]);
@@ -427,25 +439,32 @@ private:
             int rank = 0;
             for (std::uint32_t v = 0; v < kSmallSubtreePrims; v += 4) {
                 const vfloat4 kj = vfloat4::load(key + v);
-                const vbool4 before = vfloat4::load(kPosition + v) < position;
+                const vbool4 before = vfloat4::load(kLanePositions.data() + v) < position;
                 rank += std::popcount(static_cast<unsigned>(select(before, kj <= ki, kj < ki).bits()));
             }
-            order_[axis][rank] = static_cast<std::uint8_t>(i);
+            rank_[axis][i] = static_cast<std::uint8_t>(rank);
+            by_rank_[axis][rank] = static_cast<std::uint8_t>(i);
         }
     }
 
-    void build_node(std::uint32_t node, std::uint32_t b, std::uint32_t e, std::uint32_t depth, const Box4& bounds) {
-        const std::uint32_t count = e - b;
-        if (count <= 1) return out_.make_leaf(node, first_ + b, count, depth);
-        float extent[kAxes];
-        for (int a = 0; a < kAxes; ++a) extent[a] = key_[a][order_[a][e - 1]] - key_[a][order_[a][b]];
+    // The lowest and highest rank of a non-empty set. (The extra bits change nothing for a
+    // non-empty set; they keep an empty one's index in range for the compiler's bounds checks.)
+    static int lowest(RankSet s) { return std::countr_zero(s | (RankSet{1} << (kSmallSubtreePrims - 1))); }
+    static int highest(RankSet s) { return std::bit_width(s | 1u) - 1; }
+
+    void build_node(std::uint32_t node, const NodeSet& set, std::uint32_t depth, const Box4& bounds) {
+        const auto count = static_cast<std::uint32_t>(std::popcount(set.ranks[0]));
+        if (count <= 1) return make_leaf(node, set, depth);
+        float extent[kAxes];  // count >= 2: every set has a lowest and a highest rank
+        for (int a = 0; a < kAxes; ++a)
+            extent[a] = key_[a][by_rank_[a][highest(set.ranks[a])]] - key_[a][by_rank_[a][lowest(set.ranks[a])]];
         const bool coincide = !(std::max(extent[0], std::max(extent[1], extent[2])) > 0.0f);
         SplitChoice best;
         if (!coincide && depth < params_.sah_depth_limit) {
-            best = best_split(b, e, extent);
-            if (params_.leaf_is_cheaper(count, bounds, best.cost)) return out_.make_leaf(node, first_ + b, count, depth);
+            best = best_split(set, count, extent);
+            if (params_.leaf_is_cheaper(count, bounds, best.cost)) return make_leaf(node, set, depth);
         } else if (coincide && count <= params_.max_leaf) {
-            return out_.make_leaf(node, first_ + b, count, depth);
+            return make_leaf(node, set, depth);
         }
         if (best.axis < 0) {
             // The median along the widest centroid axis, as the binned builder's fallback:
@@ -453,67 +472,70 @@ private:
             best.axis = max_axis({extent[0], extent[1], extent[2]});
             best.position = count / 2;
         }
-        split(node, b, e, depth, best);
+        split(node, set, depth, best);
     }
 
-    SplitChoice best_split(std::uint32_t b, std::uint32_t e, const float* extent) const {
-        const std::uint32_t count = e - b;
+    // The three axes' sweeps side by side: position i of axis a is the primitive of the
+    // i-th lowest rank in set.ranks[a].
+    SplitChoice best_split(const NodeSet& set, std::uint32_t count, const float* extent) const {
+        std::uint8_t order[kAxes][kSmallSubtreePrims];
+        for (int a = 0; a < kAxes; ++a) {
+            std::uint32_t i = 0;
+            for (RankSet rest = set.ranks[a]; rest != 0; rest &= rest - 1) order[a][i++] = by_rank_[a][lowest(rest)];
+        }
         // All centroids level on an axis: nothing to split by there.
         const vbool4 usable = vfloat4(extent[0], extent[1], extent[2], 0.0f) > vfloat4(0.0f);
         vfloat4 right_cost[kSmallSubtreePrims];  // right_cost[i]: per axis, area * count of [i, count)
         Box4 side[kAxes];
         for (std::uint32_t i = count - 1; i > 0; --i) {
-            for (int a = 0; a < kAxes; ++a) side[a].grow(box_[order_[a][b + i]]);
+            for (int a = 0; a < kAxes; ++a) side[a].grow(box_[order[a][i]]);
             right_cost[i] = half_areas(side) * vfloat4(static_cast<float>(count - i));
         }
-        for (Box4& s : side) s = Box4{};
         AxisSweepMinimum best;
+        for (Box4& b : side) b = Box4{};
         for (std::uint32_t i = 1; i < count; ++i) {
-            for (int a = 0; a < kAxes; ++a) side[a].grow(box_[order_[a][b + i - 1]]);
+            for (int a = 0; a < kAxes; ++a) side[a].grow(box_[order[a][i - 1]]);
             best.update(half_areas(side) * vfloat4(static_cast<float>(i)) + right_cost[i], usable, i);
         }
         return best.choice();
     }
 
-    void split(std::uint32_t node, std::uint32_t b, std::uint32_t e, std::uint32_t depth, const SplitChoice& s) {
-        const std::uint32_t mid = b + s.position;
-        bool goes_left[kSmallSubtreePrims];
+    void split(std::uint32_t node, const NodeSet& set, std::uint32_t depth, const SplitChoice& s) {
+        // The left child: the s.position lowest ranks on the split axis; on the other axes,
+        // the ranks its primitives hold there. The right child is the rest.
+        NodeSet left{}, right{};
         Box4 left_bounds, right_bounds;
-        for (std::uint32_t i = b; i < e; ++i) {
-            const std::uint8_t p = order_[s.axis][i];
-            goes_left[p] = i < mid;
-            (i < mid ? left_bounds : right_bounds).grow(box_[p]);
+        RankSet rest = set.ranks[s.axis];
+        for (std::uint32_t i = 0; i < s.position; ++i, rest &= rest - 1) {
+            const std::uint8_t p = by_rank_[s.axis][lowest(rest)];
+            for (int a = 0; a < kAxes; ++a) left.ranks[a] |= RankSet{1} << rank_[a][p];
+            left_bounds.grow(box_[p]);
         }
-        for (int a = 0; a < kAxes; ++a) {
-            if (a != s.axis) stable_partition_positions(order_[a], b, e, goes_left);
-        }
-        const std::uint32_t left = out_.make_children(node, left_bounds, right_bounds);
-        build_node(left, b, mid, depth + 1, left_bounds);
-        build_node(left + 1, mid, e, depth + 1, right_bounds);
+        for (; rest != 0; rest &= rest - 1) right_bounds.grow(box_[by_rank_[s.axis][lowest(rest)]]);
+        for (int a = 0; a < kAxes; ++a) right.ranks[a] = set.ranks[a] ^ left.ranks[a];
+        const std::uint32_t left_child = out_.make_children(node, left_bounds, right_bounds);
+        build_node(left_child, left, depth + 1, left_bounds);
+        build_node(left_child + 1, right, depth + 1, right_bounds);
     }
 
-    // Branch-free: each element is written to both sides' next slot and only one advances.
-    static void stable_partition_positions(std::uint8_t* order, std::uint32_t b, std::uint32_t e,
-                                           const bool* goes_left) {
-        std::uint8_t right[kSmallSubtreePrims];
-        std::uint32_t lefts = b, rights = 0;
-        for (std::uint32_t i = b; i < e; ++i) {
-            const std::uint8_t p = order[i];
-            order[lefts] = p;
-            right[rights] = p;
-            lefts += goes_left[p] ? 1 : 0;
-            rights += goes_left[p] ? 0 : 1;
-        }
-        for (std::uint32_t k = 0; k < rights; ++k) order[lefts + k] = right[k];
+    // Leaves are made in depth-first order, so each takes the next primitives of the
+    // subtree's range, in axis 0's order.
+    void make_leaf(std::uint32_t node, const NodeSet& set, std::uint32_t depth) {
+        const std::uint32_t first = next_leaf_prim_;
+        for (RankSet rest = set.ranks[0]; rest != 0; rest &= rest - 1)
+            refs_[next_leaf_prim_++] = ref_[by_rank_[0][lowest(rest)]];
+        out_.make_leaf(node, first, next_leaf_prim_ - first, depth);
     }
 
     const BuildParams& params_;
     NodeWriter& out_;
-    std::uint32_t first_ = 0;  // where the subtree's primitives start in the PrimRef array
+    PrimRef* refs_ = nullptr;
+    std::uint32_t next_leaf_prim_ = 0;  // where the next leaf's primitives go in refs_
     PrimRef ref_[kSmallSubtreePrims];
     Box4 box_[kSmallSubtreePrims];
     alignas(16) float key_[kAxes][kSmallSubtreePrims];
-    std::uint8_t order_[kAxes][kSmallSubtreePrims];  // per axis: local indices by centroid
+    std::uint8_t rank_[kAxes][kSmallSubtreePrims];     // rank_[a][p]: primitive p's rank on axis a
+    std::uint8_t by_rank_[kAxes][kSmallSubtreePrims];  // by_rank_[a][r]: the primitive of rank r on axis a
 };
 
 // Top-down binned SAH over a PrimRef array partitioned in place, down to small subtrees.
