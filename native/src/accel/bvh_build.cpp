@@ -254,36 +254,43 @@ struct SplitRanges {
     Box4 left_bounds, right_bounds, left_centroids, right_centroids;
 };
 
-// Partitions [begin, end) in place so that the primitives whose centroid's bin on `axis`
-// is below `bin` come first; the centroid bounds of both sides come along. (The child
-// boxes are the bins' and are filled in by the caller.)
+// The centroid bounds of a range. Four accumulators take turns, so that the min/max of
+// consecutive primitives do not wait on each other (one accumulator made this a chain of
+// one min/max latency per primitive).
+Box4 centroid_bounds(const PrimRef* refs, std::uint32_t begin, std::uint32_t end) {
+    constexpr std::uint32_t kLanes = 4;
+    Box4 acc[kLanes];
+    std::uint32_t i = begin;
+    for (; i + kLanes <= end; i += kLanes) {
+        for (std::uint32_t k = 0; k < kLanes; ++k) acc[k].grow(centroid_of(lower_of(refs[i + k]), upper_of(refs[i + k])));
+    }
+    for (; i < end; ++i) acc[0].grow(centroid_of(lower_of(refs[i]), upper_of(refs[i])));
+    for (std::uint32_t k = 1; k < kLanes; ++k) acc[0].grow(acc[k]);
+    return acc[0];
+}
+
+// Partitions [begin, end) in place (Hoare) so that the primitives whose centroid's bin on
+// `axis` is below `bin` come first, then takes each side's centroid bounds. (The child
+// boxes are the bins' and are filled in by the caller.) The bounds come in their own pass:
+// grown inside the partition loop they made it wait on min/max chains.
 SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t end, const CentroidBinning& map,
                              int axis, int bin) {
-    SplitRanges out{};
-    out.left_centroids = Box4{};
-    out.right_centroids = Box4{};
-    std::uint32_t i = begin, j = end;
     const auto goes_left = [&](const PrimRef& r) {
         return map.below(r.lower[axis] * 0.5f + r.upper[axis] * 0.5f, axis, bin);
     };
+    std::uint32_t i = begin, j = end;
     while (true) {
-        while (i < j && goes_left(refs[i])) {
-            out.left_centroids.grow(centroid_of(lower_of(refs[i]), upper_of(refs[i])));
-            ++i;
-        }
-        while (i < j && !goes_left(refs[j - 1])) {
-            --j;
-            out.right_centroids.grow(centroid_of(lower_of(refs[j]), upper_of(refs[j])));
-        }
+        while (i < j && goes_left(refs[i])) ++i;
+        while (i < j && !goes_left(refs[j - 1])) --j;
         if (i == j) break;
-        // refs[i] goes right and refs[j - 1] left: swap them, and each side grows by its new one.
-        --j;
-        std::swap(refs[i], refs[j]);
-        out.left_centroids.grow(centroid_of(lower_of(refs[i]), upper_of(refs[i])));
-        out.right_centroids.grow(centroid_of(lower_of(refs[j]), upper_of(refs[j])));
+        std::swap(refs[i], refs[j - 1]);
         ++i;
+        --j;
     }
+    SplitRanges out{};
     out.mid = i;
+    out.left_centroids = centroid_bounds(refs, begin, out.mid);
+    out.right_centroids = centroid_bounds(refs, out.mid, end);
     return out;
 }
 
