@@ -113,18 +113,21 @@ struct CentroidBinning {
 };
 
 // Per axis and bin: the box of the primitives whose centroids fall in it, and their count.
-// Bin b of an axis sits at index kBinStride * b of both flat arrays, so binning computes
+// The count rides in the upper corner's spare lane 3: growing the box there is max(count,
+// 0) = count (a PrimRef's upper lane 3 is 0), and one vector add of (0, 0, 0, 1) counts
+// the primitive, where a separate counter cost a read-modify-write of memory. (A float
+// counts exactly to 2^24 primitives per bin; past that only the SAH estimate rounds.)
+// Bin b of an axis sits at index kBinStride * b of the flat array, so binning computes
 // that one index per primitive and axis in SIMD and grows the bin at base + index.
-constexpr int kBinStride = 8;  // the floats of one bin's box (lower xyz_, upper xyz_)
+constexpr int kBinStride = 8;  // the floats of one bin (lower xyz_, upper xyz + count)
 struct Bins {
     alignas(16) float box[kAxes][kMaxBins * kBinStride];
-    std::uint32_t count[kAxes][kMaxBins * kBinStride];  // every kBinStride-th entry is a bin's
 
-    Box4 bin_box(int axis, int bin) const {
+    Box4 bin_box(int axis, int bin) const {  // lane 3 of the upper corner: the count
         const float* at = box[axis] + kBinStride * bin;
         return {vfloat4::load(at), vfloat4::load(at + 4)};
     }
-    std::uint32_t bin_count(int axis, int bin) const { return count[axis][kBinStride * bin]; }
+    float bin_count(int axis, int bin) const { return box[axis][kBinStride * bin + 7]; }
 };
 
 // One pass over the range: every primitive's box grows its centroid's bin on each axis.
@@ -133,16 +136,16 @@ struct Bins {
 // in a coherent mesh) forwards from the store to the next load, where computing each
 // address just before its load made the CPU mispredict the dependence (2.6x slower).
 void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinning& map, Bins& bins) {
-    const Box4 empty;
+    const vfloat4 empty_lower(kInfinity), empty_upper(-kInfinity, -kInfinity, -kInfinity, 0.0f);
     for (int a = 0; a < kAxes; ++a) {
         for (int b = 0; b < map.bins; ++b) {
-            empty.lower.store(bins.box[a] + kBinStride * b);
-            empty.upper.store(bins.box[a] + kBinStride * b + 4);
-            bins.count[a][kBinStride * b] = 0;
+            empty_lower.store(bins.box[a] + kBinStride * b);
+            empty_upper.store(bins.box[a] + kBinStride * b + 4);
         }
     }
     constexpr std::uint32_t kBlock = 64;  // 1 KiB of indices: stays in L1 beside the bins
     const vfloat4 stride(static_cast<float>(kBinStride));
+    const vfloat4 one_more(0.0f, 0.0f, 0.0f, 1.0f);
     std::int32_t index[kBlock][4];
     for (std::uint32_t start = 0; start < count; start += kBlock) {
         const PrimRef* block = refs + start;
@@ -155,9 +158,10 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
             const vfloat4 lo = lower_of(block[k]), hi = upper_of(block[k]);
             for (int a = 0; a < kAxes; ++a) {
                 float* at = bins.box[a] + index[k][a];
-                vmin(vfloat4::load(at), lo).store(at);
-                vmax(vfloat4::load(at + 4), hi).store(at + 4);
-                ++bins.count[a][index[k][a]];
+                // The primitive's corner first: SSE's min/max then overwrite the register
+                // just loaded rather than a copy of the corner, which all three axes reuse.
+                vmin(lo, vfloat4::load(at)).store(at);
+                (vmax(hi, vfloat4::load(at + 4)) + one_more).store(at + 4);
             }
         }
     }
@@ -210,14 +214,13 @@ SplitChoice best_binned_split(const Bins& bins, const CentroidBinning& map) {
     const int n = map.bins;
     const vbool4 usable = vbool4::from_bits(map.usable_bits);
     // area * count of a side per axis; 0 for a side without primitives, whose box is empty.
-    const auto side_costs = [](const Box4 (&side)[kAxes], const std::uint32_t (&counts)[kAxes]) {
-        const vfloat4 c(static_cast<float>(counts[0]), static_cast<float>(counts[1]), static_cast<float>(counts[2]),
-                        0.0f);
+    const auto side_costs = [](const Box4 (&side)[kAxes], const float (&counts)[kAxes]) {
+        const vfloat4 c(counts[0], counts[1], counts[2], 0.0f);
         return select(c > vfloat4(0.0f), half_areas(side) * c, vfloat4(0.0f));
     };
     vfloat4 right_cost[kMaxBins];  // right_cost[b]: per axis, area * count of bins [b, n)
     Box4 side[kAxes];
-    std::uint32_t counts[kAxes] = {0, 0, 0};
+    float counts[kAxes] = {0.0f, 0.0f, 0.0f};
     for (int b = n - 1; b > 0; --b) {
         for (int a = 0; a < kAxes; ++a) {
             side[a].grow(bins.bin_box(a, b));
@@ -228,7 +231,7 @@ SplitChoice best_binned_split(const Bins& bins, const CentroidBinning& map) {
     AxisSweepMinimum best;
     for (int a = 0; a < kAxes; ++a) {
         side[a] = Box4{};
-        counts[a] = 0;
+        counts[a] = 0.0f;
     }
     for (int b = 1; b < n; ++b) {
         for (int a = 0; a < kAxes; ++a) {
