@@ -120,14 +120,25 @@ struct CentroidBinning {
 // Bin b of an axis sits at index kBinStride * b of the flat array, so binning computes
 // that one index per primitive and axis in SIMD and grows the bin at base + index.
 constexpr int kBinStride = 8;  // the floats of one bin (lower xyz_, upper xyz + count)
+constexpr int kBinCopies = 2;
 struct Bins {
-    alignas(16) float box[kAxes][kMaxBins * kBinStride];
+    alignas(16) float box[kBinCopies][kAxes][kMaxBins * kBinStride];
 
     Box4 bin_box(int axis, int bin) const {  // lane 3 of the upper corner: the count
-        const float* at = box[axis] + kBinStride * bin;
-        return {vfloat4::load(at), vfloat4::load(at + 4)};
+        Box4 b;
+        b.upper = vfloat4(-kInfinity, -kInfinity, -kInfinity, 0.0f);
+        for (int c = 0; c < kBinCopies; ++c) {
+            const float* at = box[c][axis] + kBinStride * bin;
+            b.lower = vmin(b.lower, vfloat4::load(at));
+            b.upper = vmax(b.upper, vfloat4::load(at + 4));
+        }
+        return b;
     }
-    float bin_count(int axis, int bin) const { return box[axis][kBinStride * bin + 7]; }
+    float bin_count(int axis, int bin) const {
+        float n = 0.0f;
+        for (int c = 0; c < kBinCopies; ++c) n += box[c][axis][kBinStride * bin + 7];
+        return n;
+    }
 };
 
 // One pass over the range: every primitive's box grows its centroid's bin on each axis.
@@ -135,18 +146,33 @@ struct Bins {
 // with the addresses known early, a bin grown by consecutive primitives (the common case
 // in a coherent mesh) forwards from the store to the next load, where computing each
 // address just before its load made the CPU mispredict the dependence (2.6x slower).
+// Consecutive primitives grow different copies of the bins, halving the chains of load,
+// min/max and store through one bin.
 void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinning& map, Bins& bins) {
     const vfloat4 empty_lower(kInfinity), empty_upper(-kInfinity, -kInfinity, -kInfinity, 0.0f);
-    for (int a = 0; a < kAxes; ++a) {
-        for (int b = 0; b < map.bins; ++b) {
-            empty_lower.store(bins.box[a] + kBinStride * b);
-            empty_upper.store(bins.box[a] + kBinStride * b + 4);
+    for (int c = 0; c < kBinCopies; ++c) {
+        for (int a = 0; a < kAxes; ++a) {
+            for (int b = 0; b < map.bins; ++b) {
+                empty_lower.store(bins.box[c][a] + kBinStride * b);
+                empty_upper.store(bins.box[c][a] + kBinStride * b + 4);
+            }
         }
     }
     constexpr std::uint32_t kBlock = 64;  // 1 KiB of indices: stays in L1 beside the bins
+    static_assert(kBlock % kBinCopies == 0, "a block's primitives split evenly over the copies");
     const vfloat4 stride(static_cast<float>(kBinStride));
     const vfloat4 one_more(0.0f, 0.0f, 0.0f, 1.0f);
     std::int32_t index[kBlock][4];
+    const auto grow = [&](int copy, const PrimRef& r, const std::int32_t* bin_index) {
+        const vfloat4 lo = lower_of(r), hi = upper_of(r);
+        for (int a = 0; a < kAxes; ++a) {
+            float* at = bins.box[copy][a] + bin_index[a];
+            // The primitive's corner first: SSE's min/max then overwrite the register just
+            // loaded rather than a copy of the corner, which all three axes reuse.
+            vmin(lo, vfloat4::load(at)).store(at);
+            (vmax(hi, vfloat4::load(at + 4)) + one_more).store(at + 4);
+        }
+    };
     for (std::uint32_t start = 0; start < count; start += kBlock) {
         const PrimRef* block = refs + start;
         const std::uint32_t size = std::min(kBlock, count - start);
@@ -154,16 +180,11 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
             const vfloat4 bin = truncate(map.bin_coordinates(centroid_of(lower_of(block[k]), upper_of(block[k]))));
             store_truncated(bin * stride, index[k]);  // exact: small integers
         }
-        for (std::uint32_t k = 0; k < size; ++k) {
-            const vfloat4 lo = lower_of(block[k]), hi = upper_of(block[k]);
-            for (int a = 0; a < kAxes; ++a) {
-                float* at = bins.box[a] + index[k][a];
-                // The primitive's corner first: SSE's min/max then overwrite the register
-                // just loaded rather than a copy of the corner, which all three axes reuse.
-                vmin(lo, vfloat4::load(at)).store(at);
-                (vmax(hi, vfloat4::load(at + 4)) + one_more).store(at + 4);
-            }
+        std::uint32_t k = 0;
+        for (; k + kBinCopies <= size; k += kBinCopies) {
+            for (int c = 0; c < kBinCopies; ++c) grow(c, block[k + c], index[k + c]);
         }
+        for (; k < size; ++k) grow(0, block[k], index[k]);
     }
 }
 
