@@ -120,37 +120,32 @@ struct CentroidBinning {
 // Bin b of an axis sits at index kBinStride * b of the flat array, so binning computes
 // that one index per primitive and axis in SIMD and grows the bin at base + index.
 constexpr int kBinStride = 8;  // the floats of one bin (lower xyz_, upper xyz + count)
-constexpr int kBinCopies = 2;
 struct Bins {
-    alignas(16) float box[kBinCopies][kAxes][kMaxBins * kBinStride];
+    // Two copies while binning (see bin_primitives); the sweep reads the first.
+    alignas(16) float box[2][kAxes][kMaxBins * kBinStride];
 
     Box4 bin_box(int axis, int bin) const {  // lane 3 of the upper corner: the count
-        Box4 b;
-        b.upper = vfloat4(-kInfinity, -kInfinity, -kInfinity, 0.0f);
-        for (int c = 0; c < kBinCopies; ++c) {
-            const float* at = box[c][axis] + kBinStride * bin;
-            b.lower = vmin(b.lower, vfloat4::load(at));
-            b.upper = vmax(b.upper, vfloat4::load(at + 4));
-        }
-        return b;
+        const float* at = box[0][axis] + kBinStride * bin;
+        return {vfloat4::load(at), vfloat4::load(at + 4)};
     }
-    float bin_count(int axis, int bin) const {
-        float n = 0.0f;
-        for (int c = 0; c < kBinCopies; ++c) n += box[c][axis][kBinStride * bin + 7];
-        return n;
-    }
+    float bin_count(int axis, int bin) const { return box[0][axis][kBinStride * bin + 7]; }
 };
+
+// Ranges of at least this many primitives are binned into two copies of the bins (see
+// bin_primitives); below it, clearing and merging the second copy costs more than it saves.
+constexpr std::uint32_t kTwoBinCopiesMinPrims = 256;
 
 // One pass over the range: every primitive's box grows its centroid's bin on each axis.
 // The bin indices of a block of primitives are computed first and the bins grown after:
 // with the addresses known early, a bin grown by consecutive primitives (the common case
 // in a coherent mesh) forwards from the store to the next load, where computing each
-// address just before its load made the CPU mispredict the dependence (2.6x slower).
-// Consecutive primitives grow different copies of the bins, halving the chains of load,
-// min/max and store through one bin.
+// address just before its load made the CPU mispredict the dependence (2.6x slower). In a
+// large range consecutive primitives grow different copies of the bins, which halves the
+// chains of load, min/max and store through one bin (4.4 -> 3.2 ns per primitive).
 void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinning& map, Bins& bins) {
+    const int copies = count >= kTwoBinCopiesMinPrims ? 2 : 1;
     const vfloat4 empty_lower(kInfinity), empty_upper(-kInfinity, -kInfinity, -kInfinity, 0.0f);
-    for (int c = 0; c < kBinCopies; ++c) {
+    for (int c = 0; c < copies; ++c) {
         for (int a = 0; a < kAxes; ++a) {
             for (int b = 0; b < map.bins; ++b) {
                 empty_lower.store(bins.box[c][a] + kBinStride * b);
@@ -159,7 +154,6 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
         }
     }
     constexpr std::uint32_t kBlock = 64;  // 1 KiB of indices: stays in L1 beside the bins
-    static_assert(kBlock % kBinCopies == 0, "a block's primitives split evenly over the copies");
     const vfloat4 stride(static_cast<float>(kBinStride));
     const vfloat4 one_more(0.0f, 0.0f, 0.0f, 1.0f);
     std::int32_t index[kBlock][4];
@@ -181,10 +175,25 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
             store_truncated(bin * stride, index[k]);  // exact: small integers
         }
         std::uint32_t k = 0;
-        for (; k + kBinCopies <= size; k += kBinCopies) {
-            for (int c = 0; c < kBinCopies; ++c) grow(c, block[k + c], index[k + c]);
+        if (copies == 2) {
+            for (; k + 2 <= size; k += 2) {
+                grow(0, block[k], index[k]);
+                grow(1, block[k + 1], index[k + 1]);
+            }
         }
         for (; k < size; ++k) grow(0, block[k], index[k]);
+    }
+    if (copies == 2) {
+        for (int a = 0; a < kAxes; ++a) {
+            for (int b = 0; b < map.bins; ++b) {
+                float* into = bins.box[0][a] + kBinStride * b;
+                const float* from = bins.box[1][a] + kBinStride * b;
+                vmin(vfloat4::load(from), vfloat4::load(into)).store(into);
+                // Lanes 0-2 the larger upper bound, lane 3 the sum of the counts.
+                const vfloat4 upper_into = vfloat4::load(into + 4), upper_from = vfloat4::load(from + 4);
+                select(vbool4::from_bits(0x7), vmax(upper_from, upper_into), upper_into + upper_from).store(into + 4);
+            }
+        }
     }
 }
 
