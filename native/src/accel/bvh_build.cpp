@@ -501,7 +501,7 @@ private:
         const bool coincide = !(std::max(extent[0], std::max(extent[1], extent[2])) > 0.0f);
         SplitChoice best;
         if (!coincide && depth < params_.sah_depth_limit) {
-            best = best_split(set, count, extent);
+            best = count == 2 ? best_split_of_two(set, extent) : best_split(set, count, extent);
             if (params_.leaf_is_cheaper(count, bounds, best.cost)) return make_leaf(node, set, depth);
         } else if (coincide && count <= params_.max_leaf) {
             return make_leaf(node, set, depth);
@@ -513,6 +513,19 @@ private:
             best.position = count / 2;
         }
         split(node, set, depth, best);
+    }
+
+    // Two primitives have one split whatever the axis, one on each side, at the cost of
+    // both their areas: what the sweep finds (its sum's order does not matter), without
+    // the sweep. Like the sweep's, the choice is the first usable axis, and a cost that
+    // is not below infinity (NaN from a box of zero extent times an infinite one) is none.
+    SplitChoice best_split_of_two(const NodeSet& set, const float* extent) const {
+        const std::uint8_t p = by_rank_[0][lowest(set.ranks[0])], q = by_rank_[0][highest(set.ranks[0])];
+        const float cost = half_area(box_[p]) + half_area(box_[q]);
+        for (int a = 0; a < kAxes; ++a) {
+            if (extent[a] > 0.0f) return cost < kInfinity ? SplitChoice{a, 1, cost} : SplitChoice{};
+        }
+        return {};
     }
 
     // The three axes' sweeps side by side: position i of axis a is the primitive of the
