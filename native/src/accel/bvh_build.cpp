@@ -76,15 +76,18 @@ void store_box(const Box4& b, BvhNode& node) {
 // Where a range's centroids fall on a grid of equal bins per axis between the range's
 // smallest and largest centroid: bin = clamp(int((c - origin) * scale), 0, bins - 1).
 struct CentroidBinning {
+    // Origin and scale are 0 on an axis that cannot be binned: everything lands in bin 0
+    // there, and (c - 0) * 0 stays 0, where (c - origin) could overflow to inf and times 0
+    // give NaN (which SSE's min/max would pass through the clamp).
     float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // 0 on an axis that cannot be binned: all in bin 0
+    float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};
     vfloat4 origin4, scale4, last_bin4;
     int bins = 0;
     int usable_bits = 0;  // bit a: axis a can be binned
 
     CentroidBinning(const Box4& centroids, int bin_count) : bins(bin_count) {
-        float extent[4];
-        centroids.lower.store(origin);
+        float lower[4], extent[4];
+        centroids.lower.store(lower);
         centroids.extent().store(extent);
         for (int a = 0; a < kAxes; ++a) {
             const float s = static_cast<float>(bins) / extent[a];
@@ -92,6 +95,7 @@ struct CentroidBinning {
             // finite, has no usable bins.
             if (extent[a] > 0.0f && std::isfinite(extent[a]) && std::isfinite(s)) {
                 usable_bits |= 1 << a;
+                origin[a] = lower[a];
                 scale[a] = s;
             }
         }
@@ -100,13 +104,14 @@ struct CentroidBinning {
         last_bin4 = vfloat4(static_cast<float>(bins - 1));
     }
 
-    // The bin coordinate clamped in float: converting NaN or an out-of-range float to int
-    // is undefined. vmax(x, 0) maps NaN to 0.
+    // The bin coordinate clamped in float: converting an out-of-range float to int is
+    // undefined. On a usable axis (c - origin) lies within the finite extent, so the
+    // product is finite.
     vfloat4 bin_coordinates(vfloat4 centroid) const {
         return vmin(vmax((centroid - origin4) * scale4, vfloat4(0.0f)), last_bin4);
     }
-    // Whether a centroid's bin on `axis` is below `bin`, without converting to int: for a
-    // clamped coordinate x >= 0, int(x) < bin exactly when x < bin; NaN clamps to bin 0.
+    // Whether a centroid's bin on usable `axis` is below `bin`, without converting to int:
+    // for a clamped coordinate x >= 0, int(x) < bin exactly when x < bin.
     bool below(float centroid, int axis, int bin) const {
         return !((centroid - origin[axis]) * scale[axis] >= static_cast<float>(bin));
     }
