@@ -125,9 +125,13 @@ struct CentroidBinning {
 // Bin b of an axis sits at index kBinStride * b of the flat array, so binning computes
 // that one index per primitive and axis in SIMD and grows the bin at base + index.
 constexpr int kBinStride = 8;  // the floats of one bin (lower xyz_, upper xyz + count)
+// One bin more than the most an axis uses: with exactly kMaxBins, axes 0 and 2 sat 4 KiB
+// apart, and the CPU took a bin of one for a bin of the other that it was still storing
+// (4K aliasing), stalling the load.
+constexpr int kAxisBinSlots = kMaxBins + 1;
 struct Bins {
     // Two copies while binning (see bin_primitives); the sweep reads the first.
-    alignas(16) float box[2][kAxes][kMaxBins * kBinStride];
+    alignas(16) float box[2][kAxes][kAxisBinSlots * kBinStride];
 
     Box4 bin_box(int axis, int bin) const {  // lane 3 of the upper corner: the count
         const float* at = box[0][axis] + kBinStride * bin;
@@ -679,16 +683,27 @@ BvhTopology empty_topology() {
     return topo;
 }
 
-BvhTopology build_over_refs(std::vector<PrimRef>& refs, const BvhBuildConfig& config) {
-    if (refs.empty()) return empty_topology();
+// The builder's input: the primitives' references and, gathered as they are added, the
+// bounds of their boxes and centroids (which the root needs first).
+struct PrimRefArray {
+    std::vector<PrimRef> refs;
     Box4 bounds, centroids;
-    bounds_of(refs.data(), 0, static_cast<std::uint32_t>(refs.size()), bounds, centroids);
-    return BvhBuilder(refs, config).build(static_cast<std::uint32_t>(refs.size()), bounds, centroids);
+
+    explicit PrimRefArray(std::size_t count) { refs.reserve(count); }
+    void add(const BBox& box, std::uint32_t prim) {
+        refs.push_back({{box.lower.x, box.lower.y, box.lower.z}, prim, {box.upper.x, box.upper.y, box.upper.z}});
+        const vfloat4 lo = lower_of(refs.back()), hi = upper_of(refs.back());
+        bounds.grow(lo, hi);
+        centroids.grow(centroid_of(lo, hi));
+    }
+};
+
+BvhTopology build_over_refs(PrimRefArray& input, const BvhBuildConfig& config) {
+    if (input.refs.empty()) return empty_topology();
+    const auto count = static_cast<std::uint32_t>(input.refs.size());
+    return BvhBuilder(input.refs, config).build(count, input.bounds, input.centroids);
 }
 
-PrimRef prim_ref(const BBox& box, std::uint32_t prim) {
-    return {{box.lower.x, box.lower.y, box.lower.z}, prim, {box.upper.x, box.upper.y, box.upper.z}};
-}
 
 double half_area_in_double(const BvhNode& node) {
     double e[3];
@@ -711,11 +726,10 @@ double bvh_sah_cost(std::span<const BvhNode> nodes, float traversal_cost, float 
 }
 
 BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildConfig& config) {
-    std::vector<PrimRef> refs;
-    refs.reserve(prim_boxes.size());
-    for (std::size_t i = 0; i < prim_boxes.size(); ++i)
-        refs.push_back(prim_ref(prim_boxes[i], static_cast<std::uint32_t>(i)));
-    BvhTopology topo = build_over_refs(refs, config);
+    PrimRefArray input(prim_boxes.size());
+    for (std::size_t i = 0; i < prim_boxes.size(); ++i) input.add(prim_boxes[i], static_cast<std::uint32_t>(i));
+    BvhTopology topo = build_over_refs(input, config);
+    const std::vector<PrimRef>& refs = input.refs;
     topo.prim_order.resize(refs.size());
     for (std::size_t i = 0; i < refs.size(); ++i) topo.prim_order[i] = refs[i].prim;
     return topo;
@@ -724,18 +738,18 @@ BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildC
 Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices, const BvhBuildConfig& config) {
     const auto start = std::chrono::steady_clock::now();
     const std::size_t tri_count = indices.size() / 3;
-    // reserve + push_back rather than sized construction: no pass that zeroes the arrays
-    // before they are written.
-    std::vector<PrimRef> refs;
-    refs.reserve(tri_count);
+    // Reserved and appended rather than sized: no pass that zeroes the arrays before they
+    // are written.
+    PrimRefArray input(tri_count);
     for (std::size_t i = 0; i < tri_count; ++i) {
         BBox box;
         box.grow(vertices[indices[3 * i + 0]]);
         box.grow(vertices[indices[3 * i + 1]]);
         box.grow(vertices[indices[3 * i + 2]]);
-        refs.push_back(prim_ref(box, static_cast<std::uint32_t>(i)));
+        input.add(box, static_cast<std::uint32_t>(i));
     }
-    BvhTopology topo = build_over_refs(refs, config);
+    BvhTopology topo = build_over_refs(input, config);
+    const std::vector<PrimRef>& refs = input.refs;
 
     Bvh bvh;
     bvh.nodes = std::move(topo.nodes);
