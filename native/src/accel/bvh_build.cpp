@@ -692,7 +692,9 @@ struct PrimRefArray {
     explicit PrimRefArray(std::size_t count) { refs.reserve(count); }
     void add(const BBox& box, std::uint32_t prim) {
         refs.push_back({{box.lower.x, box.lower.y, box.lower.z}, prim, {box.upper.x, box.upper.y, box.upper.z}});
-        const vfloat4 lo = lower_of(refs.back()), hi = upper_of(refs.back());
+        // From the box, not read back from the reference just stored: a vector load of
+        // data written as scalars waits for the stores to drain (no store forwarding).
+        const vfloat4 lo(box.lower.x, box.lower.y, box.lower.z, 0.0f), hi(box.upper.x, box.upper.y, box.upper.z, 0.0f);
         bounds.grow(lo, hi);
         centroids.grow(centroid_of(lo, hi));
     }
