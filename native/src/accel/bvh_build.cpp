@@ -377,6 +377,18 @@ struct BuildParams {
     std::uint32_t sah_depth_limit;
     float traversal_cost, intersection_cost;
 
+    // Bins for a range of `count` primitives: config.bins, but no more than one per
+    // kPrimsPerBin primitives (and at least kMinBins). A small range fills few of 32 bins,
+    // while the sweep costs the same for every bin, empty or not: with conference's 22K
+    // ranges of 17 to 64 primitives that made the sweep 10 % of the build. Their SAH cost
+    // moved by under 0.3 % either way (conference, sibenik, bunny).
+    static constexpr int kPrimsPerBin = 4;
+    static constexpr int kMinBins = 8;
+    int bins_for(std::uint32_t count) const {
+        return std::clamp(static_cast<int>(std::min<std::uint32_t>(count, 1u << 20)) / kPrimsPerBin,
+                          std::min(kMinBins, bins), bins);
+    }
+
     explicit BuildParams(const BvhBuildConfig& config)
         : bins(std::clamp(config.bins, 2, kMaxBins)),
           max_leaf(std::clamp<std::uint32_t>(config.max_leaf_size, 1, kMaxLeafTriangles)),
@@ -637,7 +649,7 @@ private:
         const bool coincide = centroids_coincide(task.centroids);
         if (coincide || task.depth >= params_.sah_depth_limit) return split(task, median(task));
 
-        const CentroidBinning map(task.centroids, params_.bins);
+        const CentroidBinning map(task.centroids, params_.bins_for(count));
         bin_primitives(refs_ + task.begin, count, map, bins_);
         const SplitChoice choice = best_binned_split(bins_, map);
         if (params_.leaf_is_cheaper(count, task.bounds, choice.cost))
