@@ -16,6 +16,13 @@ namespace {
 constexpr int kMaxBins = 64;
 constexpr int kAxes = 3;
 
+// Subtrees of at most this many primitives are built by exact SAH sweeps over every split
+// position instead of by bins. Most nodes are in such subtrees (on conference 192K of the
+// 222K nodes that get a split evaluated have at most 16 primitives), and for them sorting
+// a few centroids costs less than clearing and sweeping 3 x 32 bins. The sweep sees every
+// split the bins see, so its choice is never worse.
+constexpr std::uint32_t kSmallSubtreePrims = 16;
+
 // One primitive as the builder sees it, laid out like a BvhNode: its box, with the
 // primitive's index in the lower corner's spare fourth word. Partitioning moves box and
 // index together, so every pass streams through one array instead of gathering boxes
@@ -331,8 +338,9 @@ SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t e
     }
     SplitRanges out{};
     out.mid = i;
-    out.left_centroids = centroid_bounds(refs, begin, out.mid);
-    out.right_centroids = centroid_bounds(refs, out.mid, end);
+    // A side small enough for the small-subtree builder ranks its own centroids.
+    if (out.mid - begin > kSmallSubtreePrims) out.left_centroids = centroid_bounds(refs, begin, out.mid);
+    if (end - out.mid > kSmallSubtreePrims) out.right_centroids = centroid_bounds(refs, out.mid, end);
     return out;
 }
 
@@ -434,12 +442,6 @@ struct NodeWriter {
     }
 };
 
-// Subtrees of at most this many primitives are built by exact SAH sweeps over every split
-// position instead of by bins. Most nodes are in such subtrees (on conference 192K of the
-// 222K nodes that get a split evaluated have at most 16 primitives), and for them sorting
-// a few centroids costs less than clearing and sweeping 3 x 32 bins. The sweep sees every
-// split the bins see, so its choice is never worse.
-constexpr std::uint32_t kSmallSubtreePrims = 16;
 
 // The positions 0, 1, ..., kSmallSubtreePrims - 1 as floats, for lane-wise comparisons.
 constexpr std::array<float, kSmallSubtreePrims> kLanePositions = [] {
