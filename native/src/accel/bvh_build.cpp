@@ -117,10 +117,19 @@ struct CentroidBinning {
     vfloat4 bin_coordinates(vfloat4 centroid) const {
         return vmin(vmax((centroid - origin4) * scale4, vfloat4(0.0f)), last_bin4);
     }
-    // Whether a centroid's bin on usable `axis` is below `bin`, without converting to int:
-    // for a clamped coordinate x >= 0, int(x) < bin exactly when x < bin.
-    bool below(float centroid, int axis, int bin) const {
-        return !((centroid - origin[axis]) * scale[axis] >= static_cast<float>(bin));
+};
+
+// Whether a primitive's centroid falls in a bin below `bin` on usable `axis`, with the
+// binning's arithmetic but no conversion to int: for a clamped coordinate x >= 0, int(x) <
+// bin exactly when x < bin.
+struct GoesLeft {
+    int axis;
+    float origin, scale, threshold;
+
+    GoesLeft(const CentroidBinning& map, int split_axis, int bin)
+        : axis(split_axis), origin(map.origin[axis]), scale(map.scale[axis]), threshold(static_cast<float>(bin)) {}
+    bool operator()(const PrimRef& r) const {
+        return !((r.lower[axis] * 0.5f + r.upper[axis] * 0.5f - origin) * scale >= threshold);
     }
 };
 
@@ -324,20 +333,19 @@ Box4 centroid_bounds(const PrimRef* refs, std::uint32_t begin, std::uint32_t end
 // grown inside the partition loop they made it wait on min/max chains.
 SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t end, const CentroidBinning& map,
                              int axis, int bin) {
-    const auto goes_left = [&](const PrimRef& r) {
-        return map.below(r.lower[axis] * 0.5f + r.upper[axis] * 0.5f, axis, bin);
-    };
-    std::uint32_t i = begin, j = end;
+    const GoesLeft goes_left(map, axis, bin);
+    PrimRef* i = refs + begin;
+    PrimRef* j = refs + end;
     while (true) {
-        while (i < j && goes_left(refs[i])) ++i;
-        while (i < j && !goes_left(refs[j - 1])) --j;
+        while (i < j && goes_left(*i)) ++i;
+        while (i < j && !goes_left(*(j - 1))) --j;
         if (i == j) break;
-        std::swap(refs[i], refs[j - 1]);
+        std::swap(*i, *(j - 1));
         ++i;
         --j;
     }
     SplitRanges out{};
-    out.mid = i;
+    out.mid = static_cast<std::uint32_t>(i - refs);
     // A side small enough for the small-subtree builder ranks its own centroids.
     if (out.mid - begin > kSmallSubtreePrims) out.left_centroids = centroid_bounds(refs, begin, out.mid);
     if (end - out.mid > kSmallSubtreePrims) out.right_centroids = centroid_bounds(refs, out.mid, end);
