@@ -251,16 +251,16 @@ struct AxisSweepMinimum {
         cost = select(better, costs, cost);
         position = select(better, vfloat4(static_cast<float>(at)), position);
     }
-    // The lowest cost over the axes; a tie goes to the lower axis.
+    // The lowest cost over the axes; a tie goes to the lower axis. Without a branch per
+    // axis: which axis wins is what a predictor cannot know.
     SplitChoice choice() const {
-        float costs[4], positions[4];
-        cost.store(costs);
+        const float lowest = reduce_min(cost);  // lane 3 is never updated: +inf
+        const int at_lowest = (cost == vfloat4(lowest)).bits() & 0x7;
+        if (!(lowest < kInfinity) || at_lowest == 0) return {};
+        const int axis = first_lane(at_lowest);
+        float positions[4];
         position.store(positions);
-        SplitChoice best;
-        for (int a = 0; a < kAxes; ++a) {
-            if (costs[a] < best.cost) best = {a, static_cast<std::uint32_t>(positions[a]), costs[a]};
-        }
-        return best;
+        return {axis, static_cast<std::uint32_t>(positions[axis]), lowest};
     }
 };
 
@@ -562,10 +562,14 @@ private:
     // The three axes' sweeps side by side: position i of axis a is the primitive of the
     // i-th lowest rank in set.ranks[a].
     SplitChoice best_split(const NodeSet& set, std::uint32_t count, const float* extent) const {
+        // Each axis' order, all three in one loop: a loop's exit is a mispredicted branch.
         std::uint8_t order[kAxes][kSmallSubtreePrims];
-        for (int a = 0; a < kAxes; ++a) {
-            std::uint32_t i = 0;
-            for (RankSet rest = set.ranks[a]; rest != 0; rest &= rest - 1) order[a][i++] = by_rank_[a][lowest(rest)];
+        RankSet rest[kAxes] = {set.ranks[0], set.ranks[1], set.ranks[2]};
+        for (std::uint32_t i = 0; i < count; ++i) {
+            for (int a = 0; a < kAxes; ++a) {
+                order[a][i] = by_rank_[a][lowest(rest[a])];
+                rest[a] &= rest[a] - 1;
+            }
         }
         // All centroids level on an axis: nothing to split by there.
         const vbool4 usable = vfloat4(extent[0], extent[1], extent[2], 0.0f) > vfloat4(0.0f);
@@ -633,17 +637,19 @@ public:
         out_.topo.nodes.emplace_back();
         store_box(bounds, out_.topo.nodes[0]);
         stack_.push_back({0, 0, count, 0, bounds, centroids});
-        // Cancellation is polled every this many binned nodes: often enough to stop a
-        // multi-second build within milliseconds, rarely enough to cost nothing.
-        constexpr std::uint32_t kCancelPollNodes = 256;
-        std::uint32_t until_poll = kCancelPollNodes;
+        // Cancellation is polled after about this many primitives' worth of work (a node
+        // costs about its primitive count, ~6 ns each): a poll every ~0.4 ms, where polling
+        // by node count left the first, largest nodes of a big build unpolled for 50 ms.
+        constexpr std::uint64_t kCancelPollPrims = 1u << 16;
+        std::uint64_t work_since_poll = 0;
         while (!stack_.empty()) {
-            if (--until_poll == 0) {
-                until_poll = kCancelPollNodes;
-                throw_if_cancelled(cancel_);
-            }
             const BuildTask task = stack_.back();
             stack_.pop_back();
+            work_since_poll += task.end - task.begin;
+            if (work_since_poll >= kCancelPollPrims) {
+                work_since_poll = 0;
+                throw_if_cancelled(cancel_);
+            }
             build_node(task);
         }
         BvhTopology& topo = out_.topo;
