@@ -450,7 +450,6 @@ struct NodeWriter {
     }
 };
 
-
 // The positions 0, 1, ..., kSmallSubtreePrims - 1 as floats, for lane-wise comparisons.
 constexpr std::array<float, kSmallSubtreePrims> kLanePositions = [] {
     std::array<float, kSmallSubtreePrims> p{};
@@ -475,7 +474,7 @@ public:
         refs_ = refs;
         next_leaf_prim_ = begin;
         gather(refs + begin, count);
-        const RankSet all = count == 32 ? ~RankSet{0} : (RankSet{1} << count) - 1;
+        const RankSet all = count == 32 ? ~RankSet{0} : (RankSet{1} << count) - 1;  // ranks 0 .. count - 1
         build_node(node, {all, all, all}, depth, bounds);
     }
 
@@ -733,7 +732,6 @@ BvhTopology build_over_refs(PrimRefArray& input, const BvhBuildConfig& config) {
     const auto count = static_cast<std::uint32_t>(input.refs.size());
     return BvhBuilder(input.refs, config).build(count, input.bounds, input.centroids);
 }
-
 
 double half_area_in_double(const BvhNode& node) {
     double e[3];

@@ -1,6 +1,10 @@
 // Top-down binned-SAH BVH builder (Wald 2007, "On fast construction of SAH-based
 // bounding volume hierarchies"). The builder only sees primitive boxes and returns the
 // node array plus a permutation of the primitives; the caller gathers triangle data.
+// One array of primitive references (box and index, 32 bytes) is binned on centroids and
+// partitioned in place, nodes go straight into the flattened depth-first layout, and
+// subtrees of up to 16 primitives are built by exact SAH sweeps instead of bins (see
+// bvh_build.cpp). One thread; the output depends only on the input.
 #pragma once
 
 #include <atomic>
@@ -18,6 +22,7 @@ namespace tandem {
 
 struct BvhBuildConfig {
     // 32 bins: past ~16 the SAH quality gain is below 1 %, and 32 keeps the bin arrays in L1.
+    // A range of fewer than 4 * bins primitives gets one bin per 4 of them (at least 8).
     int bins = 32;
     // SAH costs relative to one triangle test. A box test of two children costs about as
     // much as one watertight triangle test in our kernels.
