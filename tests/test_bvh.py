@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 import pytest
-from meshes import grid, sphere
+from meshes import grid, sphere, triangle_soup
 
 import tandem_core
 
@@ -69,3 +69,34 @@ def test_threads_give_identical_answers(rng):
     many = scene.intersect(origins, directions, threads=0)
     for key in ("t", "prim", "u", "v"):
         assert np.array_equal(one[key], many[key])
+
+
+def test_the_build_is_deterministic(rng):
+    vertices, indices = triangle_soup(rng, count=20000)
+    first, second = (tandem_core.Scene(vertices, indices) for _ in range(2))
+    a, b = first.tree_stats("bvh"), second.tree_stats("bvh")
+    for key in ("nodes", "leaves", "max_depth", "mean_leaf_depth", "sah_cost"):
+        assert a[key] == b[key], key
+    origins = rng.uniform(-12, 12, (20000, 3)).astype(np.float32)
+    directions = rng.normal(size=(20000, 3)).astype(np.float32)
+    one, two = first.intersect(origins, directions), second.intersect(origins, directions)
+    for key in ("t", "prim", "u", "v"):
+        assert np.array_equal(one[key], two[key])
+
+
+@pytest.mark.parametrize("scale", [1e-20, 1e30])
+def test_extreme_scales_build_finite_trees(rng, scale):
+    # Tiny and huge coordinates (the API's limit is 1e30), and both in one scene: the bin
+    # grid must stay finite whatever the centroid extents.
+    vertices, indices = triangle_soup(rng, count=5000)
+    vertices = (vertices * (scale / np.abs(vertices).max())).astype(np.float32)
+    vertices[:30] = np.float32(1e-30)  # a few triangles collapsed near the origin
+    scene = tandem_core.Scene(vertices, indices)
+    stats = scene.tree_stats("bvh")
+    assert np.isfinite(stats["sah_cost"]) and stats["max_depth"] <= 81
+    assert stats["tri_refs"] == len(indices)
+    origins = np.zeros((64, 3), np.float32)
+    directions = rng.normal(size=(64, 3)).astype(np.float32)
+    hits = scene.intersect(origins, directions)
+    reference = scene.intersect(origins, directions, tree="bsp")
+    assert np.array_equal(hits["prim"] >= 0, reference["prim"] >= 0)
