@@ -460,6 +460,7 @@ constexpr std::array<float, kSmallSubtreePrims> kLanePositions = [] {
 // One bit per rank in an axis' centroid order.
 using RankSet = std::uint32_t;
 static_assert(kSmallSubtreePrims <= 32, "a subtree's ranks must fit a RankSet");
+static_assert(kSmallSubtreePrims % 4 == 0, "the rank count reads whole vectors of keys");
 
 // Builds a small subtree from local copies of its primitives. The centroids are ranked
 // once per axis. A node is then, per axis, the set of ranks its primitives hold: walking
@@ -499,15 +500,15 @@ private:
 
     // Ranks the primitives by one axis' centroids, stably: primitive i comes after every
     // j < i with key_j <= key_i and every j > i with key_j < key_i. Counted four at a time
-    // in SIMD over all kSmallSubtreePrims keys (the padding ranks last): no data-dependent
-    // branch, where an insertion sort mispredicted about once per element.
+    // in SIMD (the +inf padding of the last vector ranks last): no data-dependent branch,
+    // where an insertion sort mispredicted about once per element.
     void rank_by_key(int axis, std::uint32_t count) {
         const float* key = key_[axis];
         for (std::uint32_t i = 0; i < count; ++i) {
             const vfloat4 ki(key[i]);
             const vfloat4 position(static_cast<float>(i));
             int rank = 0;
-            for (std::uint32_t v = 0; v < kSmallSubtreePrims; v += 4) {
+            for (std::uint32_t v = 0; v < count; v += 4) {
                 const vfloat4 kj = vfloat4::load(key + v);
                 const vbool4 before = vfloat4::load(kLanePositions.data() + v) < position;
                 rank += std::popcount(static_cast<unsigned>(select(before, kj <= ki, kj < ki).bits()));
