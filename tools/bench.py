@@ -20,7 +20,8 @@ Records (a JSON list):
 PNG plots of the packet sizes, the walkthrough and of error against time go next to the JSON.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
 (coincident duplicate triangles) as agreeing. Seconds are wall time of one call on arrays
-already in memory (ray generation is not timed), the best of --repeat calls.
+already in memory (ray generation is not timed), the best of --repeat calls; build seconds
+are one build, or the fastest of --build-repeat.
 """
 
 import argparse
@@ -159,8 +160,12 @@ def bench_scene(name, args, records):
     # "coupled" uses both trees.
     built = ("bvh", "bsp") if "coupled" in args.tandem_trees else args.tandem_trees
     for tree in dict.fromkeys(t for t in built if t != "coupled"):
-        record = {"kind": "build", "scene": spec.name, "triangles": triangles, **scene.tree_stats(tree)}
-        records.append(record)
+        stats = scene.tree_stats(tree)
+        # Later builds of the same mesh in fresh scenes: the same tree, the fastest time.
+        for _ in range(args.build_repeat - 1):
+            again = tandem_core.Scene(mesh.vertices, mesh.indices).tree_stats(tree)
+            stats["seconds"] = min(stats["seconds"], again["seconds"])
+        records.append({"kind": "build", "scene": spec.name, "triangles": triangles, **stats})
     oracle = EmbreeOracle(mesh.vertices, mesh.indices)
     records.append(
         {
@@ -397,6 +402,16 @@ def parse_counts(text):
     return counts
 
 
+def parse_positive(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError("must be at least 1")
+    return value
+
+
 def parse_resolution(text):
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -436,6 +451,12 @@ def main(argv=None):
     )
     parser.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default 1024x1024)")
     parser.add_argument("--repeat", type=int, default=None, help="calls per measurement; the best is kept")
+    parser.add_argument(
+        "--build-repeat",
+        type=parse_positive,
+        default=1,
+        help="builds per Tandem tree and scene; the fastest is reported",
+    )
     parser.add_argument("--json", default=str(ROOT / "results" / "bench.json"))
     parser.add_argument("--scenes-dir", default=None)
     parser.add_argument("--quick", action="store_true", help="256x256 rays and one call per measurement")
