@@ -24,7 +24,8 @@ PNG plots of the packet sizes, the walkthrough and of error against time go next
 memory (ray generation is not timed), the best of --repeat calls: the calling thread's CPU
 time for one-thread calls (Embree, and Tandem with one thread: both trace on the calling
 thread; the machine's other load does not inflate it), wall time for more threads
-("clock" in each trace record).
+("clock" in each trace record). Build seconds are one build, or the fastest of
+--build-repeat, timed the same way.
 """
 
 import argparse
@@ -173,8 +174,15 @@ def bench_scene(name, args, records):
             seconds = clock() - t0
             if stats["build_threads"] != threads:
                 continue  # this tree's builder does not take that many threads
+            wall = stats["seconds"]
+            # Later builds of the same mesh in fresh scenes: the same tree, the fastest time.
+            for _ in range(args.build_repeat - 1):
+                again = tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=threads)
+                t0 = clock()
+                wall = min(wall, again.tree_stats(tree)["seconds"])
+                seconds = min(seconds, clock() - t0)
             record = {"kind": "build", "scene": spec.name, "triangles": triangles, **stats}
-            records.append(record | {"seconds": seconds, "wall_seconds": stats["seconds"], "clock": clock_name})
+            records.append(record | {"seconds": seconds, "wall_seconds": wall, "clock": clock_name})
     oracle = EmbreeOracle(mesh.vertices, mesh.indices)
     records.append(
         {
@@ -313,9 +321,9 @@ def markdown(records):
         )
     lines.append(
         "| scene | triangles | tree | build threads | build s | MB | bytes / tri | nodes (K) | tri refs (K) "
-        "| max depth | mean leaf depth | tris / non-empty leaf |"
+        "| max depth | mean leaf depth | tris / non-empty leaf | SAH cost |"
     )
-    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def number(r, key, fmt):
         return fmt.format(r[key]) if r.get(key) is not None else "n/a"
@@ -330,7 +338,7 @@ def markdown(records):
             f"| {mb} | {per_tri} "
             f"| {nodes} | {refs} "
             f"| {number(r, 'max_depth', '{}')} | {number(r, 'mean_leaf_depth', '{:.1f}')} "
-            f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} |"
+            f"| {number(r, 'mean_tris_per_leaf', '{:.2f}')} | {number(r, 'sah_cost', '{:.1f}')} |"
         )
     lines.append("")
     lines.append(
@@ -453,6 +461,16 @@ def parse_counts(text):
     return counts
 
 
+def parse_positive(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError("must be at least 1")
+    return value
+
+
 def parse_resolution(text):
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -492,6 +510,12 @@ def main(argv=None):
     )
     parser.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default 1024x1024)")
     parser.add_argument("--repeat", type=int, default=None, help="calls per measurement; the best is kept")
+    parser.add_argument(
+        "--build-repeat",
+        type=parse_positive,
+        default=1,
+        help="builds per Tandem tree and scene; the fastest is reported",
+    )
     parser.add_argument("--json", default=str(ROOT / "results" / "bench.json"))
     parser.add_argument("--scenes-dir", default=None)
     parser.add_argument("--quick", action="store_true", help="256x256 rays and one call per measurement")

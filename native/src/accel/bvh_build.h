@@ -1,6 +1,10 @@
 // Top-down binned-SAH BVH builder (Wald 2007, "On fast construction of SAH-based
 // bounding volume hierarchies"). The builder only sees primitive boxes and returns the
 // node array plus a permutation of the primitives; the caller gathers triangle data.
+// One array of primitive references (box and index, 32 bytes) is binned on centroids and
+// partitioned in place, nodes go straight into the flattened depth-first layout, and
+// subtrees of up to 16 primitives are built by exact SAH sweeps instead of bins (see
+// bvh_build.cpp). One thread; the output depends only on the input.
 #pragma once
 
 #include <atomic>
@@ -18,6 +22,7 @@ namespace tandem {
 
 struct BvhBuildConfig {
     // 32 bins: past ~16 the SAH quality gain is below 1 %, and 32 keeps the bin arrays in L1.
+    // A range of fewer than 4 * bins primitives gets one bin per 4 of them (at least 8).
     int bins = 32;
     // SAH costs relative to one triangle test. A box test of two children costs about as
     // much as one watertight triangle test in our kernels.
@@ -47,6 +52,13 @@ BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildC
 // leaf triangles. Records the build time and sizes in Bvh::stats.
 Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices,
               const BvhBuildConfig& config = {});
+
+// The SAH cost of a built tree: traversal_cost per interior node and intersection_cost per
+// leaf triangle, each weighted by its box's surface area relative to the root's (the
+// probability that a random ray through the root visits it). Areas are taken in double so
+// that boxes spanning most of the float range neither overflow nor give NaN; a root without
+// area (every triangle on one point or line) weights every node by 1.
+double bvh_sah_cost(std::span<const BvhNode> nodes, float traversal_cost, float intersection_cost);
 
 // Upper bound on BvhBuildConfig::max_leaf_size: kernels keep per-leaf scratch on the stack.
 constexpr std::uint32_t kMaxLeafTriangles = 32;

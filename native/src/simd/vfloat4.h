@@ -108,6 +108,25 @@ TANDEM_SIMD_INLINE vfloat4 vabs(vfloat4 a) { return vfloat4(_mm_andnot_ps(_mm_se
 TANDEM_SIMD_INLINE void transpose(vfloat4& a, vfloat4& b, vfloat4& c, vfloat4& d) {
     _MM_TRANSPOSE4_PS(a.m, b.m, c.m, d.m);
 }
+// Lanes 0-2 of a, lane 3 zero (for 3-vectors whose fourth lane carries other data).
+TANDEM_SIMD_INLINE vfloat4 clear_lane3(vfloat4 a) { return vfloat4(_mm_blend_ps(a.m, _mm_setzero_ps(), 0x8)); }
+// The xyz lanes of three vectors transposed: x = (a0, b0, c0, 0), y = (a1, b1, c1, 0),
+// z = (a2, b2, c2, 0).
+TANDEM_SIMD_INLINE void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, vfloat4& y, vfloat4& z) {
+    const __m128 ab_low = _mm_unpacklo_ps(a.m, b.m);   // a0 b0 a1 b1
+    const __m128 ab_high = _mm_unpackhi_ps(a.m, b.m);  // a2 b2 a3 b3
+    const __m128 c_low = _mm_unpacklo_ps(c.m, _mm_setzero_ps());   // c0 0 c1 0
+    const __m128 c_high = _mm_unpackhi_ps(c.m, _mm_setzero_ps());  // c2 0 c3 0
+    x = vfloat4(_mm_movelh_ps(ab_low, c_low));
+    y = vfloat4(_mm_movehl_ps(c_low, ab_low));
+    z = vfloat4(_mm_movelh_ps(ab_high, c_high));
+}
+// Each lane rounded toward zero (to an integer-valued float).
+TANDEM_SIMD_INLINE vfloat4 truncate(vfloat4 a) { return vfloat4(_mm_round_ps(a.m, _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC)); }
+// Each lane converted to int32 toward zero; lanes must lie within the int32 range.
+TANDEM_SIMD_INLINE void store_truncated(vfloat4 a, std::int32_t* out) {
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_cvttps_epi32(a.m));
+}
 
 #else  // portable fallback: plain per-lane arithmetic with the same semantics
 
@@ -185,6 +204,16 @@ inline void transpose(vfloat4& a, vfloat4& b, vfloat4& c, vfloat4& d) {
     const vfloat4 r[4] = {a, b, c, d};
     vfloat4* out[4] = {&a, &b, &c, &d};
     for (int i = 0; i < 4; ++i) *out[i] = {r[0].v[i], r[1].v[i], r[2].v[i], r[3].v[i]};
+}
+inline vfloat4 clear_lane3(vfloat4 a) { return {a.v[0], a.v[1], a.v[2], 0.0f}; }
+inline void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, vfloat4& y, vfloat4& z) {
+    x = {a.v[0], b.v[0], c.v[0], 0.0f};
+    y = {a.v[1], b.v[1], c.v[1], 0.0f};
+    z = {a.v[2], b.v[2], c.v[2], 0.0f};
+}
+inline vfloat4 truncate(vfloat4 a) { return {std::trunc(a.v[0]), std::trunc(a.v[1]), std::trunc(a.v[2]), std::trunc(a.v[3])}; }
+inline void store_truncated(vfloat4 a, std::int32_t* out) {
+    for (int i = 0; i < 4; ++i) out[i] = static_cast<std::int32_t>(a.v[i]);
 }
 
 #endif
