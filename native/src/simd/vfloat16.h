@@ -72,13 +72,9 @@ TANDEM_SIMD_INLINE vbool16 signbit(vfloat16 a) { return vbool16(_mm512_movepi32_
 TANDEM_SIMD_INLINE vfloat16 vabs(vfloat16 a) {
     return vfloat16(_mm512_castsi512_ps(_mm512_and_si512(_mm512_castps_si512(a.m), _mm512_set1_epi32(INT32_MAX))));
 }
-TANDEM_SIMD_INLINE float reduce_min(vfloat16 a) {
-    alignas(64) float v[16];
-    a.store(v);
-    float m = v[0];
-    for (int i = 1; i < 16; ++i) m = v[i] < m ? v[i] : m;
-    return m;
-}
+// The smallest lane (lanes are not NaN where the kernels reduce: entry distances of hit
+// lanes, +inf elsewhere), by a shuffle tree rather than 15 scalar compares.
+TANDEM_SIMD_INLINE float reduce_min(vfloat16 a) { return _mm512_reduce_min_ps(a.m); }
 
 using vfloatw = vfloat16;
 
@@ -137,12 +133,11 @@ TANDEM_SIMD_INLINE vfloat8 vmin(vfloat8 a, vfloat8 b) { return vfloat8(_mm256_mi
 TANDEM_SIMD_INLINE vfloat8 vmax(vfloat8 a, vfloat8 b) { return vfloat8(_mm256_max_ps(b.m, a.m)); }
 TANDEM_SIMD_INLINE vbool8 signbit(vfloat8 a) { return vbool8(_mm256_castsi256_ps(_mm256_srai_epi32(_mm256_castps_si256(a.m), 31))); }
 TANDEM_SIMD_INLINE vfloat8 vabs(vfloat8 a) { return vfloat8(_mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.m)); }
+// The smallest lane (not NaN where the kernels reduce), by halving twice.
 TANDEM_SIMD_INLINE float reduce_min(vfloat8 a) {
-    alignas(32) float v[8];
-    a.store(v);
-    float m = v[0];
-    for (int i = 1; i < 8; ++i) m = v[i] < m ? v[i] : m;
-    return m;
+    const __m128 half = _mm_min_ps(_mm256_castps256_ps128(a.m), _mm256_extractf128_ps(a.m, 1));
+    const __m128 quarter = _mm_min_ps(half, _mm_movehl_ps(half, half));
+    return _mm_cvtss_f32(_mm_min_ss(quarter, _mm_shuffle_ps(quarter, quarter, 1)));
 }
 
 using vfloatw = vfloat8;
