@@ -11,7 +11,7 @@ Records (a JSON list):
   {"kind": "machine", ...} once per run.
   {"kind": "walkthrough", "scene", "triangles", "strategy", "ray_type", "views", "rays",
    "seconds", "mrays_per_s", ...} with --walkthrough (see tools/walkthrough.py); ray_type
-   "all" counts every ray over the render's wall time, the others their trace time.
+   "all" counts every ray over the renders' CPU time, the others their trace time.
   {"kind": "error_vs_time", "scene", "strategy", "samples", "seconds", "rmse", "relmse",
    "relative_rmse", "estimated_error"} with --error-vs-time (see tools/convergence.py);
    with --cycles also Tandem and Cycles in Blender (strategy "tandem"/"cycles", see

@@ -671,10 +671,6 @@ nb::dict tree_report(const Scene& scene, TreeKind tree) {
     return d;
 }
 
-const char* mode_name(std::size_t mode) {
-    static constexpr const char* kNames[kModeCount] = {"single", "simd", "bundle", "wide"};
-    return kNames[mode];
-}
 
 // One ray type's counts: totals, plus the route(s) its rays took. "tree" and "mode" join
 // the routes' names with '+' when a type was split (coherent bundles and the rest).
@@ -689,12 +685,12 @@ nb::dict ray_type_report(const RayTypeCounts& c) {
             if (c.rays[t][m] == 0) continue;
             nb::dict r;
             r["tree"] = tree_name(static_cast<TreeKind>(t));
-            r["mode"] = mode_name(m);
+            r["mode"] = mode_name(static_cast<TraceMode>(m));
             r["rays"] = c.rays[t][m];
             r["seconds"] = c.seconds[t][m];
             routes.append(r);
             join(trees, tree_name(static_cast<TreeKind>(t)));
-            join(modes, mode_name(m));
+            join(modes, mode_name(static_cast<TraceMode>(m)));
         }
     }
     nb::dict d;
@@ -830,8 +826,7 @@ NB_MODULE(tandem_core, m) {
                                        RayType::AmbientOcclusion, RayType::DiffuseBounce}) {
                 if (ray_type == ray_type_name(type)) {
                     const TraceRoute r = route(parsed, type, coherent, active_trace_kernels().wide_packet_width);
-                    static constexpr const char* kModes[] = {"single", "simd", "bundle", "wide"};
-                    return nb::make_tuple(tree_name(r.tree), kModes[static_cast<int>(r.mode)]);
+                    return nb::make_tuple(tree_name(r.tree), mode_name(r.mode));
                 }
             }
             fail("unknown ray type '" + ray_type + "' (primary, shadow, secondary, ao, gi)");

@@ -24,6 +24,16 @@ TraceMode parse_mode(const std::string& name) {
     throw std::invalid_argument("unknown mode '" + name + "' (available: 'single', 'simd', 'bundle', 'wide')");
 }
 
+const char* mode_name(TraceMode mode) {
+    switch (mode) {
+        case TraceMode::Single: return "single";
+        case TraceMode::Simd: return "simd";
+        case TraceMode::Bundle: return "bundle";
+        case TraceMode::Wide: return "wide";
+    }
+    return "?";
+}
+
 const char* tree_name(TreeKind tree) {
     switch (tree) {
         case TreeKind::Bvh: return "bvh";

@@ -40,6 +40,7 @@ constexpr bool valid_bundle_side(unsigned side) { return side == 4 || side == 8 
 TreeKind parse_tree(const std::string& name);   // throws std::invalid_argument
 TraceMode parse_mode(const std::string& name);  // throws std::invalid_argument
 const char* tree_name(TreeKind tree);
+const char* mode_name(TraceMode mode);  // the name parse_mode takes
 
 // A batch of rays given as the caller's flat arrays (origins and directions as N x 3
 // floats; tmin and tmax per ray, or one value for all when the pointer is null). Rays are
