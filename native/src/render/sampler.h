@@ -70,28 +70,63 @@ constexpr std::uint32_t reverse_bits(std::uint32_t x) {
     return (x >> 16) | (x << 16);
 }
 
-// Owen scrambling of a 32-bit fraction: each bit flipped by a hash of the bits above it
-// (Laine & Karras 2011 permutation on the bit-reversed value, with Burley's constants).
-constexpr std::uint32_t owen_scramble(std::uint32_t x, std::uint32_t seed) {
-    x = reverse_bits(x);
+// Laine & Karras' permutation with Burley's constants, on a bit-reversed fraction: each
+// bit flipped by a hash of the bits below it (in the fraction, the bits above it).
+constexpr std::uint32_t laine_karras_permutation(std::uint32_t x, std::uint32_t seed) {
     x += seed;
     x ^= x * 0x6c50b47cu;
     x ^= x * 0xb82f1e52u;
     x ^= x * 0xc7afe638u;
     x ^= x * 0x8d22f6e6u;
-    return reverse_bits(x);
+    return x;
+}
+
+// Owen scrambling of a 32-bit fraction.
+constexpr std::uint32_t owen_scramble(std::uint32_t x, std::uint32_t seed) {
+    return reverse_bits(laine_karras_permutation(reverse_bits(x), seed));
 }
 
 // The first two Sobol dimensions as 32-bit fractions: van der Corput, and the second
-// dimension's direction numbers v_k = v_{k-1} ^ (v_{k-1} >> 1).
+// dimension, whose direction numbers are v_k = v_{k-1} ^ (v_{k-1} >> 1) from v_0 = 2^31.
 constexpr std::uint32_t sobol_dimension0(std::uint32_t index) { return reverse_bits(index); }
-constexpr std::uint32_t sobol_dimension1(std::uint32_t index) {
+
+namespace detail {
+// The second dimension by its definition: one xor of a direction number per set index bit
+// (32 steps for a scrambled index). Kept as the reference the fast form is checked against.
+constexpr std::uint32_t sobol_dimension1_by_directions(std::uint32_t index) {
     std::uint32_t result = 0, direction = 1u << 31;
     for (; index; index >>= 1, direction ^= direction >> 1) {
         if (index & 1u) result ^= direction;
     }
     return result;
 }
+}  // namespace detail
+
+// The same in five steps, bit-reversed: v_k = (1 + S)^k v_0 with S a right shift, and
+// (1 + S)^k has S^i exactly where C(k, i) is odd, i.e. where i's bits are a subset of k's
+// (Lucas). So bit 31 - i of the result is the parity of the index bits k with i a subset
+// of k: a superset-sum transform over the bit positions, one step per bit of a position
+// (5 for 32 bits). The AO and light samplers draw it for every ray.
+constexpr std::uint32_t sobol_dimension1_reversed(std::uint32_t index) {
+    index ^= (index & 0xAAAAAAAAu) >> 1;   // positions with bit 0 set fold into those without
+    index ^= (index & 0xCCCCCCCCu) >> 2;   // bit 1
+    index ^= (index & 0xF0F0F0F0u) >> 4;   // bit 2
+    index ^= (index & 0xFF00FF00u) >> 8;   // bit 3
+    index ^= (index & 0xFFFF0000u) >> 16;  // bit 4
+    return index;
+}
+constexpr std::uint32_t sobol_dimension1(std::uint32_t index) { return reverse_bits(sobol_dimension1_reversed(index)); }
+static_assert(sobol_dimension1(1u) == detail::sobol_dimension1_by_directions(1u));
+static_assert(sobol_dimension1(0xffffffffu) == detail::sobol_dimension1_by_directions(0xffffffffu));
+static_assert(sobol_dimension1(0x9e3779b9u) == detail::sobol_dimension1_by_directions(0x9e3779b9u));
+static_assert(sobol_dimension1(0x12345678u) == detail::sobol_dimension1_by_directions(0x12345678u));
+static_assert(sobol_dimension1(hash_u32(7u)) == detail::sobol_dimension1_by_directions(hash_u32(7u)));
+
+// The shortcut SampleStream::sample takes, checked against the composition it stands for.
+static_assert(reverse_bits(laine_karras_permutation(0x2545f491u, 0x9e3779b9u)) ==
+              owen_scramble(sobol_dimension0(0x2545f491u), 0x9e3779b9u));
+static_assert(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(0x2545f491u), 0x7f4a7c15u)) ==
+              owen_scramble(sobol_dimension1(0x2545f491u), 0x7f4a7c15u));
 
 struct SampleStream {
     struct Scramble {
@@ -111,8 +146,10 @@ struct SampleStream {
     void sample(std::uint32_t pixel_sample, std::uint32_t sub, std::uint32_t subs, float& sx, float& sy) const {
         const Scramble& r = replicas[pixel_sample & 1u];
         const std::uint32_t index = owen_scramble((pixel_sample >> 1) * subs + sub, r.shuffle);
-        sx = u32_to_unit(owen_scramble(sobol_dimension0(index), r.x));
-        sy = u32_to_unit(owen_scramble(sobol_dimension1(index), r.y));
+        // owen_scramble(sobol_dimension0(index), r.x) and owen_scramble(sobol_dimension1(index),
+        // r.y), without the bit reversals that cancel (reverse_bits is its own inverse).
+        sx = u32_to_unit(reverse_bits(laine_karras_permutation(index, r.x)));
+        sy = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(index), r.y)));
     }
     void sample(std::uint32_t pixel_sample, float& sx, float& sy) const { sample(pixel_sample, 0, 1, sx, sy); }
 };
