@@ -8,7 +8,7 @@ from meshes import grid, room_with_objects, sphere, triangle_soup
 from oracle import assert_same_answers
 
 import tandem_core
-from tools.rays import View, camera_rays
+from tools.rays import View, camera_rays, tile_order_pixels
 
 MODES = ("simd", "bundle", "wide")
 
@@ -20,6 +20,20 @@ def assert_modes_match(scene, origins, directions, tmin=0.0, tmax=np.inf):
 def room_scene():
     vertices, indices = room_with_objects()
     return tandem_core.Scene(vertices, indices), vertices, indices
+
+
+@pytest.mark.parametrize("tile", [4, 8, 16])
+def test_camera_rays_come_in_square_blocks_of_4_16_and_64(tile):
+    """Every pixel once, and each group of 4, 16 (the AVX-512 packet) and 64 consecutive
+    rays of a full tile is a square pixel block, as the renderer emits them."""
+    x, y = tile_order_pixels(64, 48, tile)
+    assert len(x) == 64 * 48 and len(set(zip(x.tolist(), y.tolist()))) == 64 * 48
+    for group, side in ((4, 2), (16, 4), (64, 8)):
+        if group > tile * tile:
+            continue
+        gx, gy = x.reshape(-1, group), y.reshape(-1, group)
+        assert (gx.max(1) - gx.min(1) == side - 1).all() and (gy.max(1) - gy.min(1) == side - 1).all()
+        assert (gx.min(1) % side == 0).all() and (gy.min(1) % side == 0).all()
 
 
 def test_coherent_camera_tiles():

@@ -8,7 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 # Bundles are 8x8 pixels (the paper's wide bundles) made of 2x2 packets; rays are emitted
-# so that consecutive groups of 4 and 64 rays are 2x2 and 8x8 pixel blocks.
+# so that consecutive groups of 4, 16 and 64 rays are 2x2, 4x4 and 8x8 pixel blocks (the
+# packets of a bundle in Morton order, as the renderer emits them): the 4x4 blocks are the
+# 16-ray packets of AVX-512, and more coherent than 8x2 strips.
 TILE = 8
 PACKET = 2
 
@@ -43,20 +45,34 @@ def _basis(view):
     return eye, forward, right, up
 
 
+def _morton_rank(x, y, bits):
+    """Morton (Z-order) index of cell (x, y) of a 2^bits x 2^bits grid: x bits even, y odd."""
+    rank = np.zeros_like(x)
+    for b in range(bits):
+        rank |= ((x >> b) & 1) << (2 * b) | ((y >> b) & 1) << (2 * b + 1)
+    return rank
+
+
 def tile_order_pixels(width, height, tile=TILE, packet=PACKET):
     """Pixel coordinates (x, y) in bundle order: tile x tile blocks (8x8 by default) row by
-    row; inside a block its 2x2 packets row by row; inside a packet its pixels row by row."""
-    ty, tx, py, px, iy, ix = np.meshgrid(
+    row; inside a block its 2x2 packets in Morton order; inside a packet its pixels row by row."""
+    side = tile // packet
+    bits = side.bit_length() - 1
+    if side != 1 << bits:
+        raise ValueError(f"tile / packet must be a power of two, got {tile} / {packet}")
+    cells = np.arange(side * side)
+    cell_x, cell_y = cells % side, cells // side
+    order = np.argsort(_morton_rank(cell_x, cell_y, bits), kind="stable")
+    ty, tx, k, iy, ix = np.meshgrid(
         np.arange(0, height, tile),
         np.arange(0, width, tile),
-        np.arange(0, tile, packet),
-        np.arange(0, tile, packet),
+        np.arange(side * side),
         np.arange(packet),
         np.arange(packet),
         indexing="ij",
     )
-    x = (tx + px + ix).reshape(-1)
-    y = (ty + py + iy).reshape(-1)
+    x = (tx + cell_x[order][k] * packet + ix).reshape(-1)
+    y = (ty + cell_y[order][k] * packet + iy).reshape(-1)
     keep = (x < width) & (y < height)
     return x[keep], y[keep]
 

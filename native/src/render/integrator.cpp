@@ -52,18 +52,23 @@ bool passes_through(const Material& m, const PathVertex& path) {
 // on the scene's scale, and the camera's clip end still holds.
 Ray continued_past(const Ray& ray, float t) { return {ray.origin, ray.dir, std::nextafter(t, kInfinity), ray.tmax}; }
 
-// Pixels of a w x h tile in bundle order: 8x8 blocks row by row, 2x2 packets inside a
-// block row by row, pixels inside a packet row by row (see Scene::intersect's grouping).
+// Pixels of a w x h tile in bundle order: 8x8 blocks row by row, the 2x2 packets of a
+// block in Morton order, pixels inside a packet row by row (as tools/rays.py emits the
+// benchmark's rays). So 4, 16 and 64 consecutive rays are 2x2, 4x4 and 8x8 pixel blocks: the 4x4
+// blocks are AVX-512's 16-ray packets, which trace faster than 8x2 strips (measured:
+// primary rays 1.1-1.3x), and an 8x8 bundle holds the same rays as before.
 void bundle_order(std::uint32_t w, std::uint32_t h, std::vector<std::uint32_t>& order) {
-    constexpr std::uint32_t kBlock = 8, kPacket = 2;
+    constexpr std::uint32_t kBlock = 8, kPacket = 2, kSide = kBlock / kPacket;
+    static_assert(kSide == 4, "the Morton ranks below interleave 2 bits per axis");
     order.clear();
     for (std::uint32_t by = 0; by < h; by += kBlock) {
         for (std::uint32_t bx = 0; bx < w; bx += kBlock) {
-            for (std::uint32_t py = by; py < std::min(by + kBlock, h); py += kPacket) {
-                for (std::uint32_t px = bx; px < std::min(bx + kBlock, w); px += kPacket) {
-                    for (std::uint32_t y = py; y < std::min(py + kPacket, h); ++y) {
-                        for (std::uint32_t x = px; x < std::min(px + kPacket, w); ++x) order.push_back(y * w + x);
-                    }
+            for (std::uint32_t rank = 0; rank < kSide * kSide; ++rank) {
+                // x from the rank's even bits, y from its odd bits.
+                const std::uint32_t px = bx + kPacket * ((rank & 1u) | ((rank >> 1) & 2u));
+                const std::uint32_t py = by + kPacket * (((rank >> 1) & 1u) | ((rank >> 2) & 2u));
+                for (std::uint32_t y = py; y < std::min(py + kPacket, h); ++y) {
+                    for (std::uint32_t x = px; x < std::min(px + kPacket, w); ++x) order.push_back(y * w + x);
                 }
             }
         }
