@@ -27,7 +27,7 @@ def test_camera_rays_come_in_square_blocks_of_4_16_and_64(tile):
     """Every pixel once, and each group of 4, 16 (the AVX-512 packet) and 64 consecutive
     rays of a full tile is a square pixel block, as the renderer emits them."""
     x, y = tile_order_pixels(64, 48, tile)
-    assert len(x) == 64 * 48 and len(set(zip(x.tolist(), y.tolist()))) == 64 * 48
+    assert len(x) == 64 * 48 and len(set(zip(x.tolist(), y.tolist(), strict=True))) == 64 * 48
     for group, side in ((4, 2), (16, 4), (64, 8)):
         if group > tile * tile:
             continue
