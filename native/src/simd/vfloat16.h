@@ -43,6 +43,13 @@ struct vfloat16 {
     TANDEM_SIMD_INLINE explicit vfloat16(__m512 v) : m(v) {}
     TANDEM_SIMD_INLINE vfloat16(float s) : m(_mm512_set1_ps(s)) {}  // NOLINT: broadcast
     TANDEM_SIMD_INLINE static vfloat16 load(const float* p) { return vfloat16(_mm512_loadu_ps(p)); }
+    // Lanes 4k..4k+3 from parts[k], in registers: storing 4-lane values and loading them
+    // as one 16-lane value would stall on store forwarding.
+    TANDEM_SIMD_INLINE static vfloat16 join(const vfloat4 (&parts)[4]) {
+        const __m512 low = _mm512_insertf32x4(_mm512_castps128_ps512(parts[0].m), parts[1].m, 1);
+        const __m512 high = _mm512_insertf32x4(_mm512_castps128_ps512(parts[2].m), parts[3].m, 1);
+        return vfloat16(_mm512_shuffle_f32x4(low, high, _MM_SHUFFLE(1, 0, 1, 0)));
+    }
     TANDEM_SIMD_INLINE void store(float* p) const { _mm512_storeu_ps(p, m); }
     TANDEM_SIMD_INLINE float operator[](int i) const {
         alignas(64) float v[16];
@@ -109,6 +116,8 @@ struct vfloat8 {
     TANDEM_SIMD_INLINE explicit vfloat8(__m256 v) : m(v) {}
     TANDEM_SIMD_INLINE vfloat8(float s) : m(_mm256_set1_ps(s)) {}  // NOLINT: broadcast
     TANDEM_SIMD_INLINE static vfloat8 load(const float* p) { return vfloat8(_mm256_loadu_ps(p)); }
+    // Lanes 4k..4k+3 from parts[k] (as vfloat16::join).
+    TANDEM_SIMD_INLINE static vfloat8 join(const vfloat4 (&parts)[2]) { return vfloat8(_mm256_set_m128(parts[1].m, parts[0].m)); }
     TANDEM_SIMD_INLINE void store(float* p) const { _mm256_storeu_ps(p, m); }
     TANDEM_SIMD_INLINE float operator[](int i) const {
         alignas(32) float v[8];

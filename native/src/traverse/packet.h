@@ -21,49 +21,47 @@ TANDEM_ISA_BEGIN
 // What an unused lane holds: finite, non-zero, and an empty interval.
 inline constexpr Ray kInactiveRay{{0.0f, 0.0f, 0.0f}, {0.0f, 0.0f, 1.0f}, 0.0f, -1.0f};
 
-// The components of `count` (0..4) rays as columns: origin, direction, tmin, tmax, with
-// invalid and missing lanes replaced by kInactiveRay, and which lanes are valid. The rays
-// are read as two 4x4 blocks and transposed (gathering them lane by lane through memory
-// stalled on store forwarding, a sixth of a bundle's time), and checked with
-// ray_is_valid's tests, lane-wise.
-struct RayColumns4 {
-    vfloat4 org[3], dir[3], tmin, tmax;
-    vbool4 valid;
-
-    RayColumns4(const Ray* rays, int count) {
-        static_assert(sizeof(Ray) == 8 * sizeof(float) && offsetof(Ray, dir) == 3 * sizeof(float) &&
-                          offsetof(Ray, tmin) == 6 * sizeof(float) && offsetof(Ray, tmax) == 7 * sizeof(float),
-                      "a Ray is read as 8 floats: origin, dir, tmin, tmax");
-        Ray padded[4];
-        if (count < 4) {
-            for (int i = 0; i < 4; ++i) padded[i] = i < count ? rays[i] : kInactiveRay;
-            rays = padded;
-        }
-        // Ray i's first half (origin, dir.x) and second half (dir.y, dir.z, tmin, tmax) as
-        // rows; transposed, each register holds one component of the 4 rays.
-        const float* f = &rays[0].origin.x;
-        vfloat4 ox = vfloat4::load(f), oy = vfloat4::load(f + 8), oz = vfloat4::load(f + 16);
-        vfloat4 dx = vfloat4::load(f + 24), dy = vfloat4::load(f + 4), dz = vfloat4::load(f + 12);
-        vfloat4 t0 = vfloat4::load(f + 20), t1 = vfloat4::load(f + 28);
-        transpose(ox, oy, oz, dx);
-        transpose(dy, dz, t0, t1);
-        const vfloat4 inf(kInfinity), zero(0.0f);
-        const auto finite = [&](vfloat4 x) { return vabs(x) < inf; };  // false for NaN
-        const vbool4 zero_dir = (dx == zero) & (dy == zero) & (dz == zero);
-        valid = andnot(finite(ox) & finite(oy) & finite(oz) & finite(dx) & finite(dy) & finite(dz), zero_dir) &
-                (t0 <= t1);
-        // Invalid lanes get a harmless ray so no NaN enters the arithmetic.
-        const Ray& none = kInactiveRay;
-        org[0] = select(valid, ox, vfloat4(none.origin.x));
-        org[1] = select(valid, oy, vfloat4(none.origin.y));
-        org[2] = select(valid, oz, vfloat4(none.origin.z));
-        dir[0] = select(valid, dx, vfloat4(none.dir.x));
-        dir[1] = select(valid, dy, vfloat4(none.dir.y));
-        dir[2] = select(valid, dz, vfloat4(none.dir.z));
-        tmin = select(valid, t0, vfloat4(none.tmin));
-        tmax = select(valid, t1, vfloat4(none.tmax));
+// Writes the components of `count` (0..4) rays as columns: origin, direction, tmin, tmax,
+// with invalid and missing lanes replaced by kInactiveRay, and which lanes are valid. The
+// rays are read as two 4x4 blocks and transposed (gathering them lane by lane through
+// memory stalled on store forwarding, a sixth of a bundle's time), and checked with
+// ray_is_valid's tests, lane-wise. A function writing to its caller's fields rather than
+// a struct the caller copies from: GCC copied such a struct's adjacent fields with 32-byte
+// loads of 16-byte stores, which stall on store forwarding too.
+[[gnu::always_inline]] inline void transpose_rays4(const Ray* rays, int count, vfloat4 (&org)[3], vfloat4 (&dir)[3],
+                                                   vfloat4& tmin, vfloat4& tmax, vbool4& valid) {
+    static_assert(sizeof(Ray) == 8 * sizeof(float) && offsetof(Ray, dir) == 3 * sizeof(float) &&
+                      offsetof(Ray, tmin) == 6 * sizeof(float) && offsetof(Ray, tmax) == 7 * sizeof(float),
+                  "a Ray is read as 8 floats: origin, dir, tmin, tmax");
+    Ray padded[4];
+    if (count < 4) {
+        for (int i = 0; i < 4; ++i) padded[i] = i < count ? rays[i] : kInactiveRay;
+        rays = padded;
     }
-};
+    // Ray i's first half (origin, dir.x) and second half (dir.y, dir.z, tmin, tmax) as
+    // rows; transposed, each register holds one component of the 4 rays.
+    const float* f = &rays[0].origin.x;
+    vfloat4 ox = vfloat4::load(f), oy = vfloat4::load(f + 8), oz = vfloat4::load(f + 16);
+    vfloat4 dx = vfloat4::load(f + 24), dy = vfloat4::load(f + 4), dz = vfloat4::load(f + 12);
+    vfloat4 t0 = vfloat4::load(f + 20), t1 = vfloat4::load(f + 28);
+    transpose(ox, oy, oz, dx);
+    transpose(dy, dz, t0, t1);
+    const vfloat4 inf(kInfinity), zero(0.0f);
+    const auto finite = [&](vfloat4 x) { return vabs(x) < inf; };  // false for NaN
+    const vbool4 zero_dir = (dx == zero) & (dy == zero) & (dz == zero);
+    valid = andnot(finite(ox) & finite(oy) & finite(oz) & finite(dx) & finite(dy) & finite(dz), zero_dir) &
+            (t0 <= t1);
+    // Invalid lanes get a harmless ray so no NaN enters the arithmetic.
+    const Ray& none = kInactiveRay;
+    org[0] = select(valid, ox, vfloat4(none.origin.x));
+    org[1] = select(valid, oy, vfloat4(none.origin.y));
+    org[2] = select(valid, oz, vfloat4(none.origin.z));
+    dir[0] = select(valid, dx, vfloat4(none.dir.x));
+    dir[1] = select(valid, dy, vfloat4(none.dir.y));
+    dir[2] = select(valid, dz, vfloat4(none.dir.z));
+    tmin = select(valid, t0, vfloat4(none.tmin));
+    tmax = select(valid, t1, vfloat4(none.tmax));
+}
 
 template <class VF>
 struct RayPacket {
@@ -91,35 +89,29 @@ struct RayPacket {
     // shear constants are computed with the same operations as RayShear, lane by lane.
     void load(const Ray* rays, int count) {
         if constexpr (kWidth == 4) {
-            const RayColumns4 c(rays, count);
-            for (int a = 0; a < 3; ++a) {
-                org[a] = c.org[a];
-                dir[a] = c.dir[a];
-            }
-            tmin = c.tmin;
-            tmax = c.tmax;
-            valid = c.valid;
+            transpose_rays4(rays, count, org, dir, tmin, tmax, valid);
         } else {
-            // Groups of 4 rays, stored side by side and loaded whole.
-            float column[8][kWidth];
+            // Groups of 4 rays, transposed 4 at a time and joined in registers.
+            constexpr int kGroups = kWidth / 4;
+            vfloat4 o[3][kGroups], d[3][kGroups], t0[kGroups], t1[kGroups];
             int valid_bits = 0;
-            for (int g = 0; g < kWidth / 4; ++g) {
+            for (int g = 0; g < kGroups; ++g) {
                 const int in_group = count - 4 * g;
-                const RayColumns4 c(in_group > 0 ? rays + 4 * g : rays, in_group < 0 ? 0 : in_group);
+                vfloat4 go[3], gd[3];
+                vbool4 v;
+                transpose_rays4(in_group > 0 ? rays + 4 * g : rays, in_group < 0 ? 0 : in_group, go, gd, t0[g], t1[g], v);
                 for (int a = 0; a < 3; ++a) {
-                    c.org[a].store(&column[a][4 * g]);
-                    c.dir[a].store(&column[3 + a][4 * g]);
+                    o[a][g] = go[a];
+                    d[a][g] = gd[a];
                 }
-                c.tmin.store(&column[6][4 * g]);
-                c.tmax.store(&column[7][4 * g]);
-                valid_bits |= c.valid.bits() << (4 * g);
+                valid_bits |= v.bits() << (4 * g);
             }
             for (int a = 0; a < 3; ++a) {
-                org[a] = VF::load(column[a]);
-                dir[a] = VF::load(column[3 + a]);
+                org[a] = VF::join(o[a]);
+                dir[a] = VF::join(d[a]);
             }
-            tmin = VF::load(column[6]);
-            tmax = VF::load(column[7]);
+            tmin = VF::join(t0);
+            tmax = VF::join(t1);
             valid = VB::from_bits(valid_bits);
         }
         for (int a = 0; a < 3; ++a) {
