@@ -1,5 +1,6 @@
 #include "bvh_build.h"
 
+#include "../core/huge_pages.h"
 #include "../core/ray.h"
 #include "../simd/vfloat4.h"
 
@@ -633,7 +634,7 @@ public:
         : refs_(refs.data()), params_(config), cancel_(config.cancel), small_(params_, out_) {}
 
     BvhTopology build(std::uint32_t count, const Box4& bounds, const Box4& centroids) {
-        out_.topo.nodes.reserve(2 * static_cast<std::size_t>(count) - 1);
+        reserve_with_huge_pages(out_.topo.nodes, 2 * static_cast<std::size_t>(count) - 1);
         out_.topo.nodes.emplace_back();
         store_box(bounds, out_.topo.nodes[0]);
         stack_.push_back({0, 0, count, 0, bounds, centroids});
@@ -717,7 +718,7 @@ struct PrimRefArray {
     std::vector<PrimRef> refs;
     Box4 bounds, centroids;
 
-    explicit PrimRefArray(std::size_t count) { refs.reserve(count); }
+    explicit PrimRefArray(std::size_t count) { reserve_with_huge_pages(refs, count); }
     void add(const BBox& box, std::uint32_t prim) {
         refs.push_back({{box.lower.x, box.lower.y, box.lower.z}, prim, {box.upper.x, box.upper.y, box.upper.z}});
         // From the box, not read back from the reference just stored: a vector load of
@@ -752,7 +753,7 @@ void gather_leaf_triangles(std::span<const Vec3f> vertices, std::span<const std:
     constexpr std::size_t kIndexLead = 16, kVertexLead = kIndexLead / 2;
     const std::size_t count = refs.size();
     const auto first_index = [&](std::size_t i) { return 3 * static_cast<std::size_t>(refs[i].prim); };
-    tris.reserve(count);
+    reserve_with_huge_pages(tris, count);
     for (std::size_t i = 0; i < count; ++i) {
         if (i + kIndexLead < count) prefetch(&indices[first_index(i + kIndexLead)]);
         if (i + kVertexLead < count) {
