@@ -250,7 +250,12 @@ void trace_batch(const Kernels& kernels, const Source& source, const Sink& sink,
     std::vector<std::vector<Ray>> buffers(workers);
     parallel_chunks(source.size(), kRayChunk, threads, [&](std::size_t begin, std::size_t end, unsigned worker) {
         const std::span<const Ray> rays = source.chunk(begin, end, buffers[worker]);
-        trace_range<kQuery>(kernels, mode, bundle_side, rays, 0, rays.size(), per_worker[worker], OffsetSink<Sink>{sink, begin});
+        // The kernels count into a chunk's own stats on this worker's stack: the workers'
+        // entries of per_worker share cache lines, and counting into them node by node
+        // made two threads slower than one (the line bouncing between the cores).
+        TraceStats chunk_stats;
+        trace_range<kQuery>(kernels, mode, bundle_side, rays, 0, rays.size(), chunk_stats, OffsetSink<Sink>{sink, begin});
+        per_worker[worker] += chunk_stats;
     });
     for (const TraceStats& s : per_worker) stats += s;
 }
