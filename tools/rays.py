@@ -87,11 +87,11 @@ def camera_rays(view, width, height, tile=TILE):
     sy = ((y + 0.5) / height * 2 - 1) * half_h
     directions = forward[None, :] + sx[:, None] * right[None, :] + sy[:, None] * up[None, :]
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    origins = np.broadcast_to(eye, directions.shape)
+    # C order: astype() of the broadcast view kept a column-major layout, which every trace
+    # call then had to copy into rows (5 ms per 1M rays, serial, in the timed call).
+    origins = np.ascontiguousarray(np.broadcast_to(eye, directions.shape), dtype=np.float32)
     n = directions.shape[0]
-    return RaySet(
-        origins.astype(np.float32), directions.astype(np.float32), np.full(n, np.inf, np.float32), "intersect"
-    )
+    return RaySet(origins, directions.astype(np.float32), np.full(n, np.inf, np.float32), "intersect")
 
 
 def offset_ray_origin(points, normals):
