@@ -77,9 +77,17 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<
             const VB hit_left = searching & slab_test_packet(nodes[left], packet, best.cull, t_left);
             const VB hit_right = searching & slab_test_packet(nodes[left + 1], packet, best.cull, t_right);
             if (hit_left.any() && hit_right.any()) {
-                const VF entry_left = select(hit_left, t_left, missed);
-                const VF entry_right = select(hit_right, t_right, missed);
-                const bool left_first = reduce_min(entry_left) <= reduce_min(entry_right);
+                // Nearer child first, except for wide packets' any-hit searches, which stop
+                // at the first blocker wherever it lies: for them the two reductions over
+                // 8 or 16 lanes cost more than the order saves (measured: shadow and AO
+                // rays about 3 % faster in node order).
+                constexpr bool kOrderChildren = kQuery == Query::Closest || VF::kWidth <= 4;
+                bool left_first = true;
+                if constexpr (kOrderChildren) {
+                    const VF entry_left = select(hit_left, t_left, missed);
+                    const VF entry_right = select(hit_right, t_right, missed);
+                    left_first = reduce_min(entry_left) <= reduce_min(entry_right);
+                }
                 stack[top++] = left_first ? Entry{left + 1, t_right, hit_right} : Entry{left, t_left, hit_left};
                 current = left_first ? left : left + 1;
                 lanes = left_first ? hit_left : hit_right;
