@@ -1,6 +1,7 @@
 #include "dispatch.h"
 
 #include <stdexcept>
+#include <string>
 
 #include "../core/cpu_clock.h"
 
@@ -18,10 +19,13 @@ const char* ray_type_name(RayType type) {
 }
 
 Strategy parse_strategy(const std::string& name) {
-    if (name == "coupled") return Strategy::Coupled;
-    if (name == "bsp") return Strategy::Bsp;
-    if (name == "bvh") return Strategy::Bvh;
-    throw std::invalid_argument("strategy must be 'coupled', 'bsp' or 'bvh', got '" + name + "'");
+    std::string choices;  // "'coupled', 'bsp' or 'bvh'"
+    for (std::size_t i = 0; i < kStrategyCount; ++i) {
+        const auto strategy = static_cast<Strategy>(i);
+        if (name == strategy_name(strategy)) return strategy;
+        choices += (i == 0 ? "'" : i + 1 < kStrategyCount ? ", '" : " or '") + std::string(strategy_name(strategy)) + "'";
+    }
+    throw std::invalid_argument("strategy must be " + choices + ", got '" + name + "'");
 }
 
 const char* strategy_name(Strategy strategy) {

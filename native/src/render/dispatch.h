@@ -32,6 +32,7 @@ constexpr std::size_t kRayTypeCount = 5;
 const char* ray_type_name(RayType type);  // "primary", "shadow", "secondary", "ao", "gi"
 
 enum class Strategy : std::uint8_t { Coupled, Bsp, Bvh };
+constexpr std::size_t kStrategyCount = 3;  // Strategy values
 Strategy parse_strategy(const std::string& name);  // throws std::invalid_argument
 const char* strategy_name(Strategy strategy);
 
@@ -43,9 +44,6 @@ struct TraceRoute {
 // rays are coherent), with wide packets of `wide_width` rays available (TraceMode::Wide:
 // 4, 8 or 16 by ISA; TraceKernels::wide_packet_width).
 TraceRoute route(Strategy strategy, RayType type, bool coherent, int wide_width);
-
-constexpr std::size_t kTreeCount = 2;  // TreeKind values
-constexpr std::size_t kModeCount = 4;  // TraceMode values
 
 // Rays and trace seconds (CPU time of the worker threads, summed: core/cpu_clock.h) of one
 // ray type, per route taken.

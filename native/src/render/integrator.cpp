@@ -226,12 +226,12 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         // runs only at surface hits).
         if (!hit.found()) continue;
         const auto prim = static_cast<std::uint32_t>(hit.prim);
-        if (plan_.shading_ao && shading_.materials[shading_.triangle_material[prim]].is_diffuse()) continue;
+        const Material& m = shading_.materials[shading_.triangle_material[prim]];
+        if (plan_.shading_ao && m.is_diffuse()) continue;
         Vec3f n = normalize(scene_.geometric_normal(prim));
         if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the camera sees
         const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
-        const Material& m = shading_.materials[shading_.triangle_material[prim]];
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
                                   stream_key(shading_key(m, wave.paths[i]), SampleUse::AmbientOcclusion));
         for (std::uint32_t j = 0; j < kAoPassRays; ++j) {

@@ -10,19 +10,26 @@
 
 namespace tandem {
 
-TreeKind parse_tree(const std::string& name) {
-    if (name == "bvh") return TreeKind::Bvh;
-    if (name == "bsp") return TreeKind::Bsp;
-    throw std::invalid_argument("unknown tree '" + name + "' (available: 'bvh', 'bsp')");
+namespace {
+
+// The value of an enum with `count` values whose name (name_of) is `name`; otherwise
+// throws, listing the names: "unknown <what> 'x' (available: 'a', 'b')".
+template <class Enum, class NameOf>
+Enum parse_by_name(const std::string& name, std::size_t count, NameOf name_of, const char* what) {
+    std::string available;
+    for (std::size_t i = 0; i < count; ++i) {
+        const auto value = static_cast<Enum>(i);
+        if (name == name_of(value)) return value;
+        available += (i ? ", '" : "'") + std::string(name_of(value)) + "'";
+    }
+    throw std::invalid_argument("unknown " + std::string(what) + " '" + name + "' (available: " + available + ")");
 }
 
-TraceMode parse_mode(const std::string& name) {
-    if (name == "single") return TraceMode::Single;
-    if (name == "simd") return TraceMode::Simd;
-    if (name == "bundle") return TraceMode::Bundle;
-    if (name == "wide") return TraceMode::Wide;
-    throw std::invalid_argument("unknown mode '" + name + "' (available: 'single', 'simd', 'bundle', 'wide')");
-}
+}  // namespace
+
+TreeKind parse_tree(const std::string& name) { return parse_by_name<TreeKind>(name, kTreeCount, tree_name, "tree"); }
+
+TraceMode parse_mode(const std::string& name) { return parse_by_name<TraceMode>(name, kModeCount, mode_name, "mode"); }
 
 const char* mode_name(TraceMode mode) {
     switch (mode) {

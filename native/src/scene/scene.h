@@ -3,6 +3,7 @@
 #pragma once
 
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -31,6 +32,8 @@ enum class TraceMode {
     Wide,    // BVH only: the widest packets of the ISA in use, groups of 16 (AVX-512), 8 (AVX2)
              // or 4 (SSE4.2) consecutive rays, one node or triangle test for all of them
 };
+constexpr std::size_t kTreeCount = 2;  // TreeKind values
+constexpr std::size_t kModeCount = 4;  // TraceMode values
 
 // Rays per side of a bundle: the paper's 8x8 by default; 4x4 and 16x16 for the packet-size
 // comparison of its Fig. 4 (the kernels take up to 64 packets).
