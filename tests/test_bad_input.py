@@ -88,3 +88,10 @@ def test_empty_scene_misses_everything():
     assert (hits["prim"] == -1).all()
     assert not scene.occluded(np.zeros((4, 3)), np.ones((4, 3))).any()
     assert scene.tree_stats("bvh")["nodes"] == 1
+
+
+def test_parallel_probe_times_work_and_rejects_bad_thread_counts():
+    assert tandem_core.parallel_probe(1, 1000) >= 0.0
+    assert tandem_core.parallel_probe(2, 100_000) > 0.0
+    with pytest.raises(ValueError, match="threads must be between"):
+        tandem_core.parallel_probe(5000)

@@ -24,8 +24,14 @@ PNG plots of the packet sizes, the walkthrough and of error against time go next
 memory (ray generation is not timed), the best of --repeat calls: the calling thread's CPU
 time for one-thread calls (Embree, and Tandem with one thread: both trace on the calling
 thread; the machine's other load does not inflate it), wall time for more threads
-("clock" in each trace record). Build seconds are one build, or the fastest of
---build-repeat, timed the same way.
+("clock" in each trace record). One-thread records also carry "wall_seconds", the best
+wall time of the same calls: speedups over one thread ("vs 1 thread") divide wall time by
+wall time, since CPU time leaves out the moments the machine takes the core away, and a
+ratio of wall time to CPU time would charge those to the threaded call alone. With more
+than one thread count, each ray set's rounds also time tandem_core.parallel_probe, work
+that shares nothing between threads: "machine_speedup_ceiling" in a threaded record is the
+speedup that work showed in the same rounds, the most any code could have. Build
+seconds are one build, or the fastest of --build-repeat, timed the same way.
 """
 
 import argparse
@@ -212,13 +218,15 @@ class Measurement:
     def __init__(self, fn, threads, isa=None):
         self.fn, self.isa, self.best, self.stats, self.agree = fn, isa, float("inf"), None, None
         self.clock = clock_for(threads)[0]
+        self.best_wall = float("inf")  # the same calls' best wall time (speedups compare wall with wall)
 
     def run(self, scene, reference, query):
         if self.isa:
             tandem_core.use_isa(self.isa)
-        t0 = self.clock()
+        wall0, t0 = time.perf_counter(), self.clock()
         value = self.fn()
         seconds = self.clock() - t0
+        self.best_wall = min(self.best_wall, time.perf_counter() - wall0)
         if self.agree is None:
             self.agree = agreement(value, reference, query) if reference is not None else (1.0, 1.0)
         if seconds < self.best:
@@ -245,6 +253,9 @@ def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, 
                     return query(rays.origins, rays.directions, tmax=rays.tmax, tree=t, mode=m, threads=n)
 
                 tandem.append(((isa, threads, tree, mode, label), Measurement(call, threads, isa)))
+    # The machine's own speedup ceiling, in the same rounds (tandem_core.parallel_probe).
+    probe_threads = sorted({1, *args.thread_counts}) if max(args.thread_counts) > 1 else []
+    probes = {n: Measurement(lambda n=n: tandem_core.parallel_probe(n), n) for n in probe_threads}
     reference = robust.run(scene, None, rays.query)  # the first round's reference answers
     others = [*([embree_fast] if embree_fast else []), *(m for _, m in tandem)]
     for round_index in range(args.repeat):
@@ -252,14 +263,21 @@ def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, 
             robust.run(scene, reference, rays.query)
         for measurement in others:
             measurement.run(scene, reference, rays.query)
+        for probe in probes.values():
+            probe.run(scene, None, rays.query)
+    ceiling = {n: n * probes[1].best_wall / probes[n].best_wall for n in probe_threads}
     tandem_core.use_isa("auto")
     out = []
     if embree_fast:
         for label, m in (("embree", robust), ("embree-fast", embree_fast)):
-            out.append(trace_record(scene_name, triangles, ray_type, label, "single", 1, rays, m.best, None, m.agree))
+            record = trace_record(scene_name, triangles, ray_type, label, "single", 1, rays, m.best, None, m.agree)
+            out.append(record | {"wall_seconds": m.best_wall})
     for (isa, threads, tree, mode, label), m in tandem:
         record = trace_record(scene_name, triangles, ray_type, label, mode, threads, rays, m.best, m.stats, m.agree)
-        out.append(record | {"isa": isa, "route": f"{tree} {mode}"})
+        record |= {"isa": isa, "route": f"{tree} {mode}", "wall_seconds": m.best_wall}
+        if threads > 1:
+            record["machine_speedup_ceiling"] = ceiling[threads]
+        out.append(record)
     return out
 
 
@@ -389,8 +407,9 @@ def coupled_markdown(traces):
     if not rows:
         return []
     lines = [
-        "| scene | rays | route | isa | threads | Mrays/s | vs embree (1 thread) | vs 1 thread |",
-        "|---|---|---|---|---:|---:|---:|---:|",
+        "| scene | rays | route | isa | threads | Mrays/s | vs embree (1 thread) | vs 1 thread "
+        "| vs 1 thread's CPU time | machine's ceiling |",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         embree = _embree_of(traces, r)
@@ -404,10 +423,15 @@ def coupled_markdown(traces):
             None,
         )
         vs_embree = f"{r['mrays_per_s'] / embree['mrays_per_s']:.2f}x" if embree else "n/a"
-        scaling = f"{r['mrays_per_s'] / one['mrays_per_s']:.2f}x" if one and r["threads"] != 1 else ""
+        scaling = cpu_scaling = ""
+        ceiling = f"{r['machine_speedup_ceiling']:.2f}x" if "machine_speedup_ceiling" in r else ""
+        if one and r["threads"] != 1:
+            # Wall time against wall time; the ratio to the one-thread call's CPU time as well.
+            scaling = f"{one.get('wall_seconds', one['seconds']) / r['seconds']:.2f}x"
+            cpu_scaling = f"{r['mrays_per_s'] / one['mrays_per_s']:.2f}x"
         lines.append(
             f"| {r['scene']} | {r['ray_type']} | {r['route']} | {r.get('isa')} | {r['threads']} | "
-            f"{r['mrays_per_s']:.2f} | {vs_embree} | {scaling} |"
+            f"{r['mrays_per_s']:.2f} | {vs_embree} | {scaling} | {cpu_scaling} | {ceiling} |"
         )
     return lines
 

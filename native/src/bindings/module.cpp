@@ -814,6 +814,17 @@ NB_MODULE(tandem_core, m) {
     }
     m.def("hardware_threads", &hardware_threads, "Number of hardware threads the renderer uses by default.");
     m.def(
+        "parallel_probe",
+        [](unsigned threads, std::uint64_t steps) {
+            check_threads(threads);
+            nb::gil_scoped_release release;
+            return parallel_probe_seconds(threads, steps);
+        },
+        "threads"_a, "steps"_a = 20'000'000,
+        "Wall seconds of `steps` steps of independent integer work on each of `threads` threads (0 = all "
+        "cores), which share nothing: the machine's own speedup ceiling at this moment, "
+        "(1-thread seconds) / (N-thread seconds) * N, for benchmark reports.");
+    m.def(
         "route",
         [](const std::string& strategy, const std::string& ray_type, bool coherent) {
             Strategy parsed;
