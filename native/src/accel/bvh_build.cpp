@@ -50,6 +50,22 @@ vfloat4 upper_of(const PrimRef& r) { return vfloat4::load(r.upper); }
 // would make the multiply slow (or a NaN).
 vfloat4 centroid_of(vfloat4 lower, vfloat4 upper) { return clear_lane3(lower) * vfloat4(0.5f) + upper * vfloat4(0.5f); }
 
+// A hint to load p's cache line before it is used (nothing where there is no builtin).
+void prefetch(const void* p) {
+#if defined(__GNUC__) || defined(__clang__)
+    __builtin_prefetch(p);
+#else
+    (void)p;
+#endif
+}
+
+// The same hint for the line `bytes` past p, which may lie past the end of p's array: the
+// address is computed as an integer, as pointer arithmetic out of the array would be
+// undefined (and clamping it into the array cost more than the prefetch gained).
+void prefetch_ahead(const void* p, std::size_t bytes) {
+    prefetch(reinterpret_cast<const void*>(reinterpret_cast<std::uintptr_t>(p) + bytes));
+}
+
 // A box in two SIMD registers; lane 3 is not part of it. Starts empty (+inf, -inf).
 struct Box4 {
     vfloat4 lower{kInfinity};
@@ -81,15 +97,24 @@ void store_box(const Box4& b, BvhNode& node) {
     }
 }
 
+// Twice a primitive's centroid, lower + upper (lane 3 cleared, see centroid_of): the
+// binning's key. Scaling by 2 is exact, so where nothing overflows or is denormal,
+// (2c - 2 origin) * (scale / 2) rounds to exactly (c - origin) * scale, with two
+// operations fewer per primitive (binning: 3.3 -> 3.15 ns per primitive). Where
+// lower + upper overflows, the coordinate is +-inf or NaN, which the clamp takes to a
+// bin; binning and partition compute it alike, which is all that correctness needs.
+vfloat4 doubled_centroid_of(vfloat4 lower, vfloat4 upper) { return clear_lane3(lower) + upper; }
+
 // Where a range's centroids fall on a grid of equal bins per axis between the range's
-// smallest and largest centroid: bin = clamp(int((c - origin) * scale), 0, bins - 1).
+// smallest and largest centroid: bin = clamp(int((c - origin) * scale), 0, bins - 1),
+// computed as clamp(int((2c - 2 origin) * (scale / 2)), ...) (see doubled_centroid_of).
 struct CentroidBinning {
     // Origin and scale are 0 on an axis that cannot be binned: everything lands in bin 0
-    // there, and (c - 0) * 0 stays 0, where (c - origin) could overflow to inf and times 0
-    // give NaN (which SSE's min/max would pass through the clamp).
+    // there, and (2c - 0) * 0 stays 0 (or is NaN where 2c overflows, which the clamp takes
+    // to bin 0), where (2c - 2 origin) could overflow to inf for any primitive.
     float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
     float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    vfloat4 origin4, scale4, last_bin4;
+    vfloat4 origin2_4, half_scale4, last_bin4;  // 2 origin, scale / 2
     int bins = 0;
     int usable_bits = 0;  // bit a: axis a can be binned
 
@@ -107,16 +132,16 @@ struct CentroidBinning {
                 scale[a] = s;
             }
         }
-        origin4 = vfloat4::load(origin);
-        scale4 = vfloat4::load(scale);
+        origin2_4 = vfloat4::load(origin) * vfloat4(2.0f);
+        half_scale4 = vfloat4::load(scale) * vfloat4(0.5f);
         last_bin4 = vfloat4(static_cast<float>(bins - 1));
     }
 
-    // The bin coordinate clamped in float: converting an out-of-range float to int is
-    // undefined. On a usable axis (c - origin) lies within the finite extent, so the
-    // product is finite.
-    vfloat4 bin_coordinates(vfloat4 centroid) const {
-        return vmin(vmax((centroid - origin4) * scale4, vfloat4(0.0f)), last_bin4);
+    // The bin coordinate of a doubled centroid, clamped in float: converting an
+    // out-of-range float to int is undefined. A NaN coordinate (inf - inf, or inf * 0 on
+    // an axis that cannot be binned) becomes bin 0.
+    vfloat4 bin_coordinates(vfloat4 doubled_centroid) const {
+        return vmin(max_or_low((doubled_centroid - origin2_4) * half_scale4, vfloat4(0.0f)), last_bin4);
     }
 };
 
@@ -125,12 +150,16 @@ struct CentroidBinning {
 // bin exactly when x < bin.
 struct GoesLeft {
     int axis;
-    float origin, scale, threshold;
+    float origin2, half_scale, threshold;
 
     GoesLeft(const CentroidBinning& map, int split_axis, int bin)
-        : axis(split_axis), origin(map.origin[axis]), scale(map.scale[axis]), threshold(static_cast<float>(bin)) {}
+        : axis(split_axis),
+          origin2(map.origin2_4[split_axis]),
+          half_scale(map.half_scale4[split_axis]),
+          threshold(static_cast<float>(bin)) {}
+    // A NaN coordinate goes left, as the clamp puts it in bin 0.
     bool operator()(const PrimRef& r) const {
-        return !((r.lower[axis] * 0.5f + r.upper[axis] * 0.5f - origin) * scale >= threshold);
+        return !((r.lower[axis] + r.upper[axis] - origin2) * half_scale >= threshold);
     }
 };
 
@@ -141,7 +170,8 @@ struct GoesLeft {
 // counts exactly to 2^24 primitives per bin; past that only the SAH estimate rounds.)
 // Bin b of an axis sits at index kBinStride * b of the flat array, so binning computes
 // that one index per primitive and axis in SIMD and grows the bin at base + index.
-constexpr int kBinStride = 8;  // the floats of one bin (lower xyz_, upper xyz + count)
+constexpr int kBinStrideLog2 = 3;
+constexpr int kBinStride = 1 << kBinStrideLog2;  // the floats of one bin (lower xyz_, upper xyz + count)
 // One bin more than the most an axis uses: with exactly kMaxBins, axes 0 and 2 sat 4 KiB
 // apart, and the CPU took a bin of one for a bin of the other that it was still storing
 // (4K aliasing), stalling the load.
@@ -180,7 +210,11 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
         }
     }
     constexpr std::uint32_t kBlock = 64;  // 1 KiB of indices: stays in L1 beside the bins
-    const vfloat4 stride(static_cast<float>(kBinStride));
+    // References are prefetched this far ahead while the indices are computed: a
+    // large range comes from L3 or memory, and the hardware prefetcher alone left the
+    // index loop waiting on its loads (conference: 2-3 % of the build; 512 B or 2 KiB ahead
+    // gained half as much).
+    constexpr std::size_t kPrefetchBytes = 1024;
     const vfloat4 one_more(0.0f, 0.0f, 0.0f, 1.0f);
     std::int32_t index[kBlock][4];
     const auto grow = [&](int copy, const PrimRef& r, const std::int32_t* bin_index) {
@@ -197,8 +231,9 @@ void bin_primitives(const PrimRef* refs, std::uint32_t count, const CentroidBinn
         const PrimRef* block = refs + start;
         const std::uint32_t size = std::min(kBlock, count - start);
         for (std::uint32_t k = 0; k < size; ++k) {
-            const vfloat4 bin = truncate(map.bin_coordinates(centroid_of(lower_of(block[k]), upper_of(block[k]))));
-            store_truncated(bin * stride, index[k]);  // exact: small integers
+            prefetch_ahead(block + k, kPrefetchBytes);
+            const vfloat4 bin = map.bin_coordinates(doubled_centroid_of(lower_of(block[k]), upper_of(block[k])));
+            store_truncated_shifted<kBinStrideLog2>(bin, index[k]);  // bin * kBinStride
         }
         std::uint32_t k = 0;
         if (copies == 2) {
@@ -328,10 +363,36 @@ Box4 centroid_bounds(const PrimRef* refs, std::uint32_t begin, std::uint32_t end
     return acc[0];
 }
 
+// A child of at least this many primitives takes as its centroid bounds its parent's,
+// clipped to its own box (which holds every centroid of its primitives), instead of a
+// pass over its range: that pass streams its range at L2 or memory speed (8,192
+// references are 256 KiB, five times this machine's L1 data cache), while in such a child
+// the primitives are small against its box, so the clipped bounds are close to exact and
+// the bins move a little. Below this size the pass is cheap. Conference builds 10-11 %
+// faster with this and the other changes of its commit, 2 % of it from 8,192 rather than
+// 65,536. The bins' small moves change the tree: SAH cost -2.3 % on conference, -0.5 % on
+// sibenik, +0.1 % on bunny at 8,192, and +0.2 % / -0.6 % at 1,024, +1.9 % / 0 % at 16,384
+// (conference / sibenik), a chaotic response to the bins in both directions rather than a
+// gain or loss of quality.
+constexpr std::uint32_t kClippedCentroidsMinPrims = 8192;
+
+// Whether a side of a split gets its centroid bounds by a pass over its range: the small
+// subtree builder ranks its own centroids, and large sides are clipped (see above).
+bool needs_centroid_pass(std::uint32_t count) {
+    return count > kSmallSubtreePrims && count < kClippedCentroidsMinPrims;
+}
+
+// Bounds holding every centroid of a child: its parent's centroid bounds, clipped to the
+// child's box. (A centroid, lower/2 + upper/2 rounded, lies within its box's bounds.)
+Box4 clipped_centroids(const Box4& parent_centroids, const Box4& child_box) {
+    return {vmax(parent_centroids.lower, child_box.lower), vmin(parent_centroids.upper, child_box.upper)};
+}
+
 // Partitions [begin, end) in place (Hoare) so that the primitives whose centroid's bin on
-// `axis` is below `bin` come first, then takes each side's centroid bounds. (The child
-// boxes are the bins' and are filled in by the caller.) The bounds come in their own pass:
-// grown inside the partition loop they made it wait on min/max chains.
+// `axis` is below `bin` come first, then takes the centroid bounds of each side that
+// needs_centroid_pass. (The child boxes are the bins' and the clipped centroid bounds
+// are filled in by the caller.) The bounds come in their own pass: grown inside the
+// partition loop they made it wait on min/max chains.
 SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t end, const CentroidBinning& map,
                              int axis, int bin) {
     const GoesLeft goes_left(map, axis, bin);
@@ -348,8 +409,8 @@ SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t e
     SplitRanges out{};
     out.mid = static_cast<std::uint32_t>(i - refs);
     // A side small enough for the small-subtree builder ranks its own centroids.
-    if (out.mid - begin > kSmallSubtreePrims) out.left_centroids = centroid_bounds(refs, begin, out.mid);
-    if (end - out.mid > kSmallSubtreePrims) out.right_centroids = centroid_bounds(refs, out.mid, end);
+    if (needs_centroid_pass(out.mid - begin)) out.left_centroids = centroid_bounds(refs, begin, out.mid);
+    if (needs_centroid_pass(end - out.mid)) out.right_centroids = centroid_bounds(refs, out.mid, end);
     return out;
 }
 
@@ -489,6 +550,7 @@ private:
         for (std::uint32_t i = 0; i < count; ++i) {
             ref_[i] = refs[i];
             box_[i] = {lower_of(refs[i]), upper_of(refs[i])};
+            area_[i] = half_area(box_[i]);
             float c[4];
             centroid_of(box_[i].lower, box_[i].upper).store(c);
             for (int a = 0; a < kAxes; ++a) key_[a][i] = c[a];
@@ -533,6 +595,7 @@ private:
         const bool coincide = !(std::max(extent[0], std::max(extent[1], extent[2])) > 0.0f);
         SplitChoice best;
         if (!coincide && depth < params_.sah_depth_limit) {
+            if (leaf_is_cheaper_than_any_split(set, count, bounds)) return make_leaf(node, set, depth);
             best = count == 2 ? best_split_of_two(set, extent) : best_split(set, count, extent);
             if (params_.leaf_is_cheaper(count, bounds, best.cost)) return make_leaf(node, set, depth);
         } else if (coincide && count <= params_.max_leaf) {
@@ -545,6 +608,22 @@ private:
             best.position = count / 2;
         }
         split(node, set, depth, best);
+    }
+
+    // Whether the node is a leaf by a bound on its splits' cost, without sweeping them: a
+    // split's cost, the sum of each side's area times its count, is at least the sum of
+    // its primitives' areas, as each lies in its side's box. If the leaf beats that bound
+    // it beats the best split, and the sweep would make it a leaf too (same tree). The
+    // bound is lowered by kCostBoundSlack, far more than float rounding of the bound's sum
+    // and the sweep's costs could move either of them, so that the test never says leaf
+    // where the sweep would split. (leaf_is_cheaper only grows with the cost when costs
+    // per test are positive; NaN areas fail the test and are left to the sweep.)
+    bool leaf_is_cheaper_than_any_split(const NodeSet& set, std::uint32_t count, const Box4& bounds) const {
+        constexpr float kCostBoundSlack = 1.0f - 1.0f / 65536.0f;
+        if (count > params_.max_leaf || !(params_.intersection_cost > 0.0f)) return false;
+        float area_sum = 0.0f;
+        for (RankSet rest = set.ranks[0]; rest != 0; rest &= rest - 1) area_sum += area_[by_rank_[0][lowest(rest)]];
+        return params_.leaf_is_cheaper(count, bounds, area_sum * kCostBoundSlack);
     }
 
     // Two primitives have one split whatever the axis, one on each side, at the cost of
@@ -622,6 +701,7 @@ private:
     std::uint32_t next_leaf_prim_ = 0;  // where the next leaf's primitives go in refs_
     PrimRef ref_[kSmallSubtreePrims];
     Box4 box_[kSmallSubtreePrims];
+    float area_[kSmallSubtreePrims];  // half_area(box_[p])
     alignas(16) float key_[kAxes][kSmallSubtreePrims];
     std::uint8_t rank_[kAxes][kSmallSubtreePrims];     // rank_[a][p]: primitive p's rank on axis a
     std::uint8_t by_rank_[kAxes][kSmallSubtreePrims];  // by_rank_[a][r]: the primitive of rank r on axis a
@@ -678,6 +758,10 @@ private:
         if (halves.mid == task.begin || halves.mid == task.end) return split(task, median(task));
         for (int b = 0; b < map.bins; ++b)
             (b < split_bin ? halves.left_bounds : halves.right_bounds).grow(bins_.bin_box(choice.axis, b));
+        if (halves.mid - task.begin >= kClippedCentroidsMinPrims)
+            halves.left_centroids = clipped_centroids(task.centroids, halves.left_bounds);
+        if (task.end - halves.mid >= kClippedCentroidsMinPrims)
+            halves.right_centroids = clipped_centroids(task.centroids, halves.right_bounds);
         split(task, halves);
     }
 
@@ -733,15 +817,6 @@ BvhTopology build_over_refs(PrimRefArray& input, const BvhBuildConfig& config) {
     if (input.refs.empty()) return empty_topology();
     const auto count = static_cast<std::uint32_t>(input.refs.size());
     return BvhBuilder(input.refs, config).build(count, input.bounds, input.centroids);
-}
-
-// A hint to load p's cache line before it is used (nothing where there is no builtin).
-void prefetch(const void* p) {
-#if defined(__GNUC__) || defined(__clang__)
-    __builtin_prefetch(p);
-#else
-    (void)p;
-#endif
 }
 
 // The leaves' triangles, gathered in leaf order: each leaf's vertices are read through

@@ -128,6 +128,17 @@ TANDEM_SIMD_INLINE void store_truncated(vfloat4 a, std::int32_t* out) {
     _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_cvttps_epi32(a.m));
 }
 
+// a > low ? a : low per lane, so that a NaN in `a` yields low on every path (vmax's
+// operand order for NaN differs between SSE and the fallback).
+TANDEM_SIMD_INLINE vfloat4 max_or_low(vfloat4 a, vfloat4 low) { return vfloat4(_mm_max_ps(a.m, low.m)); }
+
+// Each lane converted to int32 toward zero and multiplied by 2^kShift; the products must
+// lie within the int32 range.
+template <int kShift>
+TANDEM_SIMD_INLINE void store_truncated_shifted(vfloat4 a, std::int32_t* out) {
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_slli_epi32(_mm_cvttps_epi32(a.m), kShift));
+}
+
 #else  // portable fallback: plain per-lane arithmetic with the same semantics
 
 struct vbool4 {
@@ -214,6 +225,13 @@ inline void transpose3(vfloat4 a, vfloat4 b, vfloat4 c, vfloat4& x, vfloat4& y, 
 inline vfloat4 truncate(vfloat4 a) { return {std::trunc(a.v[0]), std::trunc(a.v[1]), std::trunc(a.v[2]), std::trunc(a.v[3])}; }
 inline void store_truncated(vfloat4 a, std::int32_t* out) {
     for (int i = 0; i < 4; ++i) out[i] = static_cast<std::int32_t>(a.v[i]);
+}
+
+inline vfloat4 max_or_low(vfloat4 a, vfloat4 low) { return select(a > low, a, low); }
+
+template <int kShift>
+void store_truncated_shifted(vfloat4 a, std::int32_t* out) {
+    for (int i = 0; i < 4; ++i) out[i] = static_cast<std::int32_t>(a.v[i]) * (std::int32_t{1} << kShift);
 }
 
 #endif
