@@ -168,3 +168,52 @@ def test_the_portable_scalar_fallback_compiles():
     ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-4000:]
+
+
+# Lane-wise results of the SIMD wrapper's float operations on values where IEEE min/max
+# conventions differ (NaN, signed zeros, infinities), printed as bit patterns.
+SIMD_SEMANTICS_PROGRAM = r"""
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <limits>
+#include "simd/vfloat4.h"
+using tandem::vfloat4;
+static std::uint32_t bits(float f) { std::uint32_t u; std::memcpy(&u, &f, 4); return u; }
+int main() {
+    const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+    const float values[] = {nan, -inf, -1.5f, -0.0f, 0.0f, 2.25f, inf};
+    for (float x : values) {
+        for (float y : values) {
+            const vfloat4 a(x, y, 1.0f, -0.0f), b(y, x, -0.0f, 1.0f);
+            const vfloat4 results[] = {tandem::vmin(a, b), tandem::vmax(a, b), tandem::max_or_low(a, b),
+                                       tandem::select(a < b, a, b), tandem::select(a >= b, a, b)};
+            for (const vfloat4& r : results) {
+                for (int lane = 0; lane < 4; ++lane) std::printf("%08x ", bits(r[lane]));
+            }
+            std::printf("%08x %08x\n", bits(tandem::reduce_min(a)), bits(tandem::reduce_max(a)));
+        }
+    }
+}
+"""
+
+
+def test_the_portable_scalar_fallback_computes_what_sse_computes(tmp_path):
+    """min/max with NaNs and signed zeros: the fallback (non-x86 CPUs) must give the lanes
+    SSE gives, since the traversals' robustness rests on them (vmin(t1, NaN) keeps t1)."""
+    compiler = shutil.which("g++") or shutil.which("clang++")
+    if compiler is None:
+        pytest.skip("no C++ compiler on PATH to compile the wrapper with")
+    source = tmp_path / "semantics.cpp"
+    source.write_text(SIMD_SEMANTICS_PROGRAM)
+    outputs = {}
+    for name, march in (("sse", "x86-64-v2"), ("fallback", "x86-64")):
+        binary = tmp_path / name
+        command = [compiler, "-std=c++20", "-O1", f"-march={march}", "-ffp-contract=off", "-Wall", "-Werror"]
+        command += [f"-I{ROOT / 'native' / 'src'}", str(source), "-o", str(binary)]
+        build = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        assert build.returncode == 0, build.stderr[-4000:]
+        outputs[name] = subprocess.run([str(binary)], capture_output=True, text=True, check=True).stdout
+    assert outputs["sse"].count("\n") == 49
+    assert outputs["fallback"] == outputs["sse"]

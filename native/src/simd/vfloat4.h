@@ -98,7 +98,9 @@ struct vfloat4 {
 
 // mask ? a : b per lane
 TANDEM_SIMD_INLINE vfloat4 select(vbool4 mask, vfloat4 a, vfloat4 b) { return vfloat4(_mm_blendv_ps(b.m, a.m, mask.m)); }
-// a < b ? a : b and a > b ? a : b per lane (so a NaN in `a` yields b)
+// b < a ? b : a and b > a ? b : a per lane, as std::min(a, b) and std::max(a, b): a NaN
+// in either operand yields a, and of two equal values (+0 and -0) a is kept. The traversals
+// rely on it: vmin(t1, limit) keeps t1 when the limit is NaN.
 TANDEM_SIMD_INLINE vfloat4 vmin(vfloat4 a, vfloat4 b) { return vfloat4(_mm_min_ps(b.m, a.m)); }
 TANDEM_SIMD_INLINE vfloat4 vmax(vfloat4 a, vfloat4 b) { return vfloat4(_mm_max_ps(b.m, a.m)); }
 TANDEM_SIMD_INLINE vbool4 select(vbool4 mask, vbool4 a, vbool4 b) { return vbool4(_mm_blendv_ps(b.m, a.m, mask.m)); }
@@ -128,8 +130,8 @@ TANDEM_SIMD_INLINE void store_truncated(vfloat4 a, std::int32_t* out) {
     _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_cvttps_epi32(a.m));
 }
 
-// a > low ? a : low per lane, so that a NaN in `a` yields low on every path (vmax's
-// operand order for NaN differs between SSE and the fallback).
+// a > low ? a : low per lane: unlike vmax(a, low), a NaN in `a` yields low (a clamp that
+// must end in range whatever comes in).
 TANDEM_SIMD_INLINE vfloat4 max_or_low(vfloat4 a, vfloat4 low) { return vfloat4(_mm_max_ps(a.m, low.m)); }
 
 // Each lane converted to int32 toward zero and multiplied by 2^kShift; the products must
@@ -203,8 +205,8 @@ inline vfloat4 select(vbool4 mask, vfloat4 a, vfloat4 b) {
 inline vbool4 select(vbool4 mask, vbool4 a, vbool4 b) {
     return vbool4::from_bits((mask.bits() & a.bits()) | (~mask.bits() & b.bits()));
 }
-inline vfloat4 vmin(vfloat4 a, vfloat4 b) { return select(a < b, a, b); }
-inline vfloat4 vmax(vfloat4 a, vfloat4 b) { return select(a > b, a, b); }
+inline vfloat4 vmin(vfloat4 a, vfloat4 b) { return select(b < a, b, a); }  // SSE's minps(b, a)
+inline vfloat4 vmax(vfloat4 a, vfloat4 b) { return select(b > a, b, a); }
 inline vbool4 signbit(vfloat4 a) {
     int bits = 0;
     for (int i = 0; i < 4; ++i) bits |= std::signbit(a.v[i]) ? (1 << i) : 0;
