@@ -90,8 +90,13 @@ def test_empty_scene_misses_everything():
     assert scene.tree_stats("bvh")["nodes"] == 1
 
 
-def test_parallel_probe_times_work_and_rejects_bad_thread_counts():
-    assert tandem_core.parallel_probe(1, 1000) >= 0.0
+def test_parallel_probe_times_its_work_and_rejects_bad_arguments():
+    # Ten times the steps take several times as long: the loop runs, it is not folded away.
+    short = min(tandem_core.parallel_probe(1, 1_000_000) for _ in range(3))
+    long = min(tandem_core.parallel_probe(1, 10_000_000) for _ in range(3))
+    assert long > 4 * short > 0.0
     assert tandem_core.parallel_probe(2, 100_000) > 0.0
     with pytest.raises(ValueError, match="threads must be between"):
         tandem_core.parallel_probe(5000)
+    with pytest.raises(ValueError, match="steps must be at most"):
+        tandem_core.parallel_probe(1, 10**12)

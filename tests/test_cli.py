@@ -283,12 +283,12 @@ def test_bench_coupled_routes_per_isa_and_thread_count(tmp_path):
     assert all(r["agree_vs_embree"] >= 0.9999 for r in coupled)
     summary = (tmp_path / "bench.md").read_text()
     assert "| route | isa | threads |" in summary and "vs 1 thread" in summary
-    # Speedups compare wall time with wall time, beside the machine's own ceiling.
+    # Speedups compare wall time with wall time, beside the speedup of work sharing no memory.
     for r in coupled:
         assert r["wall_seconds"] > 0
         if r["threads"] == 2:
-            assert 0.5 < r["machine_speedup_ceiling"] < 2.5
-    assert "machine's ceiling" in summary
+            assert 0.5 < r["probe_speedup"] < 2.5
+    assert "| independent work |" in summary
     if len(isas) > 1:
         assert f"{isas[1]} vs {isas[0]}" in summary
 

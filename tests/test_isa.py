@@ -3,6 +3,7 @@ chosen at run time, overridable, reported, and giving bit-identical answers and 
 their objects share no inline code with the rest of the module."""
 
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -182,6 +183,10 @@ SIMD_SEMANTICS_PROGRAM = r"""
 using tandem::vfloat4;
 static std::uint32_t bits(float f) { std::uint32_t u; std::memcpy(&u, &f, 4); return u; }
 int main() {
+    std::printf("simd_sse %d\n", TANDEM_SIMD_SSE);  // which path this binary took
+    std::int32_t shifted[4];
+    tandem::store_truncated_shifted<3>(vfloat4(0.0f, 1.9f, 7.5f, 63.0f), shifted);
+    std::printf("shifted %d %d %d %d\n", shifted[0], shifted[1], shifted[2], shifted[3]);
     const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
     const float values[] = {nan, -inf, -1.5f, -0.0f, 0.0f, 2.25f, inf};
     for (float x : values) {
@@ -205,6 +210,8 @@ def test_the_portable_scalar_fallback_computes_what_sse_computes(tmp_path):
     compiler = shutil.which("g++") or shutil.which("clang++")
     if compiler is None:
         pytest.skip("no C++ compiler on PATH to compile the wrapper with")
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("the SSE path exists only on x86-64")
     source = tmp_path / "semantics.cpp"
     source.write_text(SIMD_SEMANTICS_PROGRAM)
     outputs = {}
@@ -215,5 +222,8 @@ def test_the_portable_scalar_fallback_computes_what_sse_computes(tmp_path):
         build = subprocess.run(command, capture_output=True, text=True, timeout=300)
         assert build.returncode == 0, build.stderr[-4000:]
         outputs[name] = subprocess.run([str(binary)], capture_output=True, text=True, check=True).stdout
-    assert outputs["sse"].count("\n") == 49
-    assert outputs["fallback"] == outputs["sse"]
+    sse, fallback = outputs["sse"].split("\n", 1), outputs["fallback"].split("\n", 1)
+    assert (sse[0], fallback[0]) == ("simd_sse 1", "simd_sse 0"), "each binary must take its own path"
+    assert sse[1].startswith("shifted 0 8 56 504\n")
+    assert sse[1].count("\n") == 1 + 49
+    assert fallback[1] == sse[1]

@@ -5,7 +5,9 @@ record per measurement, plus a Markdown summary.
 
 Records (a JSON list):
   {"kind": "trace", "scene", "triangles", "ray_type", "tree", "mode", "threads", "rays",
-   "seconds", "mrays_per_s", "box_tests_per_ray", "tri_tests_per_ray", "agree_vs_embree"}
+   "seconds", "wall_seconds", "mrays_per_s", "box_tests_per_ray", "tri_tests_per_ray",
+   "agree_vs_embree", "probe_speedup" (threaded Tandem records of a run with several
+   thread counts)}
   {"kind": "build", "scene", "tree", "seconds" (CPU time with one thread, as traces), "wall_seconds",
    "build_threads", "bytes", "nodes", "tri_refs", "max_depth", ...}
   {"kind": "machine", ...} once per run.
@@ -24,13 +26,15 @@ PNG plots of the packet sizes, the walkthrough and of error against time go next
 memory (ray generation is not timed), the best of --repeat calls: the calling thread's CPU
 time for one-thread calls (Embree, and Tandem with one thread: both trace on the calling
 thread; the machine's other load does not inflate it), wall time for more threads
-("clock" in each trace record). One-thread records also carry "wall_seconds", the best
-wall time of the same calls: speedups over one thread ("vs 1 thread") divide wall time by
+("clock" in each trace record); "wall_seconds" is the best wall time of the same calls
+(the same as "seconds" for threaded ones): speedups over one thread ("vs 1 thread") divide wall time by
 wall time, since CPU time leaves out the moments the machine takes the core away, and a
 ratio of wall time to CPU time would charge those to the threaded call alone. With more
-than one thread count, each ray set's rounds also time tandem_core.parallel_probe, work
-that shares nothing between threads: "machine_speedup_ceiling" in a threaded record is the
-speedup that work showed in the same rounds, the most any code could have. Build
+than one thread count, each ray set's rounds also time tandem_core.parallel_probe, integer
+work that shares no memory between threads: "probe_speedup" in a threaded record is the
+speedup that work showed in the same rounds (fastest call against fastest call, like the
+traces'), a reference for what the machine gave at those moments, noisy by about 0.1 and
+not a bound (the probe is limited by the multiplier, traces by memory latency). Build
 seconds are one build, or the fastest of --build-repeat, timed the same way.
 """
 
@@ -253,7 +257,7 @@ def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, 
                     return query(rays.origins, rays.directions, tmax=rays.tmax, tree=t, mode=m, threads=n)
 
                 tandem.append(((isa, threads, tree, mode, label), Measurement(call, threads, isa)))
-    # The machine's own speedup ceiling, in the same rounds (tandem_core.parallel_probe).
+    # The speedup of work that shares no memory, in the same rounds (tandem_core.parallel_probe).
     probe_threads = sorted({1, *args.thread_counts}) if max(args.thread_counts) > 1 else []
     probes = {n: Measurement(lambda n=n: tandem_core.parallel_probe(n), n) for n in probe_threads}
     reference = robust.run(scene, None, rays.query)  # the first round's reference answers
@@ -265,7 +269,7 @@ def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, 
             measurement.run(scene, reference, rays.query)
         for probe in probes.values():
             probe.run(scene, None, rays.query)
-    ceiling = {n: n * probes[1].best_wall / probes[n].best_wall for n in probe_threads}
+    probe_speedup = {n: n * probes[1].best_wall / probes[n].best_wall for n in probe_threads}
     tandem_core.use_isa("auto")
     out = []
     if embree_fast:
@@ -276,7 +280,7 @@ def measure_ray_set(scene_name, triangles, ray_type, rays, scene, oracle, fast, 
         record = trace_record(scene_name, triangles, ray_type, label, mode, threads, rays, m.best, m.stats, m.agree)
         record |= {"isa": isa, "route": f"{tree} {mode}", "wall_seconds": m.best_wall}
         if threads > 1:
-            record["machine_speedup_ceiling"] = ceiling[threads]
+            record["probe_speedup"] = probe_speedup[threads]
         out.append(record)
     return out
 
@@ -408,7 +412,7 @@ def coupled_markdown(traces):
         return []
     lines = [
         "| scene | rays | route | isa | threads | Mrays/s | vs embree (1 thread) | vs 1 thread "
-        "| vs 1 thread's CPU time | machine's ceiling |",
+        "| vs 1 thread's CPU time | independent work |",
         "|---|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
@@ -422,16 +426,20 @@ def coupled_markdown(traces):
             ),
             None,
         )
-        vs_embree = f"{r['mrays_per_s'] / embree['mrays_per_s']:.2f}x" if embree else "n/a"
+        vs_embree = "n/a"
+        if embree and (r["threads"] == 1 or "wall_seconds" in embree):
+            # A threaded row is wall time: against Embree's wall time too.
+            embree_seconds = embree["seconds"] if r["threads"] == 1 else embree["wall_seconds"]
+            vs_embree = f"{embree_seconds / r['seconds']:.2f}x"
         scaling = cpu_scaling = ""
-        ceiling = f"{r['machine_speedup_ceiling']:.2f}x" if "machine_speedup_ceiling" in r else ""
+        probe = f"{r['probe_speedup']:.2f}x" if "probe_speedup" in r else ""
         if one and r["threads"] != 1:
             # Wall time against wall time; the ratio to the one-thread call's CPU time as well.
-            scaling = f"{one.get('wall_seconds', one['seconds']) / r['seconds']:.2f}x"
+            scaling = f"{one['wall_seconds'] / r['wall_seconds']:.2f}x" if "wall_seconds" in one else ""
             cpu_scaling = f"{r['mrays_per_s'] / one['mrays_per_s']:.2f}x"
         lines.append(
             f"| {r['scene']} | {r['ray_type']} | {r['route']} | {r.get('isa')} | {r['threads']} | "
-            f"{r['mrays_per_s']:.2f} | {vs_embree} | {scaling} | {cpu_scaling} | {ceiling} |"
+            f"{r['mrays_per_s']:.2f} | {vs_embree} | {scaling} | {cpu_scaling} | {probe} |"
         )
     return lines
 

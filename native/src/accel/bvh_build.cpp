@@ -114,7 +114,7 @@ struct CentroidBinning {
     // to bin 0), where (2c - 2 origin) could overflow to inf for any primitive.
     float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
     float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    vfloat4 origin2_4, half_scale4, last_bin4;  // 2 origin, scale / 2
+    vfloat4 twice_origin4, half_scale4, last_bin4;  // 2 origin, scale / 2
     int bins = 0;
     int usable_bits = 0;  // bit a: axis a can be binned
 
@@ -132,7 +132,7 @@ struct CentroidBinning {
                 scale[a] = s;
             }
         }
-        origin2_4 = vfloat4::load(origin) * vfloat4(2.0f);
+        twice_origin4 = vfloat4::load(origin) * vfloat4(2.0f);
         half_scale4 = vfloat4::load(scale) * vfloat4(0.5f);
         last_bin4 = vfloat4(static_cast<float>(bins - 1));
     }
@@ -141,7 +141,7 @@ struct CentroidBinning {
     // out-of-range float to int is undefined. A NaN coordinate (inf - inf, or inf * 0 on
     // an axis that cannot be binned) becomes bin 0.
     vfloat4 bin_coordinates(vfloat4 doubled_centroid) const {
-        return vmin(max_or_low((doubled_centroid - origin2_4) * half_scale4, vfloat4(0.0f)), last_bin4);
+        return vmin(max_or_low((doubled_centroid - twice_origin4) * half_scale4, vfloat4(0.0f)), last_bin4);
     }
 };
 
@@ -150,16 +150,16 @@ struct CentroidBinning {
 // bin exactly when x < bin.
 struct GoesLeft {
     int axis;
-    float origin2, half_scale, threshold;
+    float twice_origin, half_scale, threshold;
 
     GoesLeft(const CentroidBinning& map, int split_axis, int bin)
         : axis(split_axis),
-          origin2(map.origin2_4[split_axis]),
+          twice_origin(map.twice_origin4[split_axis]),
           half_scale(map.half_scale4[split_axis]),
           threshold(static_cast<float>(bin)) {}
     // A NaN coordinate goes left, as the clamp puts it in bin 0.
     bool operator()(const PrimRef& r) const {
-        return !((r.lower[axis] + r.upper[axis] - origin2) * half_scale >= threshold);
+        return !((r.lower[axis] + r.upper[axis] - twice_origin) * half_scale >= threshold);
     }
 };
 
@@ -364,16 +364,16 @@ Box4 centroid_bounds(const PrimRef* refs, std::uint32_t begin, std::uint32_t end
 }
 
 // A child of at least this many primitives takes as its centroid bounds its parent's,
-// clipped to its own box (which holds every centroid of its primitives), instead of a
-// pass over its range: that pass streams its range at L2 or memory speed (8,192
-// references are 256 KiB, five times this machine's L1 data cache), while in such a child
-// the primitives are small against its box, so the clipped bounds are close to exact and
-// the bins move a little. Below this size the pass is cheap. Conference builds 10-11 %
-// faster with this and the other changes of its commit, 2 % of it from 8,192 rather than
-// 65,536. The bins' small moves change the tree: SAH cost -2.3 % on conference, -0.5 % on
-// sibenik, +0.1 % on bunny at 8,192, and +0.2 % / -0.6 % at 1,024, +1.9 % / 0 % at 16,384
-// (conference / sibenik), a chaotic response to the bins in both directions rather than a
-// gain or loss of quality.
+// clipped to its own box (see clipped_centroids), instead of a pass over its range: that
+// pass streams its range at L2 or memory speed (8,192 references are 256 KiB, five times
+// the 48 KiB L1 data cache of the machine measured), while in such a child the primitives
+// are small against its box, so the clipped bounds are close to exact and the bins move a
+// little. Below this size the pass is cheap. Conference builds 10-11 % faster with this
+// and the other changes of its commit, 2 % of it from 8,192 rather than 65,536. The bins'
+// small moves change the tree: SAH cost -2.3 % on conference, -0.5 % on sibenik, +0.1 %
+// on bunny at 8,192, and +0.2 % / -0.6 % at 1,024, +1.9 % / 0 % at 16,384 (conference /
+// sibenik), a chaotic response to the bins in both directions rather than a gain or loss
+// of quality.
 constexpr std::uint32_t kClippedCentroidsMinPrims = 8192;
 
 // Whether a side of a split gets its centroid bounds by a pass over its range: the small
@@ -382,8 +382,11 @@ bool needs_centroid_pass(std::uint32_t count) {
     return count > kSmallSubtreePrims && count < kClippedCentroidsMinPrims;
 }
 
-// Bounds holding every centroid of a child: its parent's centroid bounds, clipped to the
-// child's box. (A centroid, lower/2 + upper/2 rounded, lies within its box's bounds.)
+// Bounds for a child's centroids: its parent's centroid bounds, clipped to the child's box.
+// They hold every centroid lower/2 + upper/2 of the child's primitives, which rounds to
+// within the primitive's box, except for subnormal coordinates, where halving rounds (a box
+// at the smallest subnormal has centroid 0): such a centroid's bin coordinate is clamped
+// into the grid, so it costs nothing but a slightly worse bin.
 Box4 clipped_centroids(const Box4& parent_centroids, const Box4& child_box) {
     return {vmax(parent_centroids.lower, child_box.lower), vmin(parent_centroids.upper, child_box.upper)};
 }
@@ -408,7 +411,7 @@ SplitRanges partition_by_bin(PrimRef* refs, std::uint32_t begin, std::uint32_t e
     }
     SplitRanges out{};
     out.mid = static_cast<std::uint32_t>(i - refs);
-    // A side small enough for the small-subtree builder ranks its own centroids.
+    // Small sides rank their own centroids, large ones get clipped bounds (needs_centroid_pass).
     if (needs_centroid_pass(out.mid - begin)) out.left_centroids = centroid_bounds(refs, begin, out.mid);
     if (needs_centroid_pass(end - out.mid)) out.right_centroids = centroid_bounds(refs, out.mid, end);
     return out;
@@ -617,10 +620,13 @@ private:
     // bound is lowered by kCostBoundSlack, far more than float rounding of the bound's sum
     // and the sweep's costs could move either of them, so that the test never says leaf
     // where the sweep would split. (leaf_is_cheaper only grows with the cost when costs
-    // per test are positive; NaN areas fail the test and are left to the sweep.)
+    // per test are positive and the node's area is finite: with an infinite area a finite
+    // bound gives the traversal cost, the sweep's infinite cost NaN, and NaN splits; NaN
+    // areas fail the test. Both cases are left to the sweep.)
     bool leaf_is_cheaper_than_any_split(const NodeSet& set, std::uint32_t count, const Box4& bounds) const {
         constexpr float kCostBoundSlack = 1.0f - 1.0f / 65536.0f;
-        if (count > params_.max_leaf || !(params_.intersection_cost > 0.0f)) return false;
+        if (count > params_.max_leaf || !(params_.intersection_cost > 0.0f) || !(half_area(bounds) < kInfinity))
+            return false;
         float area_sum = 0.0f;
         for (RankSet rest = set.ranks[0]; rest != 0; rest &= rest - 1) area_sum += area_[by_rank_[0][lowest(rest)]];
         return params_.leaf_is_cheaper(count, bounds, area_sum * kCostBoundSlack);

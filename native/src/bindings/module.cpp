@@ -18,6 +18,7 @@
 #include <utility>
 
 #include "../core/parallel.h"
+#include "../core/parallel_probe.h"
 #include "../render/tile_renderer.h"
 #include "../scene/scene.h"
 #include "../scene/trace_kernels.h"
@@ -817,13 +818,14 @@ NB_MODULE(tandem_core, m) {
         "parallel_probe",
         [](unsigned threads, std::uint64_t steps) {
             check_threads(threads);
+            if (steps > kMaxProbeSteps) fail("steps must be at most " + std::to_string(kMaxProbeSteps));
             nb::gil_scoped_release release;
             return parallel_probe_seconds(threads, steps);
         },
         "threads"_a, "steps"_a = 20'000'000,
-        "Wall seconds of `steps` steps of independent integer work on each of `threads` threads (0 = all "
-        "cores), which share nothing: the machine's own speedup ceiling at this moment, "
-        "(1-thread seconds) / (N-thread seconds) * N, for benchmark reports.");
+        "Wall seconds of `steps` steps of integer work on each of `threads` threads (0 = all cores), which "
+        "share no memory: (1-thread seconds) / (N-thread seconds) * N is the speedup the machine gives such "
+        "work at this moment, a reference for benchmark reports.");
     m.def(
         "route",
         [](const std::string& strategy, const std::string& ray_type, bool coherent) {

@@ -4,8 +4,6 @@
 
 #include <algorithm>
 #include <atomic>
-#include <chrono>
-#include <cstdint>
 #include <cstddef>
 #include <exception>
 #include <mutex>
@@ -58,34 +56,6 @@ void parallel_chunks(std::size_t count, std::size_t chunk, unsigned threads, Fn&
     worker(0);
     for (auto& th : pool) th.join();
     if (failure) std::rethrow_exception(failure);
-}
-
-// The machine's own ceiling for `threads`-way speedups: the wall seconds of `steps` steps
-// of integer arithmetic on each of `threads` workers, which share nothing (no memory
-// traffic, no atomics). With a perfect machine the time does not depend on `threads`; on a
-// shared one, a core that the host gives to someone else, or clocks that drop when every
-// core is busy, make it longer, and (1-thread time) / (N-thread time) * N is then the best
-// speedup any code could have shown at that moment (`build.py bench` reports it beside the
-// traces' speedups). Four independent chains per step, like a kernel's overlapping work.
-inline double parallel_probe_seconds(unsigned threads, std::uint64_t steps) {
-    if (threads == 0) threads = hardware_threads();
-    std::vector<std::uint64_t> results(threads);
-    const auto start = std::chrono::steady_clock::now();
-    parallel_chunks(threads, 1, threads, [&](std::size_t begin, std::size_t, unsigned) {
-        // Knuth's MMIX LCG constants: full period, and no step the compiler can fold.
-        std::uint64_t a = begin + 1, b = begin + 2, c = begin + 3, d = begin + 4;
-        for (std::uint64_t i = 0; i < steps; ++i) {
-            a = a * 6364136223846793005ull + 1442695040888963407ull;
-            b = b * 6364136223846793005ull + 1442695040888963407ull;
-            c = c * 6364136223846793005ull + 1442695040888963407ull;
-            d = d * 6364136223846793005ull + 1442695040888963407ull;
-        }
-        results[begin] = a ^ b ^ c ^ d;  // one write per worker, after its loop
-    });
-    const auto stop = std::chrono::steady_clock::now();
-    volatile std::uint64_t keep = results[0];  // the loops' results are used
-    (void)keep;
-    return std::chrono::duration<double>(stop - start).count();
 }
 
 }  // namespace tandem

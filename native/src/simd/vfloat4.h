@@ -238,7 +238,8 @@ void store_truncated_shifted(vfloat4 a, std::int32_t* out) {
 
 #endif
 
-// Horizontal reductions (NaN lanes are skipped unless lane 0 is NaN).
+// Horizontal reductions: the smallest or largest lane where no lane is NaN; a NaN lane can
+// hide another lane's value or come out itself: callers where that matters keep NaNs out.
 TANDEM_SIMD_INLINE float reduce_min(vfloat4 a) {
     const vfloat4 pairs = vmin(a, vfloat4(a[2], a[3], a[0], a[1]));
     return pairs[0] < pairs[1] ? pairs[0] : pairs[1];
