@@ -427,7 +427,7 @@ def coupled_markdown(traces):
             None,
         )
         vs_embree = "n/a"
-        if embree and (r["threads"] == 1 or "wall_seconds" in embree):
+        if embree:
             # A threaded row is wall time: against Embree's wall time too.
             embree_seconds = embree["seconds"] if r["threads"] == 1 else embree["wall_seconds"]
             vs_embree = f"{embree_seconds / r['seconds']:.2f}x"
@@ -435,7 +435,7 @@ def coupled_markdown(traces):
         probe = f"{r['probe_speedup']:.2f}x" if "probe_speedup" in r else ""
         if one and r["threads"] != 1:
             # Wall time against wall time; the ratio to the one-thread call's CPU time as well.
-            scaling = f"{one['wall_seconds'] / r['wall_seconds']:.2f}x" if "wall_seconds" in one else ""
+            scaling = f"{one['wall_seconds'] / r['wall_seconds']:.2f}x"
             cpu_scaling = f"{r['mrays_per_s'] / one['mrays_per_s']:.2f}x"
         lines.append(
             f"| {r['scene']} | {r['ray_type']} | {r['route']} | {r.get('isa')} | {r['threads']} | "

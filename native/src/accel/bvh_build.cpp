@@ -109,16 +109,16 @@ vfloat4 doubled_centroid_of(vfloat4 lower, vfloat4 upper) { return clear_lane3(l
 // smallest and largest centroid: bin = clamp(int((c - origin) * scale), 0, bins - 1),
 // computed as clamp(int((2c - 2 origin) * (scale / 2)), ...) (see doubled_centroid_of).
 struct CentroidBinning {
-    // Origin and scale are 0 on an axis that cannot be binned: everything lands in bin 0
-    // there, and (2c - 0) * 0 stays 0 (or is NaN where 2c overflows, which the clamp takes
-    // to bin 0), where (2c - 2 origin) could overflow to inf for any primitive.
-    float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-    float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};
     vfloat4 twice_origin4, half_scale4, last_bin4;  // 2 origin, scale / 2
     int bins = 0;
     int usable_bits = 0;  // bit a: axis a can be binned
 
     CentroidBinning(const Box4& centroids, int bin_count) : bins(bin_count) {
+        // Origin and scale are 0 on an axis that cannot be binned: everything lands in bin 0
+        // there, and (2c - 0) * 0 stays 0 (or is NaN where 2c overflows, which the clamp
+        // takes to bin 0), where (2c - 2 origin) could overflow to inf for any primitive.
+        float origin[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+        float scale[4] = {0.0f, 0.0f, 0.0f, 0.0f};
         float lower[4], extent[4];
         centroids.lower.store(lower);
         centroids.extent().store(extent);

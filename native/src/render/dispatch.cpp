@@ -4,6 +4,7 @@
 #include <string>
 
 #include "../core/cpu_clock.h"
+#include "../core/enum_names.h"
 
 namespace tandem {
 
@@ -19,13 +20,9 @@ const char* ray_type_name(RayType type) {
 }
 
 Strategy parse_strategy(const std::string& name) {
-    std::string choices;  // "'coupled', 'bsp' or 'bvh'"
-    for (std::size_t i = 0; i < kStrategyCount; ++i) {
-        const auto strategy = static_cast<Strategy>(i);
-        if (name == strategy_name(strategy)) return strategy;
-        choices += (i == 0 ? "'" : i + 1 < kStrategyCount ? ", '" : " or '") + std::string(strategy_name(strategy)) + "'";
-    }
-    throw std::invalid_argument("strategy must be " + choices + ", got '" + name + "'");
+    if (const auto strategy = enum_from_name<Strategy>(name, kStrategyCount, strategy_name)) return *strategy;
+    throw std::invalid_argument("strategy must be " + quoted_enum_names<Strategy>(kStrategyCount, strategy_name, " or ") +
+                                ", got '" + name + "'");
 }
 
 const char* strategy_name(Strategy strategy) {

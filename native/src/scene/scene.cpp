@@ -6,30 +6,22 @@
 #include "../accel/bvh_build.h"
 #include "../accel/kd_build.h"
 #include "../accel/kd_layout.h"
+#include "../core/enum_names.h"
 #include "trace_kernels.h"
 
 namespace tandem {
 
-namespace {
-
-// The value of an enum with `count` values whose name (name_of) is `name`; otherwise
-// throws, listing the names: "unknown <what> 'x' (available: 'a', 'b')".
-template <class Enum, class NameOf>
-Enum parse_by_name(const std::string& name, std::size_t count, NameOf name_of, const char* what) {
-    std::string available;
-    for (std::size_t i = 0; i < count; ++i) {
-        const auto value = static_cast<Enum>(i);
-        if (name == name_of(value)) return value;
-        available += (i ? ", '" : "'") + std::string(name_of(value)) + "'";
-    }
-    throw std::invalid_argument("unknown " + std::string(what) + " '" + name + "' (available: " + available + ")");
+TreeKind parse_tree(const std::string& name) {
+    if (const auto tree = enum_from_name<TreeKind>(name, kTreeCount, tree_name)) return *tree;
+    throw std::invalid_argument("unknown tree '" + name + "' (available: " +
+                                quoted_enum_names<TreeKind>(kTreeCount, tree_name, ", ") + ")");
 }
 
-}  // namespace
-
-TreeKind parse_tree(const std::string& name) { return parse_by_name<TreeKind>(name, kTreeCount, tree_name, "tree"); }
-
-TraceMode parse_mode(const std::string& name) { return parse_by_name<TraceMode>(name, kModeCount, mode_name, "mode"); }
+TraceMode parse_mode(const std::string& name) {
+    if (const auto mode = enum_from_name<TraceMode>(name, kModeCount, mode_name)) return *mode;
+    throw std::invalid_argument("unknown mode '" + name + "' (available: " +
+                                quoted_enum_names<TraceMode>(kModeCount, mode_name, ", ") + ")");
+}
 
 const char* mode_name(TraceMode mode) {
     switch (mode) {
