@@ -186,6 +186,7 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
         "--packet-sizes",
         "--packet-views",
         "2",
+        "--packet-coherence",
     )
     assert result.returncode == 0, result.stdout + result.stderr
     records = json.loads(out.read_text())
@@ -237,6 +238,15 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     }
     assert {r["view"] for r in sizes} == {0, 1} and all(r["mrays_per_s"] > 0 for r in sizes)
     assert (tmp_path / "bench-packet-sizes.png").stat().st_size > 0
+    coherence = [r for r in records if r["kind"] == "packet_coherence"]
+    assert {(r["scene"], r["ray_type"]) for r in coherence} == {("demo", "primary"), ("demo", "ao")}
+    for r in coherence:
+        # A packet of 4 copies of a ray answers, lane by lane, as that ray alone.
+        assert r["copies_agree"] and r["lead_rays"] == r["rays"] // 4
+        assert r["speedup"] > 0 and r["ceiling"] > 0 and r["copy_cost"] > 0
+        # A packet step counts once for its lanes, and visits the union of their paths.
+        assert r["packet_box_tests_per_ray"] <= r["box_tests_per_ray"] + 1e-9
+    assert "coherence ceiling" in summary
     for strategy in ("bsp", "bvh", "coupled"):
         mine = [r for r in errors if r["strategy"] == strategy]
         # Snapshots are taken by polling, so on a loaded machine a short pass can be missed.

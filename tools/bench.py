@@ -20,6 +20,8 @@ Records (a JSON list):
    tools/cycles_compare.py).
   {"kind": "packet_size", ...} with --packet-sizes (the paper's Fig. 4, see
    tools/packet_sizes.py).
+  {"kind": "packet_coherence", ...} with --packet-coherence (the BSP's 2x2 packets against
+   packets of 4 copies of one ray, their coherence ceiling; see tools/packet_coherence.py).
 PNG plots of the packet sizes, the walkthrough and of error against time go next to the JSON.
 `agree_vs_embree_with_ties` also counts a different primitive hit at the same distance
 (coincident duplicate triangles) as agreeing. Seconds are one call on arrays already in
@@ -59,6 +61,7 @@ from embreex.mesh_construction import TriangleMesh  # noqa: E402
 import tandem_core  # noqa: E402
 from tools.convergence import error_markdown, run_error_vs_time  # noqa: E402
 from tools.cycles_compare import cycles_markdown  # noqa: E402
+from tools.packet_coherence import packet_coherence_markdown, run_packet_coherence  # noqa: E402
 from tools.packet_sizes import VIEWS as PACKET_VIEWS  # noqa: E402
 from tools.packet_sizes import packet_size_markdown, run_packet_sizes  # noqa: E402
 from tools.plots import error_vs_time_plot, packet_size_plot, walkthrough_plot  # noqa: E402
@@ -571,6 +574,11 @@ def main(argv=None):
         help="also trace primary rays per tree and packet size over several views (the paper's Fig. 4)",
     )
     parser.add_argument(
+        "--packet-coherence",
+        action="store_true",
+        help="also trace the BSP's 2x2 packets against packets of 4 copies of one ray (their coherence ceiling)",
+    )
+    parser.add_argument(
         "--packet-views",
         type=int,
         default=PACKET_VIEWS,
@@ -615,6 +623,9 @@ def main(argv=None):
     if args.packet_sizes:
         for name in scenes:
             run_packet_sizes(name, args, records, EmbreeOracle)
+    if args.packet_coherence:
+        for name in scenes:
+            run_packet_coherence(name, args, records, build_ray_sets)
     if args.walkthrough:
         for name in args.walkthrough_scenes or WALKTHROUGH_SCENES:
             run_walkthrough(name, args, records)
@@ -632,6 +643,7 @@ def main(argv=None):
         (
             markdown(records),
             packet_size_markdown(records),
+            packet_coherence_markdown(records),
             walkthrough_markdown(records),
             error_markdown(records),
             cycles_markdown(records),

@@ -1,0 +1,143 @@
+"""How much the BSP's 2x2 packets gain over single rays, against what perfectly coherent
+packets would gain on the same rays (`build.py bench --packet-coherence`).
+
+For each ray set (primary and AO rays of the benchmark, one thread), four traces, timed
+in interleaved rounds (best of --repeat):
+  - every ray as a single ray, and every ray in its 2x2 packet (the benchmark's figures);
+  - each packet's first ray alone ("lead" rays, a quarter of the set), as single rays;
+  - packets of four copies of that lead ray: the same path through the tree as the lead
+    ray, with every lane active to the end, so a packet does exactly one ray's work in
+    SIMD, through caches as warm as the lead rays' own.
+From these:
+  - copy_cost: the time of a packet of four copies over that of its lead ray alone, i.e.
+    what one packet step (and leaf test) costs against one single-ray step;
+  - ceiling: single-ray time per ray over copy-packet time per ray, i.e. the speedup of
+    packets whose four rays share one path exactly (the best any 2x2 packet can do here);
+  - speedup: the packets' actual gain on the ray set, below the ceiling by what
+    divergence (lanes that part ways near the leaves) costs.
+
+Records: {"kind": "packet_coherence", "scene", "triangles", "ray_type", "tree": "bsp",
+"rays", "lead_rays", "single_seconds", "simd_seconds", "lead_single_seconds",
+"copies_simd_seconds", "speedup", "copy_cost", "ceiling", "box_tests_per_ray" (single rays:
+the root box and one per split-plane step), "packet_box_tests_per_ray" (packets: a
+packet's test counts once for its four rays), "copies_agree" (every lane of a copy packet
+answered bit for bit as its lead ray alone)}.
+"""
+
+import sys
+import time
+
+import numpy as np
+
+import tandem_core
+from tools.rays import RaySet
+from tools.scenes import load_scene
+
+RAY_TYPES = ("primary", "ao")
+LANES = 4  # a 2x2 packet
+
+
+def _lead_and_copies(rays):
+    """The first ray of every whole packet, and those rays each repeated LANES times."""
+    lead = np.arange(0, rays.count - rays.count % LANES, LANES)
+    copies = np.repeat(lead, LANES)
+
+    def take(index):
+        return RaySet(
+            np.ascontiguousarray(rays.origins[index]),
+            np.ascontiguousarray(rays.directions[index]),
+            np.ascontiguousarray(rays.tmax[index]),
+            rays.query,
+        )
+
+    return take(lead), take(copies)
+
+
+def _repeat_answers(answers):
+    if isinstance(answers, dict):
+        return {key: np.repeat(value, LANES) for key, value in answers.items()}
+    return np.repeat(answers, LANES)
+
+
+def _same_answers(a, b):
+    if isinstance(a, dict):
+        return all(np.array_equal(a[key], b[key], equal_nan=True) for key in ("t", "prim", "u", "v"))
+    return bool(np.array_equal(a, b))
+
+
+def run_packet_coherence(name, args, records, build_ray_sets):
+    try:
+        spec, mesh = load_scene(name, args.scenes_dir)
+    except FileNotFoundError as error:
+        print(f"skipping {name}: {error}", file=sys.stderr)
+        return
+    scene = tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=1)
+    scene.tree_stats("bsp")  # built before anything is timed
+    for ray_type, rays in build_ray_sets(spec, mesh, scene, RAY_TYPES, *args.resolution).items():
+        lead, copies = _lead_and_copies(rays)
+        query = scene.intersect if rays.query == "intersect" else scene.occluded
+        calls = {
+            "single": (rays, "single"),
+            "simd": (rays, "simd"),
+            "lead_single": (lead, "single"),
+            "copies_simd": (copies, "simd"),
+        }
+        best = dict.fromkeys(calls, float("inf"))
+        box_tests, answers = {}, {}
+        for _ in range(args.repeat):
+            for key, (ray_set, mode) in calls.items():
+                t0 = time.thread_time()
+                answers[key] = query(
+                    ray_set.origins, ray_set.directions, tmax=ray_set.tmax, tree="bsp", mode=mode, threads=1
+                )
+                best[key] = min(best[key], time.thread_time() - t0)
+                box_tests[key] = scene.last_stats()["box_tests"] / ray_set.count
+        single_per_ray = best["single"] / rays.count
+        # Every lane of a copy packet answers as its lead ray does alone.
+        copies_agree = _same_answers(answers["copies_simd"], _repeat_answers(answers["lead_single"]))
+        records.append(
+            {
+                "kind": "packet_coherence",
+                "scene": spec.name,
+                "triangles": mesh.triangle_count,
+                "ray_type": ray_type,
+                "tree": "bsp",
+                "rays": rays.count,
+                "lead_rays": lead.count,
+                "single_seconds": best["single"],
+                "simd_seconds": best["simd"],
+                "lead_single_seconds": best["lead_single"],
+                "copies_simd_seconds": best["copies_simd"],
+                "speedup": best["single"] / best["simd"],
+                "copy_cost": best["copies_simd"] / best["lead_single"],
+                "ceiling": single_per_ray / (best["copies_simd"] / copies.count),
+                "box_tests_per_ray": box_tests["single"],
+                "packet_box_tests_per_ray": box_tests["simd"],
+                "copies_agree": copies_agree,
+            }
+        )
+
+
+def packet_coherence_markdown(records):
+    rows = [r for r in records if r["kind"] == "packet_coherence"]
+    if not rows:
+        return ""
+    lines = [
+        "## BSP 2x2 packets against their coherence ceiling (one thread)",
+        "",
+        "copy cost: a packet of 4 copies of one ray against that ray alone; ceiling: the",
+        "speedup over single rays of packets whose 4 rays share one path; speedup: the",
+        "packets' actual gain. Box tests: the root box and one per split-plane step, per ray",
+        "(a packet's counts once for its 4 rays).",
+        "",
+        "| scene | rays | single Mrays/s | 2x2 Mrays/s | speedup | ceiling | copy cost "
+        "| box tests/ray, single | box tests/ray, 2x2 |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['scene']} | {r['ray_type']} | {r['rays'] / r['single_seconds'] / 1e6:.2f} | "
+            f"{r['rays'] / r['simd_seconds'] / 1e6:.2f} | {r['speedup']:.2f}x | {r['ceiling']:.2f}x | "
+            f"{r['copy_cost']:.2f}x | {r['box_tests_per_ray']:.1f} | {r['packet_box_tests_per_ray']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
