@@ -242,9 +242,11 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert {(r["scene"], r["ray_type"]) for r in coherence} == {("demo", "primary"), ("demo", "ao")}
     for r in coherence:
         # A packet of 4 copies of a ray answers, lane by lane, as that ray alone.
-        assert r["copies_agree"] and r["lead_rays"] == r["rays"] // 4
+        assert r["copies_agree"] and r["copies_follow_lead"] and r["lead_rays"] == r["rays"] // 4
         assert r["speedup"] > 0 and r["ceiling"] > 0 and r["copy_cost"] > 0
-        # A packet step counts once for its lanes, and visits the union of their paths.
+        # A packet step counts once for its lanes and visits the nodes some lane's interval
+        # overlaps, so per ray it takes no more than the rays alone (the packet-wide clip to
+        # the root box, one per packet, costs a quarter of the rays' four).
         assert r["packet_box_tests_per_ray"] <= r["box_tests_per_ray"] + 1e-9
     assert "coherence ceiling" in summary
     for strategy in ("bsp", "bvh", "coupled"):

@@ -21,7 +21,8 @@ Records: {"kind": "packet_coherence", "scene", "triangles", "ray_type", "tree": 
 "copies_simd_seconds", "speedup", "copy_cost", "ceiling", "box_tests_per_ray" (single rays:
 the root box and one per split-plane step), "packet_box_tests_per_ray" (packets: a
 packet's test counts once for its four rays), "copies_agree" (every lane of a copy packet
-answered bit for bit as its lead ray alone)}.
+answered bit for bit as its lead ray alone), "copies_follow_lead" (the copy packets took
+exactly the box tests of their lead rays alone: the same path), "isa"}.
 """
 
 import sys
@@ -54,14 +55,16 @@ def _lead_and_copies(rays):
 
 
 def _repeat_answers(answers):
+    """Each ray's answer LANES times, as the copy packets should give them."""
     if isinstance(answers, dict):
         return {key: np.repeat(value, LANES) for key, value in answers.items()}
     return np.repeat(answers, LANES)
 
 
 def _same_answers(a, b):
+    """Bit for bit: floats compared as their bits, so -0 differs from +0 and NaNs by payload."""
     if isinstance(a, dict):
-        return all(np.array_equal(a[key], b[key], equal_nan=True) for key in ("t", "prim", "u", "v"))
+        return all(np.array_equal(a[key].view(np.uint32), b[key].view(np.uint32)) for key in ("t", "prim", "u", "v"))
     return bool(np.array_equal(a, b))
 
 
@@ -91,10 +94,21 @@ def run_packet_coherence(name, args, records, build_ray_sets):
                     ray_set.origins, ray_set.directions, tmax=ray_set.tmax, tree="bsp", mode=mode, threads=1
                 )
                 best[key] = min(best[key], time.thread_time() - t0)
-                box_tests[key] = scene.last_stats()["box_tests"] / ray_set.count
+                stats = scene.last_stats()
+                box_tests[key] = stats["box_tests"]
+                isa = stats["isa"]
         single_per_ray = best["single"] / rays.count
-        # Every lane of a copy packet answers as its lead ray does alone.
+        # Every lane of a copy packet answers as its lead ray does alone, and the packets take
+        # the box tests their lead rays take (a packet's count once): the same path.
         copies_agree = _same_answers(answers["copies_simd"], _repeat_answers(answers["lead_single"]))
+        copies_follow_lead = box_tests["copies_simd"] == box_tests["lead_single"]
+        if not (copies_agree and copies_follow_lead):
+            print(
+                f"packet coherence, {spec.name} {ray_type}: copy packets differ from their lead rays "
+                f"(answers {'agree' if copies_agree else 'differ'}, box tests {box_tests['copies_simd']} "
+                f"against {box_tests['lead_single']})",
+                file=sys.stderr,
+            )
         records.append(
             {
                 "kind": "packet_coherence",
@@ -102,6 +116,7 @@ def run_packet_coherence(name, args, records, build_ray_sets):
                 "triangles": mesh.triangle_count,
                 "ray_type": ray_type,
                 "tree": "bsp",
+                "isa": isa,
                 "rays": rays.count,
                 "lead_rays": lead.count,
                 "single_seconds": best["single"],
@@ -111,9 +126,10 @@ def run_packet_coherence(name, args, records, build_ray_sets):
                 "speedup": best["single"] / best["simd"],
                 "copy_cost": best["copies_simd"] / best["lead_single"],
                 "ceiling": single_per_ray / (best["copies_simd"] / copies.count),
-                "box_tests_per_ray": box_tests["single"],
-                "packet_box_tests_per_ray": box_tests["simd"],
+                "box_tests_per_ray": box_tests["single"] / rays.count,
+                "packet_box_tests_per_ray": box_tests["simd"] / rays.count,
                 "copies_agree": copies_agree,
+                "copies_follow_lead": copies_follow_lead,
             }
         )
 
@@ -130,14 +146,14 @@ def packet_coherence_markdown(records):
         "packets' actual gain. Box tests: the root box and one per split-plane step, per ray",
         "(a packet's counts once for its 4 rays).",
         "",
-        "| scene | rays | single Mrays/s | 2x2 Mrays/s | speedup | ceiling | copy cost "
+        "| scene | rays | isa | single Mrays/s | 2x2 Mrays/s | speedup | ceiling | copy cost "
         "| box tests/ray, single | box tests/ray, 2x2 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['scene']} | {r['ray_type']} | {r['rays'] / r['single_seconds'] / 1e6:.2f} | "
+            f"| {r['scene']} | {r['ray_type']} | {r['isa']} | {r['rays'] / r['single_seconds'] / 1e6:.2f} | "
             f"{r['rays'] / r['simd_seconds'] / 1e6:.2f} | {r['speedup']:.2f}x | {r['ceiling']:.2f}x | "
-            f"{r['copy_cost']:.2f}x | {r['box_tests_per_ray']:.1f} | {r['packet_box_tests_per_ray']:.2f} |"
+            f"{r['copy_cost']:.2f}x | {r['box_tests_per_ray']:.2f} | {r['packet_box_tests_per_ray']:.2f} |"
         )
     return "\n".join(lines) + "\n"
