@@ -76,6 +76,7 @@ def run_packet_coherence(name, args, records, build_ray_sets):
         return
     scene = tandem_core.Scene(mesh.vertices, mesh.indices, build_threads=1)
     scene.tree_stats("bsp")  # built before anything is timed
+    isa = tandem_core.build_info()["isa"]  # the kernels every call below runs
     for ray_type, rays in build_ray_sets(spec, mesh, scene, RAY_TYPES, *args.resolution).items():
         lead, copies = _lead_and_copies(rays)
         query = scene.intersect if rays.query == "intersect" else scene.occluded
@@ -94,9 +95,7 @@ def run_packet_coherence(name, args, records, build_ray_sets):
                     ray_set.origins, ray_set.directions, tmax=ray_set.tmax, tree="bsp", mode=mode, threads=1
                 )
                 best[key] = min(best[key], time.thread_time() - t0)
-                stats = scene.last_stats()
-                box_tests[key] = stats["box_tests"]
-                isa = stats["isa"]
+                box_tests[key] = scene.last_stats()["box_tests"]
         single_per_ray = best["single"] / rays.count
         # Every lane of a copy packet answers as its lead ray does alone, and the packets take
         # the box tests their lead rays take (a packet's count once): the same path.
