@@ -89,3 +89,10 @@ def render_with_passes(job, width, height):
             break
     job.join()
     return image, passes, coverage
+
+
+def mean_and_standard_error(values):
+    """The mean of independent estimates (renders with different seeds) and its standard
+    error, from their spread."""
+    values = np.asarray(values, np.float64)
+    return float(values.mean()), float(values.std(ddof=1) / np.sqrt(len(values)))

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from meshes import grid, merge
-from render_inputs import make_job, ortho_down_camera, render_image, render_with_passes
+from render_inputs import make_job, mean_and_standard_error, ortho_down_camera, render_image, render_with_passes
 from test_coupled import SHOWCASE_MATERIALS, perspective_camera, render_showcase
 
 import tandem_core
@@ -157,6 +157,19 @@ LOBE_CASES = {
 }
 
 
+# Each estimate is the mean over seeds of renders at this many samples; seeds are added
+# in batches until the two estimates' combined standard error (from the seeds' spread)
+# is small enough to test them against each other at a few percent.
+LOBE_SAMPLES_PER_SEED = 1024
+LOBE_SEED_BATCH = 8
+LOBE_MAX_SEEDS = 96
+# Agreement within this many standard errors: a chance failure is about 1 in 10^5 on a
+# machine whose maths library gives another realization of the same estimates.
+LOBE_SIGMAS = 4.5
+# The test means something only while that bound stays below this (relative).
+LOBE_RESOLUTION = 0.03
+
+
 @pytest.mark.parametrize("name", list(LOBE_CASES))
 @pytest.mark.parametrize("roughness", [0.4, 0.7])
 def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
@@ -165,7 +178,8 @@ def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
     only the sampled reflection or refraction rays find (the camera never sees it: it is
     beside the view or behind the sheet). Lights below the sheet shine through it; a sheet
     facing down is seen from inside the glass. Light sampling alone is noisy on narrow lobes
-    (a big light, a small highlight), hence the many samples."""
+    (a big light, a small highlight: rough 0.4 refraction is 2 % off at 4096 samples, one
+    standard deviation across seeds), so the two are compared within their measured error."""
     material, light_z, cx, faces_down = LOBE_CASES[name]
     radiance, half = 2.0, 0.75
     sheet_v, sheet_i = grid(8, size=4.0)
@@ -174,7 +188,7 @@ def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
     common = {
         "camera": ortho_down_camera(half_size=1.5),
         "world_color": (0.0, 0.0, 0.0),
-        "samples": 4096,
+        "samples": LOBE_SAMPLES_PER_SEED,
         "roughness": f32([roughness]),
         "albedo": (1.0, 1.0, 1.0),
     }
@@ -186,27 +200,45 @@ def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
         "axis_u": f32([(1.0, 0.0, 0.0)]),
         "size": f32([(2 * half, 2 * half)]),
     }
-    sampled_light, _ = render_image(make_job(sheet_v, sheet_i, 8, 8, lights=lights, **material, **common), 8, 8)
     emitter_v, emitter_i = _quad(light_z, half, cx)
     vertices, indices = merge([(sheet_v, sheet_i), (emitter_v, emitter_i)])
     # The emitter: not metal, not glass (its IOR is the sheet's, unused).
     two = {key: np.concatenate([value, value if key == "ior" else f32([0.0])]) for key, value in material.items()}
-    job = make_job(
-        vertices,
-        indices,
-        8,
-        8,
-        lights=[],
-        base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
-        triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(sheet_i), len(emitter_i)]),
-        emission=f32([(0.0, 0.0, 0.0), (radiance,) * 3]),
-        **two,
-        **{**common, "roughness": f32([roughness, 0.0])},
-    )
-    sampled_rays, _ = render_image(job, 8, 8)
-    assert sampled_rays[..., 0].mean() > 0.001
-    # Both are unbiased; at these samples they agree within about 1 % (measured 0.1-1.3 %).
-    assert sampled_light[..., 0].mean() == pytest.approx(sampled_rays[..., 0].mean(), rel=0.02)
+
+    def sampled_light(seed):
+        job = make_job(sheet_v, sheet_i, 8, 8, lights=lights, seed=seed, **material, **common)
+        return render_image(job, 8, 8)[0][..., 0].mean()
+
+    def sampled_rays(seed):
+        job = make_job(
+            vertices,
+            indices,
+            8,
+            8,
+            lights=[],
+            base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
+            triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(sheet_i), len(emitter_i)]),
+            emission=f32([(0.0, 0.0, 0.0), (radiance,) * 3]),
+            seed=seed,
+            **two,
+            **{**common, "roughness": f32([roughness, 0.0])},
+        )
+        return render_image(job, 8, 8)[0][..., 0].mean()
+
+    light_values, ray_values = [], []
+    while True:
+        seeds = range(len(light_values), len(light_values) + LOBE_SEED_BATCH)
+        light_values += [sampled_light(seed) for seed in seeds]
+        ray_values += [sampled_rays(seed) for seed in seeds]
+        light, light_error = mean_and_standard_error(light_values)
+        rays, rays_error = mean_and_standard_error(ray_values)
+        bound = LOBE_SIGMAS * math.hypot(light_error, rays_error) / rays
+        if bound <= LOBE_RESOLUTION or len(light_values) >= LOBE_MAX_SEEDS:
+            break
+    assert rays > 0.001
+    assert bound <= LOBE_RESOLUTION, f"too noisy to compare: {bound:.3f} after {len(light_values)} seeds"
+    # Both are unbiased: over 12 seeds at 4096 samples the mean differences were 0.03-0.35 %.
+    assert abs(light / rays - 1.0) <= bound, (light, rays, bound, len(light_values))
 
 
 # --- strategies, threads, tiles; the render plan ---
