@@ -239,7 +239,9 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert {r["view"] for r in sizes} == {0, 1} and all(r["mrays_per_s"] > 0 for r in sizes)
     assert (tmp_path / "bench-packet-sizes.png").stat().st_size > 0
     coherence = [r for r in records if r["kind"] == "packet_coherence"]
-    assert {(r["scene"], r["ray_type"]) for r in coherence} == {("demo", "primary"), ("demo", "ao")}
+    assert {(r["scene"], r["ray_type"]) for r in coherence} == {
+        ("demo", ray_type) for ray_type in ("primary", "ao", "ao-one-sample", "ao-one-origin")
+    }
     for r in coherence:
         # A packet of 4 copies of a ray answers, lane by lane, as that ray alone.
         assert r["copies_agree"] and r["copies_follow_lead"] and r["lead_rays"] == r["rays"] // 4

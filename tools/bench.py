@@ -65,7 +65,14 @@ from tools.packet_coherence import packet_coherence_markdown, run_packet_coheren
 from tools.packet_sizes import VIEWS as PACKET_VIEWS  # noqa: E402
 from tools.packet_sizes import packet_size_markdown, run_packet_sizes  # noqa: E402
 from tools.plots import error_vs_time_plot, packet_size_plot, walkthrough_plot  # noqa: E402
-from tools.rays import ao_rays, camera_rays, reflection_rays, shadow_rays, surface_hits  # noqa: E402
+from tools.rays import (  # noqa: E402
+    ao_rays,
+    camera_rays,
+    one_origin_per_packet,
+    reflection_rays,
+    shadow_rays,
+    surface_hits,
+)
 from tools.scenes import SCENES, load_scene  # noqa: E402
 from tools.walkthrough import WALKTHROUGH_SCENES, run_walkthrough, walkthrough_markdown  # noqa: E402
 
@@ -156,13 +163,19 @@ def machine_record():
 def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
     primary = camera_rays(spec.view, width, height)
     sets = {"primary": primary}
-    if {"shadow", "secondary", "ao"} & set(ray_types):
+    if {"shadow", "secondary", "ao", "ao-one-sample", "ao-one-origin"} & set(ray_types):
         hits = tandem_scene.intersect(primary.origins, primary.directions, threads=0)
         surface = surface_hits(mesh.vertices, mesh.indices, primary, hits)
         diagonal = float(np.linalg.norm(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))
         sets["shadow"] = shadow_rays(surface, spec.light)
         sets["secondary"] = reflection_rays(surface)
         sets["ao"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal)
+        # Diagnostics of the AO packets' coherence (--packet-coherence): the AO rays with one
+        # direction sample per packet, and with one origin per packet.
+        if "ao-one-sample" in ray_types:
+            sets["ao-one-sample"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal, cell_size=0.0)
+        if "ao-one-origin" in ray_types:
+            sets["ao-one-origin"] = one_origin_per_packet(sets["ao"])
     return {name: sets[name] for name in ray_types}
 
 

@@ -159,9 +159,10 @@ AO_PACKET_CELL = 0.125
 AO_LANE_OFFSETS = np.array([[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]])
 
 
-def ao_rays(surface, length, seed=7):
+def ao_rays(surface, length, seed=7, cell_size=AO_PACKET_CELL):
     """One cosine-hemisphere ray per primary hit, 4 consecutive rays (a 2x2 packet) sharing
-    one stratified sample cell."""
+    one stratified sample cell of side `cell_size` (0: one sample for the whole packet, each
+    lane's direction that sample in its own hit's frame)."""
     rng = np.random.default_rng(seed)
     n = surface.points.shape[0]
     normal = surface.normals
@@ -170,11 +171,20 @@ def ao_rays(surface, length, seed=7):
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     bitangent = np.cross(normal, tangent)
     groups = (n + 3) // 4
-    cell = rng.random((groups, 2)) * (1.0 - AO_PACKET_CELL)
-    samples = (cell[:, None, :] + AO_LANE_OFFSETS[None, :, :] * AO_PACKET_CELL).reshape(-1, 2)[:n]
+    cell = rng.random((groups, 2)) * (1.0 - cell_size)
+    samples = (cell[:, None, :] + AO_LANE_OFFSETS[None, :, :] * cell_size).reshape(-1, 2)[:n]
     r1, r2 = samples[:, 0], samples[:, 1]
     radius, phi = np.sqrt(r1), 2 * np.pi * r2
     local = np.stack([radius * np.cos(phi), radius * np.sin(phi), np.sqrt(np.maximum(0.0, 1 - r1))], axis=1)
     directions = local[:, :1] * tangent + local[:, 1:2] * bitangent + local[:, 2:] * normal
     origins = offset_ray_origin(surface.points, surface.normals)
     return RaySet(origins, directions.astype(np.float32), np.full(n, length, np.float32), "occluded")
+
+
+def one_origin_per_packet(rays, lanes=4):
+    """The rays with every whole packet's origins replaced by its first ray's: the packet's
+    directions from one point (a diagnostic: what the spread of origins costs a packet)."""
+    whole = rays.count - rays.count % lanes
+    origins = rays.origins.copy()
+    origins[:whole] = np.repeat(origins[:whole:lanes], lanes, axis=0)
+    return RaySet(origins, rays.directions, rays.tmax, rays.query)
