@@ -136,13 +136,25 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     scene.collection.objects.link(bpy.data.objects["Plane"].copy())  # a second user of the material
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     notes = [w for w in exported.warnings if "'Grey'" in w]
-    # Rough metal is modelled as single-scatter GGX: Blender's default Multiscatter GGX
-    # distribution's energy compensation is what is left out, with the rest set here.
+    # Rough metal with Blender's default Multiscatter GGX is modelled (its energy
+    # compensation); the rest set here is left out.
     assert len(notes) == 1, notes
-    for left_out in ("multiscatter", "coat", "anisotropy", "specular tint", "normal input"):
+    for left_out in ("coat", "anisotropy", "specular tint", "normal input"):
         assert left_out in notes[0], notes
+    assert "multiscatter" not in notes[0], notes
     arrays = exported.materials.arrays()
     assert arrays["metallic"][1] == 1.0 and arrays["roughness"][1] == pytest.approx(0.5)
+    assert arrays["multiscatter"].dtype == bool and arrays["multiscatter"][1] and not arrays["multiscatter"][0]
+    bsdf.distribution = "GGX"
+    assert not export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).materials.arrays()["multiscatter"][1]
+    # Rough glass's compensation is not modelled: said so.
+    bsdf.inputs["Metallic"].default_value = 0.0
+    bsdf.inputs["Transmission Weight"].default_value = 1.0
+    bsdf.distribution = "MULTI_GGX"
+    notes = [w for w in export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).warnings if "'Grey'" in w]
+    assert len(notes) == 1 and "multiscatter GGX's energy compensation on rough glass" in notes[0], notes
+    bsdf.inputs["Metallic"].default_value = 1.0
+    bsdf.inputs["Transmission Weight"].default_value = 0.0
     bsdf.distribution = "GGX"
     bsdf.inputs["Coat Weight"].default_value = 0.0
     bsdf.inputs["Anisotropic"].default_value = 0.0

@@ -140,6 +140,57 @@ def test_rough_glass_white_furnace_keeps_the_single_scatter_albedo(roughness, th
     assert image.mean() == pytest.approx(expected, rel=5e-3)
 
 
+def schlick_metal_albedo(roughness, mu, f0, n=600):
+    """single_scatter_albedo's quadrature for metal with Schlick's Fresnel from F0 (Tandem's
+    and Cycles' metal: F82-tint with a white tint)."""
+    alpha2 = roughness**4
+    u = (np.arange(n) + 0.5) / n
+    phi = (np.arange(n) + 0.5) / n * 2 * math.pi
+    u, phi = np.meshgrid(u, phi, indexing="ij")
+    tan2 = alpha2 * u / (1.0 - u)
+    cos_h = 1.0 / np.sqrt(1.0 + tan2)
+    sin_h = np.sqrt(tan2) * cos_h
+    cos_hi = math.sqrt(1.0 - mu * mu) * sin_h * np.cos(phi) + mu * cos_h
+    cos_o = 2.0 * cos_hi * cos_h - mu
+    ok = (cos_hi > 0) & (cos_o > 0)
+    g2 = 1.0 / (1.0 + ggx_lambda(alpha2, mu) + ggx_lambda(alpha2, np.where(ok, cos_o, 1.0)))
+    fresnel = f0 + (1.0 - f0) * np.clip(1.0 - cos_hi, 0.0, 1.0) ** 5
+    return float(np.where(ok, cos_hi / (mu * cos_h) * g2 * fresnel, 0.0).mean())
+
+
+@pytest.mark.parametrize("roughness", [0.3, 0.6, 1.0])
+@pytest.mark.parametrize("theta", [0.0, 1.0])
+def test_multiscatter_metal_white_furnace_returns_all_the_light(roughness, theta):
+    """Multiscatter GGX gives back what single scattering loses: a white rough metal under a
+    white world shows 1 (the single-scatter albedo E divided by the albedo table's E at the
+    view's cosine, so this checks the table against the renderer's own sampling). The
+    table is bilinear between Cycles' grid of 32 roughnesses and cosines, as Cycles reads
+    its own: measured within 0.05 % of 1 (noise at these samples: about 0.03 %)."""
+    image = _furnace(theta, samples=1024, metallic=f32([1.0]), roughness=f32([roughness]), multiscatter=[True])
+    single = _furnace(theta, samples=1024, metallic=f32([1.0]), roughness=f32([roughness]))
+    assert single.mean() == pytest.approx(single_scatter_albedo(roughness, math.cos(theta)), rel=5e-3)
+    assert image.mean() == pytest.approx(1.0, abs=0.003)
+
+
+@pytest.mark.parametrize(("roughness", "f0"), [(0.6, 0.5), (1.0, 0.2), (0.4, 0.9)])
+def test_multiscatter_coloured_metal_follows_the_kulla_conty_factor(roughness, f0):
+    """A metal of F0 < 1 under a white world: its single-scatter albedo (a quadrature with
+    Schlick's Fresnel) times Cycles' factor 1 + F_ms (1 - E) / E, with F_ms = F_avg E_avg /
+    (1 - F_avg (1 - E_avg)), F_avg = F0 + (1 - F0) / 21, and E, E_avg from quadratures of
+    the model here (not from Tandem's table). Measured within 0.04 %."""
+    mu = 1.0
+    image = _furnace(
+        0.0, samples=1024, metallic=f32([1.0]), roughness=f32([roughness]), multiscatter=[True], base_colors=[(f0,) * 3]
+    )
+    e = single_scatter_albedo(roughness, mu)
+    mus = (np.arange(48) + 0.5) / 48
+    e_avg = float(np.mean([2.0 * m * single_scatter_albedo(roughness, m, n=400) for m in mus]))
+    f_avg = f0 + (1.0 - f0) / 21.0
+    f_ms = f_avg * e_avg / (1.0 - f_avg * (1.0 - e_avg))
+    expected = schlick_metal_albedo(roughness, mu, f0) * (1.0 + f_ms * (1.0 - e) / e)
+    assert image.mean() == pytest.approx(expected, rel=0.003)
+
+
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
 
 

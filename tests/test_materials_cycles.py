@@ -4,10 +4,11 @@ ideal surfaces: rough metal and rough glass (GGX), and alpha. Both render each s
 BSDFs without a specular layer, which Tandem does not model) and every channel mean must
 agree within 2 %, per pixel within a bound away from edges (tests/blender_helpers.py).
 
-The metal and glass use Cycles' "GGX" distribution, not Blender's default "Multiscatter
-GGX": that one adds back, by a lookup table, the energy of light that bounces between
-microfacets, which Tandem (single scattering, like Cycles' "GGX") does not model; the
-README gives how far the default is off. Tandem's max depth N corresponds to N glossy and
+The metal is rendered with both of Cycles' distributions: single-scatter "GGX" and
+Blender's default "Multiscatter GGX", which adds back, by a table of GGX's albedo, the
+energy of light that bounces between microfacets (Tandem: native/src/render/
+ggx_albedo.h). The glass uses "GGX": its multiscatter compensation is not modelled (the
+README gives how far that is off). Tandem's max depth N corresponds to N glossy and
 N transmission bounces in Cycles (and max bounces N), its alpha pass-throughs to Cycles'
 transparent bounces (8 in both)."""
 
@@ -69,13 +70,26 @@ METAL_LIGHTS = {
 }
 
 
-@pytest.mark.parametrize(("roughness", "light"), [(0.3, "point"), (0.6, "area"), (0.3, "area"), (0.6, "point")])
-def test_rough_metal_matches_cycles(roughness, light, tmp_path):
+@pytest.mark.parametrize(
+    ("roughness", "light", "distribution"),
+    [
+        (0.3, "point", "GGX"),
+        (0.6, "area", "GGX"),
+        (0.3, "area", "GGX"),
+        (0.6, "point", "GGX"),
+        (0.3, "area", "MULTI_GGX"),
+        (0.6, "area", "MULTI_GGX"),
+        (0.6, "point", "MULTI_GGX"),
+        (1.0, "area", "MULTI_GGX"),
+    ],
+)
+def test_rough_metal_matches_cycles(roughness, light, distribution, tmp_path):
     """Gold rough metal at 45 degrees fills the view: it shows the light's highlight (light
     sampling) and, blurred, a white and a coloured wall the light shines on (the reflected
-    rays; Cycles with one glossy bounce)."""
+    rays; Cycles with one glossy bounce), single-scatter or with Multiscatter GGX's energy
+    compensation."""
     scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
-    metal = blender_scenes._principled("Metal", GOLD, metallic=1.0, roughness=roughness)
+    metal = blender_scenes._principled("Metal", GOLD, metallic=1.0, roughness=roughness, distribution=distribution)
     _quad("Metal", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], metal)
     _walls()
     kind, location, rotation, settings = METAL_LIGHTS[light]
@@ -83,7 +97,7 @@ def test_rough_metal_matches_cycles(roughness, light, tmp_path):
     tandem, cycles = helpers.render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1
     )
-    m = MEASURED.compare(f"metal {roughness} {light}", tandem, cycles)
+    m = MEASURED.compare(f"metal {roughness} {light} {distribution}", tandem, cycles)
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 

@@ -11,9 +11,10 @@ from mathutils import Matrix, Vector
 from .scenes import SCENES, scene_path
 
 
-def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45, roughness=0.0, alpha=1.0):
+def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45, roughness=0.0, alpha=1.0, distribution="GGX"):
     """A Principled BSDF inside Tandem's model: no specular layer; metal and glass of the
-    given roughness (smooth by default) and single-scatter GGX, as Tandem renders them."""
+    given roughness (smooth by default) and GGX distribution (single-scatter "GGX" unless
+    told "MULTI_GGX")."""
     material = bpy.data.materials.new(name)
     if material.node_tree is None:  # Blender < 5 creates materials without nodes
         material.use_nodes = True
@@ -26,7 +27,7 @@ def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45, roughness
     bsdf.inputs["Alpha"].default_value = alpha
     if metallic > 0.0 or transmission > 0.0:
         bsdf.inputs["Roughness"].default_value = roughness
-        bsdf.distribution = "GGX"
+        bsdf.distribution = distribution
     material.diffuse_color = (*color, 1.0)
     return material
 

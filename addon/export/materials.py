@@ -2,8 +2,9 @@
 
 Tandem's surface model is the Principled BSDF without its specular layer, coat, sheen and
 subsurface: a Lambertian base, metal and glass mixed by the Metallic and Transmission
-weights (ideal mirror and glass at Roughness 0, single-scatter GGX lobes above it, as
-Cycles' "GGX" distribution), plus emission, all scaled by Alpha, whose rest passes
+weights (ideal mirror and glass at Roughness 0, GGX lobes above it: single-scatter as
+Cycles' "GGX" distribution, and with "Multiscatter GGX" the metal gets back the energy of
+light that bounces between its microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes
 straight through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
 modes). Inputs outside that model are reported once per material."""
@@ -31,6 +32,7 @@ class SurfaceModel:
     ior: float = DEFAULT_IOR
     roughness: float = 0.0  # of metal and glass (GGX alpha = roughness^2)
     alpha: float = 1.0  # opacity; 1 - alpha passes through
+    multiscatter: bool = False  # Multiscatter GGX: the rough metal lobe's energy compensation
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
     base_color_texture: int = -1  # index into the texture table, or -1
     uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
@@ -127,8 +129,9 @@ def surface_of(material, warnings, textures=None):
     metallic = _unit(values["Metallic"])
     transmission = _unit(values["Transmission Weight"])
     roughness = _unit(values["Roughness"])
-    if (metallic > 0.0 or transmission > 0.0) and roughness > SMOOTH_ROUGHNESS and node.distribution == "MULTI_GGX":
-        notes.append("multiscatter GGX's energy compensation (rough metal and glass render as single-scatter GGX)")
+    multiscatter = node.distribution == "MULTI_GGX"
+    if multiscatter and metallic < 1.0 and transmission > 0.0 and roughness > SMOOTH_ROUGHNESS:
+        notes.append("multiscatter GGX's energy compensation on rough glass (it renders as single-scatter GGX)")
     if notes:
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
@@ -146,6 +149,7 @@ def surface_of(material, warnings, textures=None):
         ior=min(max(float(values["IOR"]), 1.0), 1000.0),
         roughness=roughness,
         alpha=_unit(values["Alpha"]),
+        multiscatter=multiscatter,
         emission=tuple(c * strength for c in values["Emission Color"][:3]),
     )
 
@@ -205,6 +209,7 @@ class MaterialTable:
             "roughness": column("roughness"),
             "alpha": column("alpha"),
             "emission": column("emission", 3),
+            "multiscatter": np.array([s.multiscatter for s in self.surfaces], dtype=bool),
         }
         if self.has_textures:
             arrays["textures"] = self.textures.entries

@@ -237,7 +237,7 @@ struct RenderJobArgs {
 
 // Per-material surface inputs beyond the base colour; None leaves Material's defaults.
 struct MaterialInputs {
-    nb::handle metallic, transmission, ior, roughness, alpha, emission;
+    nb::handle metallic, transmission, ior, roughness, alpha, emission, multiscatter;
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
 };
 
@@ -270,6 +270,10 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
     // Blender's Roughness and Alpha sockets are factors in [0, 1].
     per_material(in.roughness, "roughness", unit_weight("roughness", &Material::roughness));
     per_material(in.alpha, "alpha", unit_weight("alpha", &Material::alpha));
+    if (!in.multiscatter.is_none()) {
+        const std::vector<std::uint8_t> on = bool_per_row(in.multiscatter, "multiscatter", count);
+        for (std::size_t m = 0; m < count; ++m) materials[m].multiscatter = on[m] != 0;
+    }
     per_material(in.ior, "ior", [](Material& mat, float ior, std::size_t m) {
         // Blender's IOR sockets accept [1, 1000]; below 1 or non-finite is not a medium.
         if (!(ior >= 1.0f && ior <= 1000.0f)) fail("ior[" + std::to_string(m) + "] must lie in [1, 1000]");
@@ -900,7 +904,7 @@ NB_MODULE(tandem_core, m) {
              [](RenderJob* self, const PyScene& scene, std::uint32_t width, std::uint32_t height, const nb::dict& camera,
                 nb::handle base_colors, nb::handle triangle_material, nb::handle lights, nb::handle world_color,
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
-                nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
+                nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle multiscatter, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs,
                 std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
@@ -910,8 +914,8 @@ NB_MODULE(tandem_core, m) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors,
-                     {metallic, transmission, ior, roughness, alpha, emission, textures, base_color_texture,
-                      corner_uvs},
+                     {metallic, transmission, ior, roughness, alpha, emission, multiscatter, textures,
+                      base_color_texture, corner_uvs},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -921,7 +925,7 @@ NB_MODULE(tandem_core, m) {
              "lights"_a, "world_color"_a,
              "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
              "ior"_a = nb::none(), "roughness"_a = nb::none(), "alpha"_a = nb::none(), "emission"_a = nb::none(),
-             "textures"_a = nb::none(),
+             "multiscatter"_a = nb::none(), "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
@@ -929,7 +933,8 @@ NB_MODULE(tandem_core, m) {
              "pass_alpha_threshold"_a = 0.5f, "region"_a = nb::none(),
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior, roughness "
-             "(of metal and glass: GGX with alpha = roughness^2), alpha (opacity; the rest passes through) (M,) and "
+             "(of metal and glass: GGX with alpha = roughness^2), alpha (opacity; the rest passes through), multiscatter "
+             "(bools: Cycles' Multiscatter GGX on the rough metal lobe; off: single-scatter GGX) (M,) and "
              "emission (M, 3); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

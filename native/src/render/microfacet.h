@@ -6,8 +6,9 @@
 // of normals visible from wi (Heitz 2018, "Sampling the GGX Distribution of Visible
 // Normals"), so a direction sampled about such a normal has the weight F * G2 / G1(wi).
 //
-// Single scattering only: light that bounces between microfacets is lost, as with
-// Cycles' "GGX" distribution; its default "Multiscatter GGX" adds that energy back.
+// Single scattering: light that bounces between microfacets is lost, as with Cycles' "GGX"
+// distribution; for metal with its default "Multiscatter GGX", ggx_albedo.h adds that
+// energy back.
 //
 // All directions are unit vectors pointing away from the surface point; `n` is the
 // (shading) normal on the side of wi.

@@ -10,7 +10,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     for (const std::uint32_t m : shading.triangle_material) used[m] = true;
     // What the used materials need: diffuse points (lit, AO, GI), specular children,
     // rough points (lit), pass-throughs and transparent shadows.
-    bool diffuse = false, specular = false, rough = false, transparent = false;
+    bool diffuse = false, specular = false, rough = false, transparent = false, multiscatter = false;
     for (std::size_t m = 0; m < used.size(); ++m) {
         if (!used[m]) continue;
         const Material& material = shading.materials[m];
@@ -18,6 +18,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         specular = specular || material.is_specular();
         rough = rough || material.is_rough();
         transparent = transparent || material.is_transparent();
+        multiscatter = multiscatter || material.is_multiscatter_metal();
     }
     bool shadowed_light = false;
     for (const Light& light : shading.lights) shadowed_light = shadowed_light || light.cast_shadow;
@@ -36,6 +37,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     const bool occlusion_rays = plan.has(RayType::Shadow) || plan.has(RayType::AmbientOcclusion);
     plan.transparent_shadows = transparent && occlusion_rays;
 
+    plan.multiscatter_table = multiscatter;
+
     auto& out = plan.left_out;
     if (shading.lights.empty()) {
         out.push_back("shadow rays: the scene has no lights");
@@ -47,6 +50,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     if (occlusion_rays && !plan.transparent_shadows) {
         out.push_back("transparent shadows: no material has alpha below 1");
     }
+    if (!multiscatter) out.push_back("multiscatter albedo table: no rough metal with Multiscatter GGX");
     if (!plan.has(RayType::Secondary)) {
         if (!specular) {
             out.push_back("secondary rays: no reflective, transmissive or transparent material");

@@ -25,6 +25,8 @@ struct RenderPlan {
     // (transparent shadows: the AO rays stand for the world's light).
     bool pass_through = false;
     bool transparent_shadows = false;
+    // Some rough metal has Multiscatter GGX: the albedo table (ggx_albedo.h) is needed.
+    bool multiscatter_table = false;
     std::vector<std::string> left_out;         // what is skipped, in words
 
     bool has(RayType type) const { return traces[static_cast<std::size_t>(type)]; }

@@ -4,13 +4,15 @@
 // (Cycles' F82-tint model with the default white Specular Tint), and glass of weight
 // Alpha * (1 - Metallic) * Transmission with the dielectric Fresnel factor, reflecting
 // white and refracting tinted by the square root of the base colour per crossing (as
-// Tandem's ideal glass does, and Cycles). The
-// integrator evaluates them for light directions (next-event estimation) and samples one
+// Tandem's ideal glass does, and Cycles). With Multiscatter GGX (Material::multiscatter) the
+// metal lobe is scaled, per hit, by the energy its single scattering loses (ggx_albedo.h),
+// as Cycles scales it; the glass lobe stays single-scatter. The integrator evaluates them for light directions (next-event estimation) and samples one
 // microfacet normal per hit, about which it reflects (and, for glass, refracts) one child
 // ray each.
 #pragma once
 
 #include "../core/vec.h"
+#include "ggx_albedo.h"
 #include "microfacet.h"
 #include "scatter.h"
 #include "shading.h"
@@ -26,6 +28,7 @@ struct RoughLobes {
     float metal = 0.0f;   // lobe weights (Material::metal_weight, glass_weight)
     float glass = 0.0f;
     Vec3f f0;             // metal reflectance at normal incidence: the base colour in [0, 1]
+    Vec3f metal_scale{1.0f};  // multiscatter energy compensation of the metal lobe (1: none)
     Vec3f glass_tint;     // glass refraction tint per crossing (glass_crossing_tint)
     float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
 
@@ -43,6 +46,12 @@ struct RoughLobes {
         lobes.metal = m.metal_weight();
         lobes.glass = m.glass_weight();
         lobes.f0 = vmax(vmin(base, Vec3f(1.0f)), Vec3f(0.0f));
+        if (m.is_multiscatter_metal()) {
+            // Cycles takes the view cosine to the shading normal, and F_avg of its F82-tint
+            // Fresnel with a white tint: Schlick's average.
+            lobes.metal_scale =
+                ggx_multiscatter_scale(m.roughness, dot(lobes.n, lobes.wi), schlick_fresnel_average(lobes.f0));
+        }
         lobes.glass_tint = glass_crossing_tint(base);
         lobes.eta_i = entering ? 1.0f / m.ior : m.ior;
         return lobes;
@@ -51,7 +60,7 @@ struct RoughLobes {
     // Reflectance of both lobes for light reflected about a microfacet of cosine `cos_hi` to wi.
     Vec3f reflectance(float cos_hi) const {
         Vec3f r(0.0f);
-        if (metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal;
+        if (metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal_scale * metal;
         if (glass > 0.0f) r += Vec3f(glass * fresnel_dielectric(cos_hi, eta_i));
         return r;
     }

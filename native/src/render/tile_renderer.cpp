@@ -5,6 +5,7 @@
 
 #include "../accel/bvh_build.h"
 #include "../core/parallel.h"
+#include "ggx_albedo.h"
 
 namespace tandem {
 namespace {
@@ -96,6 +97,9 @@ void RenderJob::run() {
         } else {
             scene_->kd_tree(&cancel_);
         }
+        // Multiscatter metal's albedo table, filled once per process before the workers
+        // need it (so they never wait on each other for it).
+        if (plan_.multiscatter_table) GgxAlbedoTable::get();
     } catch (const BuildCancelled&) {
         // cancel_ is already set: no pass starts
     } catch (const std::exception& e) {
