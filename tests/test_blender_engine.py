@@ -147,12 +147,13 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     assert arrays["multiscatter"].dtype == bool and arrays["multiscatter"][1] and not arrays["multiscatter"][0]
     bsdf.distribution = "GGX"
     assert not export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).materials.arrays()["multiscatter"][1]
-    # Rough glass's compensation is not modelled: said so.
+    # Rough glass with Multiscatter GGX is modelled too.
     bsdf.inputs["Metallic"].default_value = 0.0
     bsdf.inputs["Transmission Weight"].default_value = 1.0
     bsdf.distribution = "MULTI_GGX"
-    notes = [w for w in export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).warnings if "'Grey'" in w]
-    assert len(notes) == 1 and "multiscatter GGX's energy compensation on rough glass" in notes[0], notes
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    notes = [w for w in exported.warnings if "'Grey'" in w]
+    assert len(notes) == 1 and "multiscatter" not in notes[0] and exported.materials.arrays()["multiscatter"][1]
     bsdf.inputs["Metallic"].default_value = 1.0
     bsdf.inputs["Transmission Weight"].default_value = 0.0
     bsdf.distribution = "GGX"

@@ -36,6 +36,32 @@ def test_roughness_zero_and_alpha_one_render_bit_for_bit_as_without_them():
         assert "transparent shadows: no material has alpha below 1" in stats["left_out"]
 
 
+def test_multiscatter_changes_only_rough_metal_and_glass_and_builds_only_the_tables_they_need():
+    """Multiscatter GGX on every material of the showcase (diffuse, emissive, mirror, ideal
+    glass: nothing rough) renders it bit for bit, and fills no albedo table; with rough
+    metal and glass it brightens them, and the plan says each table is needed."""
+    reference, _ = render_showcase("coupled")
+    count = len(SHOWCASE_MATERIALS["base_colors"])
+    image, stats = render_showcase("coupled", multiscatter=np.ones(count, bool))
+    assert np.array_equal(image, reference)
+    tables = {
+        "metal albedo table: no rough metal with Multiscatter GGX",
+        "glass albedo table: no rough glass with Multiscatter GGX",
+    }
+    assert tables <= set(stats["left_out"])
+    rough = np.full(count, 0.5, np.float32)
+    single, _ = render_showcase("coupled", roughness=rough)
+    multi, stats = render_showcase("coupled", roughness=rough, multiscatter=np.ones(count, bool))
+    assert not tables & set(stats["left_out"])
+    assert multi[..., :3].mean() > single[..., :3].mean()
+    # Only the rough lobes change: with alpha 0 on every material nothing is left to scale.
+    clear = {"alpha": np.zeros(count, np.float32), "roughness": rough}
+    assert np.array_equal(
+        render_showcase("coupled", **clear)[0],
+        render_showcase("coupled", multiscatter=np.ones(count, bool), **clear)[0],
+    )
+
+
 # --- GGX energy: a white furnace against a quadrature of the model ---
 
 
@@ -169,6 +195,20 @@ def test_multiscatter_metal_white_furnace_returns_all_the_light(roughness, theta
     image = _furnace(theta, samples=1024, metallic=f32([1.0]), roughness=f32([roughness]), multiscatter=[True])
     single = _furnace(theta, samples=1024, metallic=f32([1.0]), roughness=f32([roughness]))
     assert single.mean() == pytest.approx(single_scatter_albedo(roughness, math.cos(theta)), rel=5e-3)
+    assert image.mean() == pytest.approx(1.0, abs=0.003)
+
+
+@pytest.mark.parametrize(
+    ("roughness", "theta", "ior"), [(0.3, 0.0, 1.5), (0.5, 1.0, 1.5), (1.0, 0.0, 1.45), (0.5, 0.5, 2.4)]
+)
+def test_multiscatter_clear_glass_white_furnace_returns_all_the_light(roughness, theta, ior):
+    """Clear rough glass with Multiscatter GGX under a white world: reflection up and
+    refraction down both escape, and the lobe scaled by 1 / E (the glass albedo table at the
+    view's cosine and the IOR) returns all the light. The glass table is trilinear in
+    roughness, cosine and IOR coordinate on Cycles' 16^3 grid: measured within 0.1 % of 1
+    (single scattering: 0.1-10 % short here)."""
+    glass = {"transmission": f32([1.0]), "ior": f32([ior]), "roughness": f32([roughness])}
+    image = _furnace(theta, samples=1024, multiscatter=[True], **glass)
     assert image.mean() == pytest.approx(1.0, abs=0.003)
 
 

@@ -4,11 +4,10 @@ ideal surfaces: rough metal and rough glass (GGX), and alpha. Both render each s
 BSDFs without a specular layer, which Tandem does not model) and every channel mean must
 agree within 2 %, per pixel within a bound away from edges (tests/blender_helpers.py).
 
-The metal is rendered with both of Cycles' distributions: single-scatter "GGX" and
-Blender's default "Multiscatter GGX", which adds back, by a table of GGX's albedo, the
+Metal and glass are rendered with both of Cycles' distributions: single-scatter "GGX" and
+Blender's default "Multiscatter GGX", which adds back, by tables of GGX's albedo, the
 energy of light that bounces between microfacets (Tandem: native/src/render/
-ggx_albedo.h). The glass uses "GGX": its multiscatter compensation is not modelled (the
-README gives how far that is off). Tandem's max depth N corresponds to N glossy and
+ggx_albedo.h). Tandem's max depth N corresponds to N glossy and
 N transmission bounces in Cycles (and max bounces N), its alpha pass-throughs to Cycles'
 transparent bounces (8 in both)."""
 
@@ -98,15 +97,25 @@ def test_rough_metal_matches_cycles(roughness, light, distribution, tmp_path):
         scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1
     )
     m = MEASURED.compare(f"metal {roughness} {light} {distribution}", tandem, cycles)
-    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    # Multiscatter measured within 0.04 %: 0.5 % tells it from single scattering (1.4 % off
+    # at roughness 0.3, 24 % at 0.6).
+    tolerance = 0.005 if distribution == "MULTI_GGX" else 0.02
+    assert m["mean_error"] < tolerance, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 
 
 @pytest.mark.parametrize(
-    ("roughness", "tint"),
-    [(0.2, (1.0, 1.0, 1.0)), (0.5, (1.0, 1.0, 1.0)), (0.2, (0.5, 0.8, 1.0)), (0.0, (0.5, 0.8, 1.0))],
+    ("roughness", "tint", "distribution"),
+    [
+        (0.2, (1.0, 1.0, 1.0), "GGX"),
+        (0.5, (1.0, 1.0, 1.0), "GGX"),
+        (0.2, (0.5, 0.8, 1.0), "GGX"),
+        (0.0, (0.5, 0.8, 1.0), "GGX"),
+        (0.5, (1.0, 1.0, 1.0), "MULTI_GGX"),
+        (0.5, (0.5, 0.8, 1.0), "MULTI_GGX"),
+    ],
 )
-def test_rough_glass_pane_matches_cycles(roughness, tint, tmp_path):
+def test_rough_glass_pane_matches_cycles(roughness, tint, distribution, tmp_path):
     """A glass slab (IOR 1.5, 0.1 thick; rough or smooth, clear or tinted) over a checkered
     floor that a point light beside it lights from under the slab's edge (glass casts full
     shadows in both): the floor is seen through two refractions (Cycles with two
@@ -114,14 +123,18 @@ def test_rough_glass_pane_matches_cycles(roughness, tint, tmp_path):
     top reflects the light (light sampling, where rough)."""
     scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
     _checker_floor()
-    glass = blender_scenes._principled("Glass", tint, transmission=1.0, ior=1.5, roughness=roughness)
+    glass = blender_scenes._principled(
+        "Glass", tint, transmission=1.0, ior=1.5, roughness=roughness, distribution=distribution
+    )
     blender_scenes._add_mesh_object("Pane", *blender_scenes._box((-0.6, -0.6, 0.5), (0.6, 0.6, 0.6)), glass)
     helpers.add_light("POINT", (4.0, 0.5, 1.5), glossy=True, energy=400.0, shadow_soft_size=0.0)
     tandem, cycles = helpers.render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_depth=2, max_bounces=2, glossy_bounces=2, transmission_bounces=2
     )
-    m = MEASURED.compare(f"glass {roughness} {tint}", tandem, cycles)
-    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    m = MEASURED.compare(f"glass {roughness} {tint} {distribution}", tandem, cycles)
+    # Multiscatter measured within 0.27 %: 1 % tells it from single scattering (2.9 % off).
+    tolerance = 0.01 if distribution == "MULTI_GGX" else 0.02
+    assert m["mean_error"] < tolerance, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     # Two rough refractions leave more noise at these samples than one reflection.
     assert m["median"] < 0.01 and m["p95"] < 0.05, m
 

@@ -208,6 +208,10 @@ def test_dropping_a_running_job_cancels_it():
             "cast_shadow",
         ),
         ({"world_color": [np.nan, 0, 0]}, "world_color"),
+        # Flags are booleans or 0/1: 0.5 or 256 would convert to False without a word.
+        ({"multiscatter": np.array([0.5], np.float32)}, "multiscatter must hold booleans"),
+        ({"multiscatter": np.array([256])}, r"multiscatter\[0\] must be 0 or 1"),
+        ({"multiscatter": np.array([True, False])}, "multiscatter must have shape"),
     ],
 )
 def test_bad_render_input_raises_value_error(override, message):

@@ -3,8 +3,8 @@
 Tandem's surface model is the Principled BSDF without its specular layer, coat, sheen and
 subsurface: a Lambertian base, metal and glass mixed by the Metallic and Transmission
 weights (ideal mirror and glass at Roughness 0, GGX lobes above it: single-scatter as
-Cycles' "GGX" distribution, and with "Multiscatter GGX" the metal gets back the energy of
-light that bounces between its microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes
+Cycles' "GGX" distribution, and with "Multiscatter GGX" they get back the energy of light
+that bounces between their microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes
 straight through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
 modes). Inputs outside that model are reported once per material."""
@@ -32,7 +32,7 @@ class SurfaceModel:
     ior: float = DEFAULT_IOR
     roughness: float = 0.0  # of metal and glass (GGX alpha = roughness^2)
     alpha: float = 1.0  # opacity; 1 - alpha passes through
-    multiscatter: bool = False  # Multiscatter GGX: the rough metal lobe's energy compensation
+    multiscatter: bool = False  # Multiscatter GGX: the rough lobes' energy compensation
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
     base_color_texture: int = -1  # index into the texture table, or -1
     uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
@@ -130,8 +130,6 @@ def surface_of(material, warnings, textures=None):
     transmission = _unit(values["Transmission Weight"])
     roughness = _unit(values["Roughness"])
     multiscatter = node.distribution == "MULTI_GGX"
-    if multiscatter and metallic < 1.0 and transmission > 0.0 and roughness > SMOOTH_ROUGHNESS:
-        notes.append("multiscatter GGX's energy compensation on rough glass (it renders as single-scatter GGX)")
     if notes:
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:

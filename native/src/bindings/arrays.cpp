@@ -137,6 +137,16 @@ std::vector<std::uint8_t> bool_per_row(nb::handle obj, const char* name, std::si
     if (ndim != 1 || nb::cast<std::size_t>(shape[0]) != count) {
         fail(std::string(name) + " must have shape (" + std::to_string(count) + ",), got " + shape_text(arr));
     }
+    // Booleans, or integers that are 0 or 1: a float such as 0.5 is not a flag (converted
+    // to uint8 it would silently be 0), nor is 256 (which would wrap to 0).
+    const char kind = dtype_kind(arr);
+    if (kind != 'b' && kind != 'i' && kind != 'u') fail(std::string(name) + " must hold booleans, got " + shape_text(arr));
+    if (kind != 'b') {
+        const std::vector<std::int64_t> values = copy_as<std::int64_t>(arr, "int64", count);
+        for (std::size_t i = 0; i < count; ++i) {
+            if (values[i] != 0 && values[i] != 1) fail(std::string(name) + "[" + std::to_string(i) + "] must be 0 or 1");
+        }
+    }
     return copy_as<std::uint8_t>(arr, "uint8", count);
 }
 

@@ -904,8 +904,8 @@ NB_MODULE(tandem_core, m) {
              [](RenderJob* self, const PyScene& scene, std::uint32_t width, std::uint32_t height, const nb::dict& camera,
                 nb::handle base_colors, nb::handle triangle_material, nb::handle lights, nb::handle world_color,
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
-                nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle multiscatter, nb::handle textures,
-                nb::handle base_color_texture, nb::handle corner_uvs,
+                nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
+                nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
                 std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
@@ -925,8 +925,8 @@ NB_MODULE(tandem_core, m) {
              "lights"_a, "world_color"_a,
              "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
              "ior"_a = nb::none(), "roughness"_a = nb::none(), "alpha"_a = nb::none(), "emission"_a = nb::none(),
-             "multiscatter"_a = nb::none(), "textures"_a = nb::none(),
-             "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "textures"_a = nb::none(),
+             "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -934,7 +934,7 @@ NB_MODULE(tandem_core, m) {
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior, roughness "
              "(of metal and glass: GGX with alpha = roughness^2), alpha (opacity; the rest passes through), multiscatter "
-             "(bools: Cycles' Multiscatter GGX on the rough metal lobe; off: single-scatter GGX) (M,) and "
+             "(bools: Cycles' Multiscatter GGX on the rough metal and glass lobes; off: single-scatter GGX) (M,) and "
              "emission (M, 3); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

@@ -3,29 +3,44 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <vector>
+
+#include "../core/parallel.h"
+#include "microfacet.h"
 
 namespace tandem {
 namespace {
 
-// E(roughness, mu) is the mean, over GGX's distribution of normals visible from wi
-// (Heitz 2018, "Sampling the GGX Distribution of Visible Normals", in its polar form), of
-// the weight G2 / G1 of wi reflected about the normal (0 where it leaves below the
-// surface): the renderer's one-sample estimate, integrated. The quadrature runs over the
-// unit disk that visible normals are drawn from, with radii crowded toward its rim, where
-// the steep microfacets of a smooth surface map to a thin band that a uniform grid
-// misses: u = 1 - (1 - t)^3 for t at the midpoints of [0, 1], weighted by du/dt. With 64 x 64
-// points every entry is within 1e-3 of a 2048 x 2048 quadrature (5e-4 at 48 x 48), and
-// the table fills in about 0.1 s.
-constexpr int kRadialPoints = 64;
-constexpr int kAngularPoints = 64;
+// E is the mean, over GGX's distribution of normals visible from wi (Heitz 2018,
+// "Sampling the GGX Distribution of Visible Normals", in its polar form), of the weight
+// of wi scattered about the normal: G2 / G1 times the Fresnel factor of the branch (0
+// where the direction leaves on the wrong side): the renderer's one-sample estimate,
+// integrated. The quadrature runs over the unit disk that visible normals are drawn
+// from, with radii crowded toward its rim, where the steep microfacets of a smooth surface
+// map to a thin band that a uniform grid misses: u = 1 - (1 - t)^3 for t at the midpoints
+// of [0, 1], weighted by du/dt.
 constexpr double kRimCrowding = 3.0;
+// Points per disk axis. Metal: every entry within 1e-3 of a 2048 x 2048 quadrature (5e-4 at
+// 48 x 48); the 1,024 entries fill in about 0.06 s. Glass: 8,192 entries, each costlier,
+// within 2.5e-3 of a 128 x 128 quadrature at 48 x 48 (5e-3 at 32 x 32; the worst where
+// light leaves a dense medium through a very rough boundary), about 0.5 s of one core,
+// spread over all of them.
+constexpr int kMetalPoints = 64;
+constexpr int kGlassPoints = 48;
 
-// Cycles' tables clamp both coordinates of their grid to at least this, which keeps the
-// view direction off the horizon and alpha off 0.
+// Cycles' tables clamp the grid's roughness and cosine to at least this (which keeps the
+// view direction off the horizon and alpha off 0), and its IOR coordinate to [1e-4, 0.99].
 constexpr double kGridFloor = 1e-4;
+constexpr double kIorCoordinateCeiling = 0.99;
 
-double grid_coordinate(int i) {
-    return std::clamp(static_cast<double>(i) / (GgxAlbedoTable::kSize - 1), kGridFloor, 1.0);
+double grid_coordinate(int i, int size) { return std::clamp(static_cast<double>(i) / (size - 1), kGridFloor, 1.0); }
+
+// The relative IOR of IOR coordinate z (Cycles' ior_parametrization: F0 = z^4, so the
+// common IORs 1-2 get most of the grid).
+double ior_of_coordinate(int i, int size) {
+    const double z = std::clamp(static_cast<double>(i) / (size - 1), kGridFloor, kIorCoordinateCeiling);
+    const double root_f0 = z * z;
+    return (1.0 + root_f0) / (1.0 - root_f0);
 }
 
 double smith_lambda(double alpha2, double cos_n) {
@@ -33,113 +48,142 @@ double smith_lambda(double alpha2, double cos_n) {
     return 0.5 * (std::sqrt(1.0 + alpha2 * std::max(0.0, 1.0 - cos2) / cos2) - 1.0);
 }
 
-// The quadrature's points on the unit disk (polar), with their weights.
-struct DiskQuadrature {
-    double radius[kRadialPoints], weight[kRadialPoints];
-    double cos_phi[kAngularPoints], sin_phi[kAngularPoints];
-
-    DiskQuadrature() {
-        for (int i = 0; i < kRadialPoints; ++i) {
-            const double t = (i + 0.5) / kRadialPoints;
-            radius[i] = std::sqrt(1.0 - std::pow(1.0 - t, kRimCrowding));
-            weight[i] = kRimCrowding * std::pow(1.0 - t, kRimCrowding - 1.0);
-        }
-        for (int j = 0; j < kAngularPoints; ++j) {
-            const double phi = 2.0 * std::numbers::pi * (j + 0.5) / kAngularPoints;
-            cos_phi[j] = std::cos(phi);
-            sin_phi[j] = std::sin(phi);
-        }
-    }
-};
-
-double single_scatter_albedo(const DiskQuadrature& q, double roughness, double mu) {
-    const double alpha = roughness * roughness, alpha2 = alpha * alpha;
-    // wi = (wx, 0, mu) in the frame of the normal, stretched to unit roughness: (sx, 0, sz).
-    const double wx = std::sqrt(std::max(0.0, 1.0 - mu * mu));
-    const double stretched = std::hypot(alpha * wx, mu);
-    const double sx = alpha * wx / stretched, sz = mu / stretched;
-    // The disk's axes: t1 = (0, 1, 0) (or (1, 0, 0) at normal incidence) and
-    // t2 = stretched wi x t1; its lower half is squashed to what wi sees.
-    const bool normal_incidence = !(sx > 0.0);
-    const double t2x = normal_incidence ? 0.0 : -sz, t2y = normal_incidence ? sz : 0.0, t2z = normal_incidence ? 0.0 : sx;
-    const double squash = 0.5 * (1.0 + sz);
-    const double lambda_i = smith_lambda(alpha2, mu);
-    double sum = 0.0;
-    for (int i = 0; i < kRadialPoints; ++i) {
-        double ring = 0.0;
-        for (int j = 0; j < kAngularPoints; ++j) {
-            const double p1 = q.radius[i] * q.cos_phi[j];
-            const double p2 = (1.0 - squash) * std::sqrt(std::max(0.0, 1.0 - p1 * p1)) + squash * q.radius[i] * q.sin_phi[j];
-            const double up = std::sqrt(std::max(0.0, 1.0 - p1 * p1 - p2 * p2));
-            // The visible normal in the stretched frame, then stretched back to roughness alpha.
-            const double hx = (normal_incidence ? p1 : 0.0) + p2 * t2x + up * sx;
-            const double hy = (normal_incidence ? 0.0 : p1) + p2 * t2y;
-            const double hz = p2 * t2z + up * sz;
-            const double ex = alpha * hx, ey = alpha * hy, ez = std::max(0.0, hz);
-            const double length = std::sqrt(ex * ex + ey * ey + ez * ez);
-            const double cos_hi = (ex * wx + ez * mu) / length;
-            const double cos_o = 2.0 * cos_hi * ez / length - mu;
-            if (cos_hi > 0.0 && cos_o > 0.0) ring += (1.0 + lambda_i) / (1.0 + lambda_i + smith_lambda(alpha2, cos_o));
-        }
-        sum += q.weight[i] * ring;
-    }
-    return sum / (static_cast<double>(kRadialPoints) * kAngularPoints);
+// Unpolarised Fresnel reflectance for eta = n_incident / n_transmitted (scatter.h's, in double).
+double fresnel(double cos_i, double eta) {
+    const double sin2_t = eta * eta * std::max(0.0, 1.0 - cos_i * cos_i);
+    if (sin2_t >= 1.0) return 1.0;
+    const double cos_t = std::sqrt(1.0 - sin2_t);
+    const double rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    const double rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return 0.5 * (rs * rs + rp * rp);
 }
 
-// Linear interpolation between the entries of `row` at x in [0, 1] (Cycles' lookup_table_read).
-float lerp_row(const float* row, float x) {
-    const float at = std::clamp(x, 0.0f, 1.0f) * static_cast<float>(GgxAlbedoTable::kSize - 1);
-    const int index = std::min(static_cast<int>(at), GgxAlbedoTable::kSize - 1);
-    const int next = std::min(index + 1, GgxAlbedoTable::kSize - 1);
+// The quadrature's points on the unit disk (polar), with their weights.
+class DiskQuadrature {
+public:
+    explicit DiskQuadrature(int points) : points_(points) {
+        for (int i = 0; i < points; ++i) {
+            const double t = (i + 0.5) / points;
+            radius_.push_back(std::sqrt(1.0 - std::pow(1.0 - t, kRimCrowding)));
+            weight_.push_back(kRimCrowding * std::pow(1.0 - t, kRimCrowding - 1.0));
+            weight_sum_ += weight_.back();
+            const double phi = 2.0 * std::numbers::pi * (i + 0.5) / points;
+            cos_phi_.push_back(std::cos(phi));
+            sin_phi_.push_back(std::sin(phi));
+        }
+    }
+
+    // The mean over GGX(roughness)'s normals visible from wi = (sqrt(1 - mu^2), 0, mu)
+    // (normal (0, 0, 1)) of weight(cos_hi, h_z, alpha2): wi's cosine to the normal h and h's
+    // z component, which fix the z of every direction scattered about h.
+    template <class Weight>
+    double mean(double roughness, double mu, Weight&& weight) const {
+        const double alpha = roughness * roughness, alpha2 = alpha * alpha;
+        // wi stretched to unit roughness: (sx, 0, sz).
+        const double wx = std::sqrt(std::max(0.0, 1.0 - mu * mu));
+        const double stretched = std::hypot(alpha * wx, mu);
+        const double sx = alpha * wx / stretched, sz = mu / stretched;
+        // The disk's axes: t1 = (0, 1, 0) (or (1, 0, 0) at normal incidence) and t2 =
+        // stretched wi x t1; its lower half is squashed to the part of it wi sees.
+        const bool normal_incidence = !(sx > 0.0);
+        const double t2x = normal_incidence ? 0.0 : -sz, t2y = normal_incidence ? sz : 0.0;
+        const double t2z = normal_incidence ? 0.0 : sx;
+        const double squash = 0.5 * (1.0 + sz);
+        double sum = 0.0;
+        for (int i = 0; i < points_; ++i) {
+            double ring = 0.0;
+            for (int j = 0; j < points_; ++j) {
+                const double p1 = radius_[i] * cos_phi_[j];
+                const double p2 =
+                    (1.0 - squash) * std::sqrt(std::max(0.0, 1.0 - p1 * p1)) + squash * radius_[i] * sin_phi_[j];
+                const double up = std::sqrt(std::max(0.0, 1.0 - p1 * p1 - p2 * p2));
+                // The visible normal in the stretched frame, then stretched back to alpha.
+                const double hx = (normal_incidence ? p1 : 0.0) + p2 * t2x + up * sx;
+                const double hy = (normal_incidence ? 0.0 : p1) + p2 * t2y;
+                const double ex = alpha * hx, ey = alpha * hy, ez = std::max(0.0, p2 * t2z + up * sz);
+                const double length = std::sqrt(ex * ex + ey * ey + ez * ez);
+                const double cos_hi = (ex * wx + ez * mu) / length;
+                if (cos_hi > 0.0) ring += weight(cos_hi, ez / length, alpha2);
+            }
+            sum += weight_[i] * ring;
+        }
+        // Over the weights' own sum (the midpoint rule's 1 - 1 / (4 points^2) rather than 1),
+        // so a weight of 1 everywhere gives exactly 1.
+        return sum / (weight_sum_ * points_);
+    }
+
+private:
+    int points_;
+    double weight_sum_ = 0.0;
+    std::vector<double> radius_, weight_, cos_phi_, sin_phi_;
+};
+
+// E of a GGX reflector with Fresnel 1.
+double metal_albedo(const DiskQuadrature& q, double roughness, double mu) {
+    const double lambda_i = smith_lambda(roughness * roughness * roughness * roughness, mu);
+    return q.mean(roughness, mu, [&](double cos_hi, double h_z, double alpha2) {
+        const double cos_o = 2.0 * cos_hi * h_z - mu;
+        return cos_o > 0.0 ? (1.0 + lambda_i) / (1.0 + lambda_i + smith_lambda(alpha2, cos_o)) : 0.0;
+    });
+}
+
+// E of a GGX dielectric boundary of relative IOR `ior` (n_transmitted / n_incident):
+// reflected with the Fresnel factor F, refracted with 1 - F (TIR: F = 1), untinted.
+// Straight through a boundary of IOR ~1 the refraction is a delta of weight 1 - F, as the
+// renderer (and Cycles) take it.
+double glass_albedo(const DiskQuadrature& q, double roughness, double mu, double ior) {
+    const double lambda_i = smith_lambda(roughness * roughness * roughness * roughness, mu);
+    const double eta = 1.0 / ior;  // n_incident / n_transmitted
+    const bool straight = std::fabs(ior - 1.0) < kStraightRefractionEta;
+    return q.mean(roughness, mu, [&](double cos_hi, double h_z, double alpha2) {
+        const double f = fresnel(cos_hi, eta);
+        const auto sampled = [&](double cos_o) { return (1.0 + lambda_i) / (1.0 + lambda_i + smith_lambda(alpha2, cos_o)); };
+        double w = 0.0;
+        const double cos_r = 2.0 * cos_hi * h_z - mu;
+        if (cos_r > 0.0) w += f * sampled(cos_r);
+        const double sin2_t = eta * eta * (1.0 - cos_hi * cos_hi);
+        if (f < 1.0 && sin2_t < 1.0) {
+            // The refracted direction's z: -eta mu + (eta cos_hi - cos_t) h_z.
+            const double cos_t = -eta * mu + (eta * cos_hi - std::sqrt(1.0 - sin2_t)) * h_z;
+            if (cos_t < 0.0) w += (1.0 - f) * (straight ? 1.0 : sampled(-cos_t));
+        }
+        return w;
+    });
+}
+
+// 2 * integral of E(mu) mu dmu over [0, 1] by the trapezoid rule on a grid of `size`
+// cosines (E at index m is e(m)); the integrand is smooth and vanishes at mu = 0.
+template <class Entry>
+float hemispherical_average(int size, Entry&& e) {
+    const double step = 1.0 / (size - 1);
+    double sum = 0.0;
+    for (int m = 0; m < size; ++m) sum += (m == 0 || m == size - 1 ? 0.5 : 1.0) * 2.0 * m * step * e(m);
+    return static_cast<float>(std::min(1.0, sum * step));
+}
+
+// x clamped to [0, 1], NaN to 0 (Cycles' saturatef): converting NaN to int is undefined.
+float saturate(float x) { return x > 0.0f ? std::min(x, 1.0f) : 0.0f; }
+
+// Linear interpolation between the `size` entries of `row` at x in [0, 1] (Cycles'
+// lookup_table_read).
+float lerp_row(const float* row, int size, float x) {
+    const float at = saturate(x) * static_cast<float>(size - 1);
+    const int index = std::min(static_cast<int>(at), size - 1);
+    const int next = std::min(index + 1, size - 1);
     const float t = at - static_cast<float>(index);
     return (1.0f - t) * row[index] + t * row[next];
 }
 
-}  // namespace
-
-GgxAlbedoTable::GgxAlbedoTable() {
-    const DiskQuadrature quadrature;
-    for (int m = 0; m < kSize; ++m) {
-        for (int r = 0; r < kSize; ++r) {
-            const double e = single_scatter_albedo(quadrature, grid_coordinate(r), grid_coordinate(m));
-            directional_[m][r] = static_cast<float>(std::min(1.0, e));
-        }
-    }
-    // E_avg = 2 * integral of E(mu) mu dmu over [0, 1], by the trapezoid rule on the grid
-    // of cosines (the integrand is smooth and vanishes at mu = 0).
-    const double step = 1.0 / (kSize - 1);
-    for (int r = 0; r < kSize; ++r) {
-        double sum = 0.0;
-        for (int m = 0; m < kSize; ++m) {
-            const double mu = m * step;
-            const double weight = (m == 0 || m == kSize - 1) ? 0.5 : 1.0;
-            sum += weight * 2.0 * mu * directional_[m][r];
-        }
-        average_[r] = static_cast<float>(std::min(1.0, sum * step));
-    }
-}
-
-const GgxAlbedoTable& GgxAlbedoTable::get() {
-    static const GgxAlbedoTable table;  // thread-safe initialization, once
-    return table;
-}
-
-float GgxAlbedoTable::directional(float roughness, float mu) const {
-    // Cycles' lookup_table_read_2D: linear in roughness within the two rows of cosines
-    // around mu, then linear between them.
-    const float at = std::clamp(mu, 0.0f, 1.0f) * static_cast<float>(kSize - 1);
-    const int index = std::min(static_cast<int>(at), kSize - 1);
-    const int next = std::min(index + 1, kSize - 1);
+// Bilinear in (x, y) over a size x size block of rows of x (Cycles' lookup_table_read_2D).
+float lerp_block(const float* block, int size, float x, float y) {
+    const float at = saturate(y) * static_cast<float>(size - 1);
+    const int index = std::min(static_cast<int>(at), size - 1);
+    const int next = std::min(index + 1, size - 1);
     const float t = at - static_cast<float>(index);
-    return (1.0f - t) * lerp_row(directional_[index], roughness) + t * lerp_row(directional_[next], roughness);
+    return (1.0f - t) * lerp_row(block + index * size, size, x) + t * lerp_row(block + next * size, size, x);
 }
 
-float GgxAlbedoTable::average(float roughness) const { return lerp_row(average_, roughness); }
-
-Vec3f ggx_multiscatter_scale(float roughness, float mu, const Vec3f& f_avg) {
-    const GgxAlbedoTable& table = GgxAlbedoTable::get();
-    const float e = table.directional(roughness, mu);
-    const float e_avg = table.average(roughness);
+Vec3f multiscatter_scale(float e, float e_avg, const Vec3f& f_avg) {
     if (!(e > 0.0f)) return Vec3f(1.0f);
     const float missing = (1.0f - e) / e;
     Vec3f scale;
@@ -148,6 +192,101 @@ Vec3f ggx_multiscatter_scale(float roughness, float mu, const Vec3f& f_avg) {
         scale[c] = 1.0f + f_ms * missing;
     }
     return scale;
+}
+
+}  // namespace
+
+GgxAlbedoTable::GgxAlbedoTable() {
+    const DiskQuadrature quadrature(kMetalPoints);
+    for (int m = 0; m < kSize; ++m) {
+        for (int r = 0; r < kSize; ++r) {
+            const double e = metal_albedo(quadrature, grid_coordinate(r, kSize), grid_coordinate(m, kSize));
+            directional_[m][r] = static_cast<float>(std::min(1.0, e));
+        }
+    }
+    for (int r = 0; r < kSize; ++r) average_[r] = hemispherical_average(kSize, [&](int m) { return directional_[m][r]; });
+}
+
+const GgxAlbedoTable& GgxAlbedoTable::get() {
+    static const GgxAlbedoTable table;  // thread-safe initialization, once
+    return table;
+}
+
+float GgxAlbedoTable::directional(float roughness, float mu) const {
+    return lerp_block(&directional_[0][0], kSize, roughness, mu);
+}
+
+float GgxAlbedoTable::average(float roughness) const { return lerp_row(average_, kSize, roughness); }
+
+GgxGlassAlbedoTable::GgxGlassAlbedoTable() {
+    const DiskQuadrature quadrature(kGlassPoints);
+    // One task per (side, IOR, cosine) row of roughnesses, over all cores: the entries
+    // do not depend on each other, so the table is the same for any thread count.
+    constexpr int kRows = 2 * kSize * kSize;
+    parallel_chunks(kRows, 1, 0, [&](std::size_t begin, std::size_t end, unsigned) {
+        for (std::size_t row = begin; row < end; ++row) {
+            const int side = static_cast<int>(row) / (kSize * kSize);
+            const int z = static_cast<int>(row) / kSize % kSize, m = static_cast<int>(row) % kSize;
+            const double ior = ior_of_coordinate(z, kSize);
+            for (int r = 0; r < kSize; ++r) {
+                const double e = glass_albedo(quadrature, grid_coordinate(r, kSize), grid_coordinate(m, kSize),
+                                              side == 0 ? ior : 1.0 / ior);
+                directional_[side][z][m][r] = static_cast<float>(std::min(1.0, e));
+            }
+        }
+    });
+    for (int side = 0; side < 2; ++side) {
+        for (int z = 0; z < kSize; ++z) {
+            for (int r = 0; r < kSize; ++r) {
+                average_[side][z][r] = hemispherical_average(kSize, [&](int m) { return directional_[side][z][m][r]; });
+            }
+        }
+    }
+}
+
+const GgxGlassAlbedoTable& GgxGlassAlbedoTable::get() {
+    static const GgxGlassAlbedoTable table;
+    return table;
+}
+
+namespace {
+
+// Cycles' IOR coordinate of a relative IOR >= 1: (F0 at normal incidence)^(1/4).
+float ior_coordinate(float ior) { return std::sqrt(std::fabs((ior - 1.0f) / (ior + 1.0f))); }
+
+// Linear in z between two roughness-by-cosine blocks of a [z][mu][roughness] table.
+float lerp_blocks(const float* blocks, int size, float roughness, float mu, float z) {
+    const float at = saturate(z) * static_cast<float>(size - 1);
+    const int index = std::min(static_cast<int>(at), size - 1);
+    const int next = std::min(index + 1, size - 1);
+    const float t = at - static_cast<float>(index);
+    const int block = size * size;
+    return (1.0f - t) * lerp_block(blocks + index * block, size, roughness, mu) +
+           t * lerp_block(blocks + next * block, size, roughness, mu);
+}
+
+}  // namespace
+
+float GgxGlassAlbedoTable::directional(float roughness, float mu, float ior) const {
+    const int side = ior < 1.0f ? 1 : 0;
+    const float z = ior_coordinate(side ? 1.0f / ior : ior);
+    return lerp_blocks(&directional_[side][0][0][0], kSize, roughness, mu, z);
+}
+
+float GgxGlassAlbedoTable::average(float roughness, float ior) const {
+    const int side = ior < 1.0f ? 1 : 0;
+    const float z = ior_coordinate(side ? 1.0f / ior : ior);
+    return lerp_block(&average_[side][0][0], kSize, roughness, z);
+}
+
+Vec3f ggx_multiscatter_scale(float roughness, float mu, const Vec3f& f_avg) {
+    const GgxAlbedoTable& table = GgxAlbedoTable::get();
+    return multiscatter_scale(table.directional(roughness, mu), table.average(roughness), f_avg);
+}
+
+Vec3f ggx_glass_multiscatter_scale(float roughness, float mu, float ior, const Vec3f& tint) {
+    const GgxGlassAlbedoTable& table = GgxGlassAlbedoTable::get();
+    return multiscatter_scale(table.directional(roughness, mu, ior), table.average(roughness, ior), tint);
 }
 
 }  // namespace tandem

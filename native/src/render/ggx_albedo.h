@@ -9,9 +9,16 @@
 // Fresnel averaged likewise: with F = 1 the lobe then returns all of the light, and
 // coloured metal keeps the saturation of light that bounced several times.
 //
-// E and E_avg come from a quadrature of the same GGX model the renderer samples
-// (microfacet.h), on the grid Cycles' tables use (32 roughnesses by 32 cosines, each
-// i / 31, clamped to at least 1e-4), computed once per process, on first use.
+// Rough glass likewise, with E that of the dielectric boundary (reflection weighted by the
+// Fresnel factor, refraction by the rest) for the boundary's relative IOR, and with its
+// transmission tint in place of F_avg (Cycles: "the transmissive tint makes up most of the
+// overall color"); clear glass is scaled by 1 / E.
+//
+// E and E_avg come from quadratures of the same GGX model the renderer samples
+// (microfacet.h), on the grids Cycles' tables use (metal: 32 roughnesses by 32 cosines,
+// each i / 31, clamped to at least 1e-4; glass: 16 by 16 by 16 IOR coordinates z = F0^(1/4)
+// in [1e-4, 0.99], for relative IORs above 1 and, apart, below), each computed once per
+// process, on first use.
 #pragma once
 
 #include "../core/vec.h"
@@ -38,6 +45,25 @@ private:
     float average_[kSize];
 };
 
+// The same for glass: E(roughness, mu, ior) and E_avg(roughness, ior) of a GGX dielectric
+// boundary of relative IOR `ior` (n_transmitted / n_incident, either side of 1).
+class GgxGlassAlbedoTable {
+public:
+    static constexpr int kSize = 16;
+
+    float directional(float roughness, float mu, float ior) const;  // trilinear
+    float average(float roughness, float ior) const;                // bilinear
+    // Computed by the first call, spread over all cores (about 0.1 s here).
+    static const GgxGlassAlbedoTable& get();
+
+private:
+    GgxGlassAlbedoTable();
+
+    // [relative IOR above 1, below 1][IOR coordinate][mu][roughness]
+    float directional_[2][kSize][kSize][kSize];
+    float average_[2][kSize][kSize];  // [side][IOR coordinate][roughness]
+};
+
 // Schlick's Fresnel from F0 averaged over the hemisphere, cosine-weighted:
 // 2 * integral of F(mu) mu dmu = F0 + (1 - F0) / 21 (Cycles' F82-tint F_ss with a white tint).
 inline Vec3f schlick_fresnel_average(const Vec3f& f0) { return f0 + (Vec3f(1.0f) - f0) * (1.0f / 21.0f); }
@@ -45,5 +71,9 @@ inline Vec3f schlick_fresnel_average(const Vec3f& f0) { return f0 + (Vec3f(1.0f)
 // The multiscatter factor on a single-scatter GGX lobe of the given roughness, seen from
 // a direction at cosine `mu` to its normal, whose Fresnel averages `f_avg` per channel.
 Vec3f ggx_multiscatter_scale(float roughness, float mu, const Vec3f& f_avg);
+
+// The factor on a rough glass lobe of relative IOR `ior` (n_transmitted / n_incident)
+// seen at cosine `mu`, with transmission tint `tint` per crossing.
+Vec3f ggx_glass_multiscatter_scale(float roughness, float mu, float ior, const Vec3f& tint);
 
 }  // namespace tandem

@@ -10,7 +10,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     for (const std::uint32_t m : shading.triangle_material) used[m] = true;
     // What the used materials need: diffuse points (lit, AO, GI), specular children,
     // rough points (lit), pass-throughs and transparent shadows.
-    bool diffuse = false, specular = false, rough = false, transparent = false, multiscatter = false;
+    bool diffuse = false, specular = false, rough = false, transparent = false;
+    bool multiscatter_metal = false, multiscatter_glass = false;
     for (std::size_t m = 0; m < used.size(); ++m) {
         if (!used[m]) continue;
         const Material& material = shading.materials[m];
@@ -18,7 +19,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         specular = specular || material.is_specular();
         rough = rough || material.is_rough();
         transparent = transparent || material.is_transparent();
-        multiscatter = multiscatter || material.is_multiscatter_metal();
+        multiscatter_metal = multiscatter_metal || material.is_multiscatter_metal();
+        multiscatter_glass = multiscatter_glass || material.is_multiscatter_glass();
     }
     bool shadowed_light = false;
     for (const Light& light : shading.lights) shadowed_light = shadowed_light || light.cast_shadow;
@@ -37,7 +39,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     const bool occlusion_rays = plan.has(RayType::Shadow) || plan.has(RayType::AmbientOcclusion);
     plan.transparent_shadows = transparent && occlusion_rays;
 
-    plan.multiscatter_table = multiscatter;
+    plan.metal_albedo_table = multiscatter_metal;
+    plan.glass_albedo_table = multiscatter_glass;
 
     auto& out = plan.left_out;
     if (shading.lights.empty()) {
@@ -50,7 +53,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     if (occlusion_rays && !plan.transparent_shadows) {
         out.push_back("transparent shadows: no material has alpha below 1");
     }
-    if (!multiscatter) out.push_back("multiscatter albedo table: no rough metal with Multiscatter GGX");
+    if (!multiscatter_metal) out.push_back("metal albedo table: no rough metal with Multiscatter GGX");
+    if (!multiscatter_glass) out.push_back("glass albedo table: no rough glass with Multiscatter GGX");
     if (!plan.has(RayType::Secondary)) {
         if (!specular) {
             out.push_back("secondary rays: no reflective, transmissive or transparent material");

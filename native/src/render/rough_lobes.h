@@ -4,9 +4,9 @@
 // (Cycles' F82-tint model with the default white Specular Tint), and glass of weight
 // Alpha * (1 - Metallic) * Transmission with the dielectric Fresnel factor, reflecting
 // white and refracting tinted by the square root of the base colour per crossing (as
-// Tandem's ideal glass does, and Cycles). With Multiscatter GGX (Material::multiscatter) the
-// metal lobe is scaled, per hit, by the energy its single scattering loses (ggx_albedo.h),
-// as Cycles scales it; the glass lobe stays single-scatter. The integrator evaluates them for light directions (next-event estimation) and samples one
+// Tandem's ideal glass does, and Cycles). With Multiscatter GGX (Material::multiscatter)
+// each lobe is scaled, per hit, by the energy its single scattering loses (ggx_albedo.h),
+// as Cycles scales it. The integrator evaluates them for light directions (next-event estimation) and samples one
 // microfacet normal per hit, about which it reflects (and, for glass, refracts) one child
 // ray each.
 #pragma once
@@ -29,6 +29,7 @@ struct RoughLobes {
     float glass = 0.0f;
     Vec3f f0;             // metal reflectance at normal incidence: the base colour in [0, 1]
     Vec3f metal_scale{1.0f};  // multiscatter energy compensation of the metal lobe (1: none)
+    Vec3f glass_scale{1.0f};  // and of the glass lobe
     Vec3f glass_tint;     // glass refraction tint per crossing (glass_crossing_tint)
     float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
 
@@ -54,6 +55,11 @@ struct RoughLobes {
         }
         lobes.glass_tint = glass_crossing_tint(base);
         lobes.eta_i = entering ? 1.0f / m.ior : m.ior;
+        if (m.is_multiscatter_glass()) {
+            // Cycles' lookup takes the relative IOR n_far / n_near, and the transmission tint for F_avg.
+            lobes.glass_scale =
+                ggx_glass_multiscatter_scale(m.roughness, dot(lobes.n, lobes.wi), 1.0f / lobes.eta_i, lobes.glass_tint);
+        }
         return lobes;
     }
 
@@ -61,7 +67,7 @@ struct RoughLobes {
     Vec3f reflectance(float cos_hi) const {
         Vec3f r(0.0f);
         if (metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal_scale * metal;
-        if (glass > 0.0f) r += Vec3f(glass * fresnel_dielectric(cos_hi, eta_i));
+        if (glass > 0.0f) r += glass_scale * (glass * fresnel_dielectric(cos_hi, eta_i));
         return r;
     }
 
@@ -75,7 +81,7 @@ struct RoughLobes {
         if (!(glass > 0.0f)) return Vec3f(0.0f);
         const float f = ggx_refraction(alpha2, n, wi, wo, 1.0f / eta_i, cos_hi);
         if (!(f > 0.0f)) return Vec3f(0.0f);
-        return glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * f);
+        return glass_scale * glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * f);
     }
 
     // The microfacet normal that sample point (u1, u2) picks.
@@ -107,7 +113,7 @@ struct RoughLobes {
         // Straight through a boundary of relative IOR ~1 the lobe is a delta of weight 1 - F.
         const bool straight = std::fabs(eta_i - 1.0f) < kStraightRefractionEta;
         const float g = straight ? 1.0f : ggx_sampled_weight(alpha2, dot(n, wi), -cos_o);
-        weight = glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * g);
+        weight = glass_scale * glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * g);
         return true;
     }
 };

@@ -25,8 +25,8 @@ struct Material {
     float ior = 1.45f;                   // glass index of refraction (Blender's default)
     float roughness = 0.0f;              // of metal and glass (GGX alpha = roughness^2)
     float alpha = 1.0f;                  // opacity: the weight of everything but the pass-through
-    // Cycles' "Multiscatter GGX": the rough metal lobe gets back the light that bounces
-    // between its microfacets (ggx_albedo.h). Off, it is Cycles' single-scatter "GGX".
+    // Cycles' "Multiscatter GGX": the rough metal and glass lobes get back the light that
+    // bounces between their microfacets (ggx_albedo.h). Off: Cycles' single-scatter "GGX".
     bool multiscatter = false;
     Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength), before alpha
     // Index into ShadingInputs::textures of an image on the base colour (which then
@@ -47,8 +47,9 @@ struct Material {
     bool is_specular() const { return metal_weight() > 0.0f || glass_weight() > 0.0f; }
     // Specular lobes that are GGX lobes rather than deltas (Cycles' threshold).
     bool is_rough() const { return is_specular() && ggx_alpha2(roughness) > kSingularGgxAlpha2; }
-    // A rough metal lobe with multiscatter energy compensation (needs the albedo table).
+    // Rough lobes with multiscatter energy compensation (each needs its albedo table).
     bool is_multiscatter_metal() const { return multiscatter && is_rough() && metal_weight() > 0.0f; }
+    bool is_multiscatter_glass() const { return multiscatter && is_rough() && glass_weight() > 0.0f; }
     bool is_transparent() const { return alpha < 1.0f; }
     bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
 };

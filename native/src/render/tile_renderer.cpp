@@ -97,9 +97,10 @@ void RenderJob::run() {
         } else {
             scene_->kd_tree(&cancel_);
         }
-        // Multiscatter metal's albedo table, filled once per process before the workers
-        // need it (so they never wait on each other for it).
-        if (plan_.multiscatter_table) GgxAlbedoTable::get();
+        // Multiscatter GGX's albedo tables, filled once per process before the workers need
+        // them (so they never wait on each other for them); counted in the build time.
+        if (plan_.metal_albedo_table) GgxAlbedoTable::get();
+        if (plan_.glass_albedo_table) GgxGlassAlbedoTable::get();
     } catch (const BuildCancelled&) {
         // cancel_ is already set: no pass starts
     } catch (const std::exception& e) {
