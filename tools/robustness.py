@@ -382,17 +382,17 @@ def case_invalid_lane_cost(rng, size):
     poisoned[3::4] = np.nan
     rows = []
     for tree, mode in TREES_MODES:
-
-        def best(dirs, t=tree, m=mode):
-            times = []
-            for _ in range(5):
-                t0 = time.perf_counter()
-                scene.intersect(rays.origins, dirs, tree=t, mode=m)
-                times.append(time.perf_counter() - t0)
-            return min(times)
-
-        clean = best(rays.directions) / rays.count
-        mixed = best(poisoned) / (rays.count * 0.75)
+        # Clean and poisoned rays in alternation, each timed by the calling thread's CPU
+        # time (one-thread traces run on it): a busy machine then slows both alike, where
+        # wall time, one set after the other, once let a burst of load fall on one of them.
+        best = {"clean": math.inf, "mixed": math.inf}
+        for _ in range(5):
+            for key, dirs in (("clean", rays.directions), ("mixed", poisoned)):
+                t0 = time.thread_time()
+                scene.intersect(rays.origins, dirs, tree=tree, mode=mode, threads=1)
+                best[key] = min(best[key], time.thread_time() - t0)
+        clean = best["clean"] / rays.count
+        mixed = best["mixed"] / (rays.count * 0.75)
         ratio = mixed / clean
         rows.append(
             _row(
