@@ -16,9 +16,9 @@
 //
 // E and E_avg come from quadratures of the same GGX model the renderer samples
 // (microfacet.h), on the grids Cycles' tables use (metal: 32 roughnesses by 32 cosines,
-// each i / 31, clamped to at least 1e-4; glass: 16 by 16 by 16 IOR coordinates z = F0^(1/4)
-// in [1e-4, 0.99], for relative IORs above 1 and, apart, below), each computed once per
-// process, on first use.
+// each i / 31, clamped to at least 1e-4; glass: 16 roughnesses by 16 cosines by 16 IOR
+// coordinates z = F0^(1/4) in [1e-4, 0.99], for relative IORs above 1 and, apart, below),
+// each computed once per process, on first use.
 #pragma once
 
 #include "../core/vec.h"
@@ -53,7 +53,8 @@ public:
 
     float directional(float roughness, float mu, float ior) const;  // trilinear
     float average(float roughness, float ior) const;                // bilinear
-    // Computed by the first call, spread over all cores (about 0.1 s here).
+    // Computed by the first call, spread over all cores (about 0.5 s of one core: 0.25 s
+    // on two).
     static const GgxGlassAlbedoTable& get();
 
 private:
