@@ -79,9 +79,10 @@ def fresnel_dielectric(cos_i, eta):
     return np.where(sin2_t >= 1.0, 1.0, 0.5 * (rs * rs + rp * rp))
 
 
-def single_scatter_albedo(roughness, mu, eta=None, n=1500):
+def single_scatter_albedo(roughness, mu, eta=None, n=1500, f0=None):
     """Energy a GGX surface (alpha = roughness^2) returns for light from cosine mu: metal
-    with F = 1, or with `eta` (n_incident / n_transmitted) glass, reflected plus refracted.
+    with F = 1 (or, given `f0`, Schlick's Fresnel from F0: Tandem's and Cycles' metal, F82-tint
+    with a white tint), or with `eta` (n_incident / n_transmitted) glass, reflected plus refracted.
     A midpoint quadrature over microfacet normals distributed as D(h) cos(h) (uniform in
     u = alpha^-2 tan^2 / (1 + alpha^-2 tan^2), so narrow lobes are resolved too) of
     (wi.h) / (mu cos h) * [F G2(wi, wo_r) + (1 - F) G2(wi, wo_t)]."""
@@ -105,7 +106,8 @@ def single_scatter_albedo(roughness, mu, eta=None, n=1500):
 
     wo_r = 2.0 * cos_hi[..., None] * h - wi
     if eta is None:
-        return float((weight * g2(wo_r[..., 2])).mean())
+        fresnel = 1.0 if f0 is None else f0 + (1.0 - f0) * np.clip(1.0 - cos_hi, 0.0, 1.0) ** 5
+        return float((weight * fresnel * g2(wo_r[..., 2])).mean())
     f = fresnel_dielectric(np.abs(cos_hi), eta)
     # Refraction about h: t = -eta wi + (eta cos_hi - cos_t) h.
     cos_t = np.sqrt(np.maximum(0.0, 1.0 - eta * eta * (1.0 - cos_hi * cos_hi)))
@@ -166,24 +168,6 @@ def test_rough_glass_white_furnace_keeps_the_single_scatter_albedo(roughness, th
     assert image.mean() == pytest.approx(expected, rel=5e-3)
 
 
-def schlick_metal_albedo(roughness, mu, f0, n=600):
-    """single_scatter_albedo's quadrature for metal with Schlick's Fresnel from F0 (Tandem's
-    and Cycles' metal: F82-tint with a white tint)."""
-    alpha2 = roughness**4
-    u = (np.arange(n) + 0.5) / n
-    phi = (np.arange(n) + 0.5) / n * 2 * math.pi
-    u, phi = np.meshgrid(u, phi, indexing="ij")
-    tan2 = alpha2 * u / (1.0 - u)
-    cos_h = 1.0 / np.sqrt(1.0 + tan2)
-    sin_h = np.sqrt(tan2) * cos_h
-    cos_hi = math.sqrt(1.0 - mu * mu) * sin_h * np.cos(phi) + mu * cos_h
-    cos_o = 2.0 * cos_hi * cos_h - mu
-    ok = (cos_hi > 0) & (cos_o > 0)
-    g2 = 1.0 / (1.0 + ggx_lambda(alpha2, mu) + ggx_lambda(alpha2, np.where(ok, cos_o, 1.0)))
-    fresnel = f0 + (1.0 - f0) * np.clip(1.0 - cos_hi, 0.0, 1.0) ** 5
-    return float(np.where(ok, cos_hi / (mu * cos_h) * g2 * fresnel, 0.0).mean())
-
-
 @pytest.mark.parametrize("roughness", [0.3, 0.6, 1.0])
 @pytest.mark.parametrize("theta", [0.0, 1.0])
 def test_multiscatter_metal_white_furnace_returns_all_the_light(roughness, theta):
@@ -227,7 +211,7 @@ def test_multiscatter_coloured_metal_follows_the_kulla_conty_factor(roughness, f
     e_avg = float(np.mean([2.0 * m * single_scatter_albedo(roughness, m, n=400) for m in mus]))
     f_avg = f0 + (1.0 - f0) / 21.0
     f_ms = f_avg * e_avg / (1.0 - f_avg * (1.0 - e_avg))
-    expected = schlick_metal_albedo(roughness, mu, f0) * (1.0 + f_ms * (1.0 - e) / e)
+    expected = single_scatter_albedo(roughness, mu, f0=f0, n=600) * (1.0 + f_ms * (1.0 - e) / e)
     assert image.mean() == pytest.approx(expected, rel=0.003)
 
 

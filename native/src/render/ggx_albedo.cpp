@@ -43,21 +43,6 @@ double ior_of_coordinate(int i, int size) {
     return (1.0 + root_f0) / (1.0 - root_f0);
 }
 
-double smith_lambda(double alpha2, double cos_n) {
-    const double cos2 = cos_n * cos_n;
-    return 0.5 * (std::sqrt(1.0 + alpha2 * std::max(0.0, 1.0 - cos2) / cos2) - 1.0);
-}
-
-// Unpolarised Fresnel reflectance for eta = n_incident / n_transmitted (scatter.h's, in double).
-double fresnel(double cos_i, double eta) {
-    const double sin2_t = eta * eta * std::max(0.0, 1.0 - cos_i * cos_i);
-    if (sin2_t >= 1.0) return 1.0;
-    const double cos_t = std::sqrt(1.0 - sin2_t);
-    const double rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
-    const double rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
-    return 0.5 * (rs * rs + rp * rp);
-}
-
 // The quadrature's points on the unit disk (polar), with their weights.
 class DiskQuadrature {
 public:
@@ -118,12 +103,18 @@ private:
     std::vector<double> radius_, weight_, cos_phi_, sin_phi_;
 };
 
+// G2 / G1(wi) of a direction at cosine `cos_o` (> 0, either side) to the normal, with
+// wi's Lambda given (microfacet.h's ggx_sampled_weight, wi's part computed once per entry).
+double sampled_weight(double lambda_i, double alpha2, double cos_o) {
+    return (1.0 + lambda_i) / (1.0 + lambda_i + ggx_lambda(alpha2, cos_o));
+}
+
 // E of a GGX reflector with Fresnel 1.
 double metal_albedo(const DiskQuadrature& q, double roughness, double mu) {
-    const double lambda_i = smith_lambda(roughness * roughness * roughness * roughness, mu);
+    const double lambda_i = ggx_lambda(roughness * roughness * roughness * roughness, mu);
     return q.mean(roughness, mu, [&](double cos_hi, double h_z, double alpha2) {
         const double cos_o = 2.0 * cos_hi * h_z - mu;
-        return cos_o > 0.0 ? (1.0 + lambda_i) / (1.0 + lambda_i + smith_lambda(alpha2, cos_o)) : 0.0;
+        return cos_o > 0.0 ? sampled_weight(lambda_i, alpha2, cos_o) : 0.0;
     });
 }
 
@@ -132,20 +123,19 @@ double metal_albedo(const DiskQuadrature& q, double roughness, double mu) {
 // Straight through a boundary of IOR ~1 the refraction is a delta of weight 1 - F, as the
 // renderer (and Cycles) take it.
 double glass_albedo(const DiskQuadrature& q, double roughness, double mu, double ior) {
-    const double lambda_i = smith_lambda(roughness * roughness * roughness * roughness, mu);
+    const double lambda_i = ggx_lambda(roughness * roughness * roughness * roughness, mu);
     const double eta = 1.0 / ior;  // n_incident / n_transmitted
     const bool straight = std::fabs(ior - 1.0) < kStraightRefractionEta;
     return q.mean(roughness, mu, [&](double cos_hi, double h_z, double alpha2) {
-        const double f = fresnel(cos_hi, eta);
-        const auto sampled = [&](double cos_o) { return (1.0 + lambda_i) / (1.0 + lambda_i + smith_lambda(alpha2, cos_o)); };
+        const double f = fresnel_dielectric(cos_hi, eta);
         double w = 0.0;
         const double cos_r = 2.0 * cos_hi * h_z - mu;
-        if (cos_r > 0.0) w += f * sampled(cos_r);
+        if (cos_r > 0.0) w += f * sampled_weight(lambda_i, alpha2, cos_r);
         const double sin2_t = eta * eta * (1.0 - cos_hi * cos_hi);
         if (f < 1.0 && sin2_t < 1.0) {
             // The refracted direction's z: -eta mu + (eta cos_hi - cos_t) h_z.
             const double cos_t = -eta * mu + (eta * cos_hi - std::sqrt(1.0 - sin2_t)) * h_z;
-            if (cos_t < 0.0) w += (1.0 - f) * (straight ? 1.0 : sampled(-cos_t));
+            if (cos_t < 0.0) w += (1.0 - f) * (straight ? 1.0 : sampled_weight(lambda_i, alpha2, -cos_t));
         }
         return w;
     });
@@ -164,23 +154,48 @@ float hemispherical_average(int size, Entry&& e) {
 // x clamped to [0, 1], NaN to 0 (Cycles' saturatef): converting NaN to int is undefined.
 float saturate(float x) { return x > 0.0f ? std::min(x, 1.0f) : 0.0f; }
 
-// Linear interpolation between the `size` entries of `row` at x in [0, 1] (Cycles'
-// lookup_table_read).
-float lerp_row(const float* row, int size, float x) {
+// Where x in [0, 1] falls on a grid of `size` points: the points below and above it and
+// the fraction between them (Cycles' lookup_table_read).
+struct GridStep {
+    int index, next;
+    float t;
+};
+GridStep grid_step(float x, int size) {
     const float at = saturate(x) * static_cast<float>(size - 1);
     const int index = std::min(static_cast<int>(at), size - 1);
-    const int next = std::min(index + 1, size - 1);
-    const float t = at - static_cast<float>(index);
-    return (1.0f - t) * row[index] + t * row[next];
+    return {index, std::min(index + 1, size - 1), at - static_cast<float>(index)};
+}
+
+// Linear interpolation between the `size` entries of `row` at x.
+float lerp_row(const float* row, int size, float x) {
+    const GridStep s = grid_step(x, size);
+    return (1.0f - s.t) * row[s.index] + s.t * row[s.next];
 }
 
 // Bilinear in (x, y) over a size x size block of rows of x (Cycles' lookup_table_read_2D).
 float lerp_block(const float* block, int size, float x, float y) {
-    const float at = saturate(y) * static_cast<float>(size - 1);
-    const int index = std::min(static_cast<int>(at), size - 1);
-    const int next = std::min(index + 1, size - 1);
-    const float t = at - static_cast<float>(index);
-    return (1.0f - t) * lerp_row(block + index * size, size, x) + t * lerp_row(block + next * size, size, x);
+    const GridStep s = grid_step(y, size);
+    return (1.0f - s.t) * lerp_row(block + s.index * size, size, x) + s.t * lerp_row(block + s.next * size, size, x);
+}
+
+// Trilinear over size blocks of [y][x] (Cycles' lookup_table_read_3D).
+float lerp_blocks(const float* blocks, int size, float x, float y, float z) {
+    const GridStep s = grid_step(z, size);
+    const int block = size * size;
+    return (1.0f - s.t) * lerp_block(blocks + s.index * block, size, x, y) +
+           s.t * lerp_block(blocks + s.next * block, size, x, y);
+}
+
+// Which of the glass tables a relative IOR reads (0: above 1, 1: below, as its inverse)
+// and its IOR coordinate there (Cycles': F0 at normal incidence to the 1/4).
+struct IorLookup {
+    int side;
+    float z;
+};
+IorLookup ior_lookup(float ior) {
+    const int side = ior < 1.0f ? 1 : 0;
+    const float above = side ? 1.0f / ior : ior;
+    return {side, std::sqrt(std::fabs((above - 1.0f) / (above + 1.0f)))};
 }
 
 Vec3f multiscatter_scale(float e, float e_avg, const Vec3f& f_avg) {
@@ -249,34 +264,14 @@ const GgxGlassAlbedoTable& GgxGlassAlbedoTable::get() {
     return table;
 }
 
-namespace {
-
-// Cycles' IOR coordinate of a relative IOR >= 1: (F0 at normal incidence)^(1/4).
-float ior_coordinate(float ior) { return std::sqrt(std::fabs((ior - 1.0f) / (ior + 1.0f))); }
-
-// Linear in z between two roughness-by-cosine blocks of a [z][mu][roughness] table.
-float lerp_blocks(const float* blocks, int size, float roughness, float mu, float z) {
-    const float at = saturate(z) * static_cast<float>(size - 1);
-    const int index = std::min(static_cast<int>(at), size - 1);
-    const int next = std::min(index + 1, size - 1);
-    const float t = at - static_cast<float>(index);
-    const int block = size * size;
-    return (1.0f - t) * lerp_block(blocks + index * block, size, roughness, mu) +
-           t * lerp_block(blocks + next * block, size, roughness, mu);
-}
-
-}  // namespace
-
 float GgxGlassAlbedoTable::directional(float roughness, float mu, float ior) const {
-    const int side = ior < 1.0f ? 1 : 0;
-    const float z = ior_coordinate(side ? 1.0f / ior : ior);
-    return lerp_blocks(&directional_[side][0][0][0], kSize, roughness, mu, z);
+    const IorLookup at = ior_lookup(ior);
+    return lerp_blocks(&directional_[at.side][0][0][0], kSize, roughness, mu, at.z);
 }
 
 float GgxGlassAlbedoTable::average(float roughness, float ior) const {
-    const int side = ior < 1.0f ? 1 : 0;
-    const float z = ior_coordinate(side ? 1.0f / ior : ior);
-    return lerp_block(&average_[side][0][0], kSize, roughness, z);
+    const IorLookup at = ior_lookup(ior);
+    return lerp_block(&average_[at.side][0][0], kSize, roughness, at.z);
 }
 
 Vec3f ggx_multiscatter_scale(float roughness, float mu, const Vec3f& f_avg) {

@@ -37,11 +37,13 @@ constexpr float kStraightRefractionEta = 1e-4f;
 constexpr float ggx_alpha(float roughness) { return roughness * roughness; }
 constexpr float ggx_alpha2(float roughness) { return ggx_alpha(roughness) * ggx_alpha(roughness); }
 
-// Smith's Lambda of GGX for a direction at cosine `cos_n` (> 0) to the normal (Heitz 2014, eq. 72).
-inline float ggx_lambda(float alpha2, float cos_n) {
-    const float cos2 = cos_n * cos_n;
-    const float tan2 = std::max(0.0f, 1.0f - cos2) / cos2;
-    return 0.5f * (std::sqrt(1.0f + alpha2 * tan2) - 1.0f);
+// Smith's Lambda of GGX for a direction at cosine `cos_n` (> 0) to the normal (Heitz 2014,
+// eq. 72). (In double too, for the albedo tables' quadratures.)
+template <class Real>
+inline Real ggx_lambda(Real alpha2, Real cos_n) {
+    const Real cos2 = cos_n * cos_n;
+    const Real tan2 = std::max(Real(0), Real(1) - cos2) / cos2;
+    return Real(0.5) * (std::sqrt(Real(1) + alpha2 * tan2) - Real(1));
 }
 
 // The GGX distribution of normals at cosine `cos_nh` between the normal and the microfacet normal.

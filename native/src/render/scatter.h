@@ -53,13 +53,15 @@ inline Vec3f reflect(const Vec3f& d, const Vec3f& n) { return d - n * (2.0f * do
 
 // Unpolarised Fresnel reflectance of a smooth dielectric boundary, for the cosine of the
 // incident angle (> 0) and eta = n_incident / n_transmitted; 1 under total internal reflection.
-inline float fresnel_dielectric(float cos_i, float eta) {
-    const float sin2_t = eta * eta * std::max(0.0f, 1.0f - cos_i * cos_i);
-    if (sin2_t >= 1.0f) return 1.0f;
-    const float cos_t = std::sqrt(1.0f - sin2_t);
-    const float rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
-    const float rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
-    return 0.5f * (rs * rs + rp * rp);
+// (In double too, for the albedo tables' quadratures.)
+template <class Real>
+inline Real fresnel_dielectric(Real cos_i, Real eta) {
+    const Real sin2_t = eta * eta * std::max(Real(0), Real(1) - cos_i * cos_i);
+    if (sin2_t >= Real(1)) return Real(1);
+    const Real cos_t = std::sqrt(Real(1) - sin2_t);
+    const Real rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    const Real rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return Real(0.5) * (rs * rs + rp * rp);
 }
 
 // Refraction of the unit direction `d` through the unit normal `n` that faces it
