@@ -59,11 +59,14 @@ def layer_pass(channels, name, chan_ids, layer="ViewLayer"):
     return exr.read_pass(channels, layer, name, chan_ids)
 
 
-def use_cycles(scene, samples, max_bounces=0, glossy_bounces=0, transmission_bounces=0, transparent_bounces=0):
+def use_cycles(
+    scene, samples, max_bounces=0, glossy_bounces=0, transmission_bounces=0, transparent_bounces=0, diffuse_bounces=0
+):
     """Cycles on the CPU as a reference: fixed samples, no denoising, no adaptive sampling,
     a one-pixel box filter (Tandem's pixel), direct light only unless bounces are asked.
     Tandem's max depth N is Cycles' N glossy and N transmission bounces (and max bounces
-    N); its alpha pass-throughs are Cycles' transparent bounces (Tandem allows 8)."""
+    N); its alpha pass-throughs are Cycles' transparent bounces (Tandem allows 8); its GI
+    bounces Cycles' diffuse bounces."""
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = samples
@@ -72,7 +75,7 @@ def use_cycles(scene, samples, max_bounces=0, glossy_bounces=0, transmission_bou
     scene.cycles.pixel_filter_type = "BOX"
     scene.cycles.filter_width = 1.0
     scene.cycles.max_bounces = max_bounces
-    scene.cycles.diffuse_bounces = 0
+    scene.cycles.diffuse_bounces = diffuse_bounces
     scene.cycles.glossy_bounces = glossy_bounces
     scene.cycles.transmission_bounces = transmission_bounces
     scene.cycles.transparent_max_bounces = transparent_bounces
@@ -116,16 +119,17 @@ def add_light(kind, location, rotation=(0.0, 0.0, 0.0), glossy=False, **settings
     return obj
 
 
-def render_tandem_and_cycles(scene, where, tandem_samples, cycles_samples, max_depth=1, **cycles_bounces):
-    """The scene's RGB as Tandem (direct light, `max_depth` levels) and as Cycles (use_cycles
-    with `cycles_bounces`) render it, as float64 (H, W, 3) each."""
+def render_tandem_and_cycles(scene, where, tandem_samples, cycles_samples, max_depth=1, gi_bounces=0, **cycles_bounces):
+    """The scene's RGB as Tandem (direct light, `max_depth` levels, `gi_bounces` diffuse
+    bounces) and as Cycles (use_cycles with `cycles_bounces`, and as many diffuse bounces)
+    render it, as float64 (H, W, 3) each."""
     scene.render.engine = "TANDEM"
     scene.tandem.samples = tandem_samples
     scene.tandem.max_depth = max_depth
     scene.tandem.ao_samples = 0
-    scene.tandem.gi_bounces = 0
+    scene.tandem.gi_bounces = gi_bounces
     tandem = render_to_pixels(scene, where)[..., :3].astype(np.float64)
-    use_cycles(scene, cycles_samples, **cycles_bounces)
+    use_cycles(scene, cycles_samples, diffuse_bounces=gi_bounces, **cycles_bounces)
     cycles = render_to_pixels(scene, where)[..., :3].astype(np.float64)
     return tandem, cycles
 

@@ -169,6 +169,31 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     assert not [w for w in exported.warnings if "'Grey'" in w]
 
 
+def test_blender_default_material_exports_its_specular_layer_without_a_warning():
+    """A new material's Principled BSDF (Specular IOR Level 0.5, IOR 1.5, roughness 0.5,
+    Multiscatter GGX) is inside Tandem's model: its layer is exported and nothing warned.
+    Specular Tint tints the layer; on metal or glass, where Cycles tints them too, it is
+    reported as left out."""
+    plane_under_light()
+    material = bpy.data.materials.new("Default")
+    if material.node_tree is None:  # Blender < 5 creates materials without nodes
+        material.use_nodes = True
+    bpy.data.objects["Plane"].data.materials[0] = material
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    bsdf.inputs["Specular Tint"].default_value = (1.0, 0.5, 0.25, 1.0)
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    assert not [w for w in exported.warnings if "'Default'" in w], exported.warnings
+    arrays = exported.materials.arrays()
+    index = exported.materials.names.index("Default")
+    assert arrays["specular_ior_level"][index] == pytest.approx(0.5)
+    assert arrays["specular_ior_level"][0] == 0.0  # the default surface: a plain diffuse, as Cycles'
+    assert arrays["specular_tint"][index] == pytest.approx([1.0, 0.5, 0.25])
+    assert arrays["roughness"][index] == pytest.approx(0.5) and arrays["multiscatter"][index]
+    bsdf.inputs["Metallic"].default_value = 0.5
+    notes = [w for w in export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).warnings if "'Default'" in w]
+    assert len(notes) == 1 and "specular tint on metal and glass" in notes[0], notes
+
+
 def test_principled_roughness_and_alpha_are_exported_and_linked_ones_warned():
     plane_under_light()
     material = bpy.data.materials["Grey"]

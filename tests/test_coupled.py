@@ -126,8 +126,9 @@ def test_coupled_routes_each_ray_type_as_its_dispatcher_says(showcase_renders):
     # passes it was not asked for, and a tree no route needs are left out.
     left_out = [
         "transparent shadows: no material has alpha below 1",
-        "metal albedo table: no rough metal with Multiscatter GGX",
+        "metal albedo table: no rough metal or specular layer with Multiscatter GGX",
         "glass albedo table: no rough glass with Multiscatter GGX",
+        "specular layer table: no diffuse base under a specular layer",
         "depth pass: off",
         "normal pass: off",
         "AO pass: off (no AO rays are traced for it)",

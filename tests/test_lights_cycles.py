@@ -1,7 +1,7 @@
 """Tandem against Cycles in the same process, for every Blender light type: each scene is
 rendered by both (Cycles on the CPU, direct light only, no denoising, no adaptive
-sampling, a one-pixel box filter; Principled BSDFs with no specular layer, which Tandem
-does not model) and the images must agree: every channel's mean within 2 %, and per
+sampling, a one-pixel box filter; Principled BSDFs with no specular layer, so each light
+is seen on Lambert surfaces alone) and the images must agree: every channel's mean within 2 %, and per
 pixel within a bound away from shadow and cone edges (pixels where Cycles' image changes
 fast are masked, since there a sub-pixel difference is a large relative one).
 

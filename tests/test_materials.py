@@ -45,7 +45,7 @@ def test_multiscatter_changes_only_rough_metal_and_glass_and_builds_only_the_tab
     image, stats = render_showcase("coupled", multiscatter=np.ones(count, bool))
     assert np.array_equal(image, reference)
     tables = {
-        "metal albedo table: no rough metal with Multiscatter GGX",
+        "metal albedo table: no rough metal or specular layer with Multiscatter GGX",
         "glass albedo table: no rough glass with Multiscatter GGX",
     }
     assert tables <= set(stats["left_out"])
@@ -215,6 +215,125 @@ def test_multiscatter_coloured_metal_follows_the_kulla_conty_factor(roughness, f
     assert image.mean() == pytest.approx(expected, rel=0.003)
 
 
+# --- the Principled specular layer over the diffuse base ---
+
+# An IOR whose Cycles table coordinate sqrt((ior - 1) / (ior + 1)) is the grid point 6/15.
+GRID_IOR = 1.16 / 0.84
+
+
+def layer_fresnel(cos_i, ior, level=0.5, tint=(1.0, 1.0, 1.0)):
+    """The layer's Fresnel factor as Cycles' Principled BSDF has it: F0 scaled by 2 * level
+    (the IOR adjusted to match), tinted, mixed toward 1 as the real dielectric factor runs
+    from its F0 to 1."""
+    f0 = ((ior - 1.0) / (ior + 1.0)) ** 2
+    eta = ior
+    if level != 0.5:
+        f0 *= 2.0 * level
+        root = math.sqrt(min(max(f0, 0.0), 0.99))
+        eta = (1.0 + root) / (1.0 - root)
+    f0_real = ((eta - 1.0) / (eta + 1.0)) ** 2
+    s = np.clip((fresnel_dielectric(np.asarray(cos_i, float), 1.0 / eta) - f0_real) / (1.0 - f0_real), 0.0, 1.0)
+    f0_tinted = np.clip(np.array(tint) * f0, 0.0, 1.0)
+    return f0_tinted + (1.0 - f0_tinted) * s
+
+
+def layer_interpolation_mean(roughness, mu, ior, n=1500):
+    """Cycles' ggx_gen_schlick_ior_s, independently of Tandem's disk quadrature: the mean,
+    over GGX's normals visible from cosine mu, of where the real Fresnel factor lies
+    between its F0 and 1, counting 0 where the reflection leaves below the surface.
+    Midpoint quadrature over normals distributed as D(h) cos(h) (as single_scatter_albedo),
+    weighted to the visible-normal density G1(wi) (wi.h) D(h) / mu."""
+    alpha2 = roughness**4
+    u = (np.arange(n) + 0.5) / n
+    phi = (np.arange(n) + 0.5) / n * 2 * math.pi
+    u, phi = np.meshgrid(u, phi, indexing="ij")
+    tan2 = alpha2 * u / (1.0 - u)
+    cos_h = 1.0 / np.sqrt(1.0 + tan2)
+    sin_h = np.sqrt(tan2) * cos_h
+    h = np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=-1)
+    wi = np.array([math.sqrt(1.0 - mu * mu), 0.0, mu])
+    cos_hi = h @ wi
+    density = np.where(cos_hi > 0, cos_hi / (mu * cos_h), 0.0) / (1.0 + ggx_lambda(alpha2, mu))
+    above = (2.0 * cos_hi[..., None] * h - wi)[..., 2] > 0
+    f0 = ((ior - 1.0) / (ior + 1.0)) ** 2
+    s = np.clip((fresnel_dielectric(np.abs(cos_hi), 1.0 / ior) - f0) / (1.0 - f0), 0.0, 1.0)
+    return float((density * np.where(above, s, 0.0)).mean())
+
+
+@pytest.mark.parametrize("theta", [0.0, 1.0, 1.4])
+@pytest.mark.parametrize(("level", "tint"), [(0.5, (1.0, 1.0, 1.0)), (1.0, (1.0, 0.5, 0.25)), (0.2, (1.0, 1.0, 1.0))])
+def test_smooth_specular_layer_over_black_reflects_its_fresnel_factor(theta, level, tint):
+    """Over a black base in a white furnace a smooth layer shows its Fresnel factor at the
+    view's angle, exactly (one mirror child, escaping)."""
+    image = _furnace(
+        theta,
+        samples=1,
+        base_colors=[(0.0, 0.0, 0.0)],
+        ior=f32([1.5]),
+        specular_ior_level=f32([level]),
+        specular_tint=f32([tint]),
+    )
+    expected = layer_fresnel(math.cos(theta), 1.5, level, tint)
+    assert image.mean(axis=(0, 1)) == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("roughness", "mu"), [(0.0, 10 / 15), (1 / 15, 3 / 15), (5 / 15, 10 / 15), (10 / 15, 5 / 15), (1.0, 14 / 15)]
+)
+def test_specular_layer_darkens_the_base_by_its_estimated_albedo(roughness, mu):
+    """In a white furnace with one diffuse bounce, a white base adds 1 - A to what a black
+    one shows: its GI rays all escape, with the base's weight, which the layer darkens by
+    its estimated albedo A = F0 + (1 - F0) S (Cycles' estimate; S on the table's grid here,
+    against an independent quadrature: measured within 4e-5, a nearly smooth layer at a
+    grazing view included; between grid points the table interpolates, as Cycles')."""
+    theta = math.acos(mu)
+    material = {"ior": f32([GRID_IOR]), "roughness": f32([roughness]), "specular_ior_level": f32([0.5])}
+    white = _furnace(theta, samples=4, base_colors=[(1.0, 1.0, 1.0)], gi_bounces=1, **material)
+    black = _furnace(theta, samples=4, base_colors=[(0.0, 0.0, 0.0)], gi_bounces=1, **material)
+    f0 = ((GRID_IOR - 1.0) / (GRID_IOR + 1.0)) ** 2
+    if roughness == 0.0:  # a delta: S is the Fresnel factor's interpolation at mu itself
+        s = (layer_fresnel(mu, GRID_IOR)[0] - f0) / (1.0 - f0)
+    else:
+        s = layer_interpolation_mean(roughness, mu, GRID_IOR)
+    assert (white - black).mean() == pytest.approx(1.0 - (f0 + (1.0 - f0) * s), abs=2e-4)
+
+
+def test_specular_layer_level_zero_and_a_base_without_weight_render_bit_for_bit_as_without_it():
+    """Level 0 (Tandem's default) is no layer, and a layer over nothing (here alpha 0
+    surfaces) neither; the tint alone changes nothing."""
+    reference, _ = render_showcase("coupled")
+    count = len(SHOWCASE_MATERIALS["base_colors"])
+    image, stats = render_showcase(
+        "coupled", specular_ior_level=np.zeros(count, np.float32), specular_tint=np.full((count, 3), 0.3, np.float32)
+    )
+    assert np.array_equal(image, reference)
+    assert "specular layer table: no diffuse base under a specular layer" in stats["left_out"]
+    clear = {"alpha": np.zeros(count, np.float32)}
+    assert np.array_equal(
+        render_showcase("coupled", **clear)[0],
+        render_showcase("coupled", specular_ior_level=np.full(count, 0.5, np.float32), **clear)[0],
+    )
+
+
+def test_specular_layer_shares_its_points_shadow_rays_and_builds_only_the_tables_it_needs():
+    """A layered base at roughness 0.5 is lit through one shadow ray per light and point
+    (its diffuse and glossy parts together): as many as without the layer; the layer's
+    table is filled, and Multiscatter GGX's metal table with it only where asked."""
+    count = len(SHOWCASE_MATERIALS["base_colors"])
+    rough = {"roughness": np.full(count, 0.5, np.float32), "max_depth": 0, "gi_bounces": 0, "ao_samples": 0}
+    # Every material but the black emitter, whose layer (glossy black plastic) would be lit on its own.
+    levels = f32([0.5, 0.5, 0.5, 0.5, 0.0])
+    _, plain = render_showcase("coupled", **rough)
+    image, layered = render_showcase("coupled", specular_ior_level=levels, **rough)
+    assert np.isfinite(image).all()
+    assert layered["ray_types"]["shadow"]["rays"] == plain["ray_types"]["shadow"]["rays"]
+    assert "specular layer table: no diffuse base under a specular layer" not in layered["left_out"]
+    metal_table = "metal albedo table: no rough metal or specular layer with Multiscatter GGX"
+    assert metal_table in layered["left_out"]
+    _, multi = render_showcase("coupled", specular_ior_level=levels, multiscatter=np.ones(count, bool), **rough)
+    assert metal_table not in multi["left_out"]
+
+
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
 
 
@@ -319,8 +438,10 @@ def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
 # --- strategies, threads, tiles; the render plan ---
 
 ROUGH_AND_ALPHA = {
-    "roughness": f32([0.0, 0.4, 0.3, 0.0, 0.0]),  # a rough mirror wall and a rough glass sphere
-    "alpha": f32([1.0, 1.0, 1.0, 0.5, 1.0]),  # a half-transparent box
+    # A rough mirror wall, a rough glass sphere, a rough specular layer on the box.
+    "roughness": f32([0.0, 0.4, 0.3, 0.3, 0.0]),
+    "alpha": f32([1.0, 1.0, 1.0, 0.5, 1.0]),  # the box half-transparent
+    "specular_ior_level": f32([0.5, 0.0, 0.0, 0.5, 0.0]),  # a smooth specular layer on the floor, the box's
 }
 
 

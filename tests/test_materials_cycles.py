@@ -1,8 +1,9 @@
 """Tandem against Cycles in the same process for the Principled inputs beyond the paper's
-ideal surfaces: rough metal and rough glass (GGX), and alpha. Both render each scene
-(Cycles on the CPU, no denoising, no adaptive sampling, a one-pixel box filter; Principled
-BSDFs without a specular layer, which Tandem does not model) and every channel mean must
-agree within 2 %, per pixel within a bound away from edges (tests/blender_helpers.py).
+ideal surfaces: rough metal and rough glass (GGX), the specular layer over the diffuse
+base, and alpha. Both render each scene (Cycles on the CPU, no denoising, no adaptive
+sampling, a one-pixel box filter; Principled BSDFs without a specular layer except where
+it is the subject) and every channel mean must agree within 2 % (tighter where measured
+so), per pixel within a bound away from edges (tests/blender_helpers.py).
 
 Metal and glass are rendered with both of Cycles' distributions: single-scatter "GGX" and
 Blender's default "Multiscatter GGX", which adds back, by tables of GGX's albedo, the
@@ -101,6 +102,61 @@ def test_rough_metal_matches_cycles(roughness, light, distribution, tmp_path):
     # at roughness 0.3, 24 % at 0.6).
     tolerance = 0.005 if distribution == "MULTI_GGX" else 0.02
     assert m["mean_error"] < tolerance, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.01 and m["p95"] < 0.03, m
+
+
+def _emissive_walls():
+    """Walls where _walls has them, black and emitting white and orange light: what the
+    plastic's base sees by a diffuse bounce and its specular layer reflects, each path one
+    bounce long. (Cycles continues a path by one closure sampled among all and weights it by
+    all of them, so a bounce limit that stops the diffuse closure's paths and not the
+    glossy one's would skew the lit walls' reflection by the base colour; paths that end at
+    an emitter are complete in both renderers.)"""
+    for name, colour, offset in (("White", WHITE, 0.0), ("Orange", COLORED, 3.0)):
+        material = blender_scenes._principled(f"{name} Emitter", (0.0, 0.0, 0.0))
+        bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        bsdf.inputs["Emission Color"].default_value = (*colour, 1.0)
+        bsdf.inputs["Emission Strength"].default_value = 0.5
+        wall = [(-3, -3 + offset, -3), (-3, offset, -3), (-3, offset, 3), (-3, -3 + offset, 3)]
+        _quad(f"{name} Wall", wall, material)
+
+
+@pytest.mark.parametrize(
+    ("roughness", "light", "distribution", "level", "tint"),
+    [
+        (0.0, "point", "GGX", 0.5, (1.0, 1.0, 1.0)),
+        (0.3, "area", "GGX", 0.5, (1.0, 1.0, 1.0)),
+        (0.5, "point", "MULTI_GGX", 0.5, (1.0, 1.0, 1.0)),
+        (0.5, "area", "MULTI_GGX", 0.5, (1.0, 1.0, 1.0)),
+        (0.3, "area", "MULTI_GGX", 1.0, (1.0, 0.6, 0.3)),
+        (0.8, "area", "MULTI_GGX", 0.5, (1.0, 1.0, 1.0)),
+    ],
+)
+def test_specular_layer_matches_cycles(roughness, light, distribution, level, tint, tmp_path):
+    """An orange Principled plastic (the specular layer of IOR 1.5 over the diffuse base;
+    roughness 0.5 with Multiscatter GGX is Blender's default material) at 45 degrees fills
+    the view: its base lit by the light and by two emitting walls (one diffuse bounce),
+    darkened by what the layer reflects, and the layer showing the light's highlight (light
+    sampling; the point light's is a delta where smooth) and the walls (the reflected rays)."""
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
+    plastic = blender_scenes._principled(
+        "Plastic",
+        COLORED,
+        ior=1.5,
+        roughness=roughness,
+        distribution=distribution,
+        specular_ior_level=level,
+        specular_tint=tint,
+    )
+    _quad("Plastic", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], plastic)
+    _emissive_walls()
+    kind, location, rotation, settings = METAL_LIGHTS[light]
+    helpers.add_light(kind, location, rotation, glossy=True, **settings)
+    tandem, cycles = helpers.render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, gi_bounces=1, max_bounces=1, glossy_bounces=1
+    )
+    m = MEASURED.compare(f"specular layer {roughness} {light} {distribution} {level} {tint}", tandem, cycles)
+    assert m["mean_error"] < 0.005, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 
 

@@ -212,6 +212,12 @@ def test_dropping_a_running_job_cancels_it():
         ({"multiscatter": np.array([0.5], np.float32)}, "multiscatter must hold booleans"),
         ({"multiscatter": np.array([256])}, r"multiscatter\[0\] must be 0 or 1"),
         ({"multiscatter": np.array([True, False])}, "multiscatter must have shape"),
+        ({"specular_ior_level": np.array([-0.1], np.float32)}, r"specular_ior_level\[0\] must be finite and >= 0"),
+        ({"specular_ior_level": np.array([np.inf], np.float32)}, r"specular_ior_level\[0\] must be finite"),
+        ({"specular_ior_level": np.array([0.5, 0.5], np.float32)}, "specular_ior_level"),
+        ({"specular_tint": np.ones((2, 3), np.float32)}, "specular_tint must have one row per material"),
+        ({"specular_tint": np.array([[1.0, -1.0, 0.0]], np.float32)}, "specular_tint row 0 must be finite and >= 0"),
+        ({"specular_tint": np.array([[1.0, np.nan, 0.0]], np.float32)}, "specular_tint row 0"),
     ],
 )
 def test_bad_render_input_raises_value_error(override, message):

@@ -11,21 +11,33 @@ from mathutils import Matrix, Vector
 from .scenes import SCENES, scene_path
 
 
-def _principled(name, color, metallic=0.0, transmission=0.0, ior=1.45, roughness=0.0, alpha=1.0, distribution="GGX"):
-    """A Principled BSDF inside Tandem's model: no specular layer; metal and glass of the
-    given roughness (smooth by default) and GGX distribution (single-scatter "GGX" unless
-    told "MULTI_GGX")."""
+def _principled(
+    name,
+    color,
+    metallic=0.0,
+    transmission=0.0,
+    ior=1.45,
+    roughness=0.0,
+    alpha=1.0,
+    distribution="GGX",
+    specular_ior_level=0.0,
+    specular_tint=(1.0, 1.0, 1.0),
+):
+    """A Principled BSDF: no specular layer unless `specular_ior_level` is above 0 (Blender's
+    default is 0.5); metal, glass and specular layer of the given roughness (smooth by
+    default) and GGX distribution (single-scatter "GGX" unless told "MULTI_GGX")."""
     material = bpy.data.materials.new(name)
     if material.node_tree is None:  # Blender < 5 creates materials without nodes
         material.use_nodes = True
     bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Base Color"].default_value = (*color, 1.0)
-    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    bsdf.inputs["Specular IOR Level"].default_value = specular_ior_level
+    bsdf.inputs["Specular Tint"].default_value = (*specular_tint, 1.0)
     bsdf.inputs["Metallic"].default_value = metallic
     bsdf.inputs["Transmission Weight"].default_value = transmission
     bsdf.inputs["IOR"].default_value = ior
     bsdf.inputs["Alpha"].default_value = alpha
-    if metallic > 0.0 or transmission > 0.0:
+    if metallic > 0.0 or transmission > 0.0 or specular_ior_level > 0.0:
         bsdf.inputs["Roughness"].default_value = roughness
         bsdf.distribution = distribution
     material.diffuse_color = (*color, 1.0)

@@ -1,11 +1,12 @@
 """The material table: one entry per Blender material used, plus a default.
 
-Tandem's surface model is the Principled BSDF without its specular layer, coat, sheen and
-subsurface: a Lambertian base, metal and glass mixed by the Metallic and Transmission
-weights (ideal mirror and glass at Roughness 0, GGX lobes above it: single-scatter as
-Cycles' "GGX" distribution, and with "Multiscatter GGX" they get back the energy of light
-that bounces between their microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes
-straight through (Cycles' transparency, shadows included). An Image Texture on the Base
+Tandem's surface model is the Principled BSDF without its coat, sheen and subsurface: a
+Lambertian base under the dielectric specular layer (Specular IOR Level and Tint), metal
+and glass mixed by the Metallic and Transmission weights (ideal mirror and glass at
+Roughness 0, GGX lobes above it: single-scatter as Cycles' "GGX" distribution, and with
+"Multiscatter GGX" they get back the energy of light that bounces between their
+microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes straight
+through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
 modes). Inputs outside that model are reported once per material."""
 
@@ -30,9 +31,13 @@ class SurfaceModel:
     metallic: float = 0.0
     transmission: float = 0.0
     ior: float = DEFAULT_IOR
-    roughness: float = 0.0  # of metal and glass (GGX alpha = roughness^2)
+    roughness: float = 0.0  # of metal, glass and the specular layer (GGX alpha = roughness^2)
     alpha: float = 1.0  # opacity; 1 - alpha passes through
     multiscatter: bool = False  # Multiscatter GGX: the rough lobes' energy compensation
+    # The specular layer over the base: Cycles' Specular IOR Level (0: none, as for a
+    # material without a Principled BSDF, which Cycles renders as a plain Diffuse BSDF) and Tint.
+    specular_ior_level: float = 0.0
+    specular_tint: tuple = (1.0, 1.0, 1.0)
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
     base_color_texture: int = -1  # index into the texture table, or -1
     uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
@@ -56,8 +61,6 @@ def _principled_node(material):
 # changes nothing (None: only a link does): a material that sets one otherwise, or links
 # it, gets a warning.
 UNMODELLED_INPUTS = (
-    ("Specular IOR Level", 0.0, "specular layer"),
-    ("Specular Tint", (1.0, 1.0, 1.0), "specular tint"),
     ("Anisotropic", 0.0, "anisotropy"),
     ("Diffuse Roughness", 0.0, "diffuse roughness"),
     ("Coat Weight", 0.0, "coat"),
@@ -73,6 +76,8 @@ VALUE_INPUTS = (
     "Roughness",
     "Transmission Weight",
     "IOR",
+    "Specular IOR Level",
+    "Specular Tint",
     "Alpha",
     "Emission Color",
     "Emission Strength",
@@ -110,7 +115,7 @@ def surface_of(material, warnings, textures=None):
             )
         # No Principled BSDF to read: the material's viewport display settings, as
         # Blender's Workbench shows it (colour, metallic, and roughness, which shapes the
-        # metal only: Tandem's diffuse base has no specular layer to roughen).
+        # metal only: the base has no specular layer, as in Cycles' Diffuse BSDF).
         return SurfaceModel(
             base_color=tuple(material.diffuse_color[:3]),
             metallic=_unit(material.metallic),
@@ -130,6 +135,10 @@ def surface_of(material, warnings, textures=None):
     transmission = _unit(values["Transmission Weight"])
     roughness = _unit(values["Roughness"])
     multiscatter = node.distribution == "MULTI_GGX"
+    specular_tint = tuple(float(c) for c in values["Specular Tint"][:3])
+    if (metallic > 0.0 or transmission > 0.0) and any(abs(c - 1.0) > 1e-6 for c in specular_tint):
+        # Cycles tints metal's F82 and glass's F0 by it too; Tandem only the specular layer.
+        notes.append("specular tint on metal and glass")
     if notes:
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
@@ -148,6 +157,8 @@ def surface_of(material, warnings, textures=None):
         roughness=roughness,
         alpha=_unit(values["Alpha"]),
         multiscatter=multiscatter,
+        specular_ior_level=max(float(values["Specular IOR Level"]), 0.0),
+        specular_tint=tuple(max(c, 0.0) for c in specular_tint),
         emission=tuple(c * strength for c in values["Emission Color"][:3]),
     )
 
@@ -208,6 +219,8 @@ class MaterialTable:
             "alpha": column("alpha"),
             "emission": column("emission", 3),
             "multiscatter": np.array([s.multiscatter for s in self.surfaces], dtype=bool),
+            "specular_ior_level": column("specular_ior_level"),
+            "specular_tint": column("specular_tint", 3),
         }
         if self.has_textures:
             arrays["textures"] = self.textures.entries

@@ -238,6 +238,7 @@ struct RenderJobArgs {
 // Per-material surface inputs beyond the base colour; None leaves Material's defaults.
 struct MaterialInputs {
     nb::handle metallic, transmission, ior, roughness, alpha, emission, multiscatter;
+    nb::handle specular_ior_level, specular_tint;  // the specular layer over the base
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
 };
 
@@ -279,18 +280,28 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
         if (!(ior >= 1.0f && ior <= 1000.0f)) fail("ior[" + std::to_string(m) + "] must lie in [1, 1000]");
         mat.ior = ior;
     });
-    if (!in.emission.is_none()) {
+    per_material(in.specular_ior_level, "specular_ior_level", [](Material& mat, float level, std::size_t m) {
+        // Blender's Specular IOR Level socket accepts [0, inf): 0.5 keeps the IOR's F0.
+        if (!(level >= 0.0f && std::isfinite(level))) {
+            fail("specular_ior_level[" + std::to_string(m) + "] must be finite and >= 0");
+        }
+        mat.specular_ior_level = level;
+    });
+    auto colour_rows = [&](nb::handle h, const char* name, Vec3f Material::*field) {
+        if (h.is_none()) return;
         std::size_t rows = 0;
-        const std::vector<float> e = float_rows(in.emission, "emission", 3, rows);
-        if (rows != count) fail("emission must have one row per material (" + std::to_string(count) + ")");
+        const std::vector<float> e = float_rows(h, name, 3, rows);
+        if (rows != count) fail(std::string(name) + " must have one row per material (" + std::to_string(count) + ")");
         for (std::size_t m = 0; m < count; ++m) {
             const Vec3f c{e[3 * m], e[3 * m + 1], e[3 * m + 2]};
             if (!all_finite(c) || c.x < 0.0f || c.y < 0.0f || c.z < 0.0f) {
-                fail("emission row " + std::to_string(m) + " must be finite and >= 0");
+                fail(std::string(name) + " row " + std::to_string(m) + " must be finite and >= 0");
             }
-            materials[m].emission = c;
+            materials[m].*field = c;
         }
-    }
+    };
+    colour_rows(in.emission, "emission", &Material::emission);
+    colour_rows(in.specular_tint, "specular_tint", &Material::specular_tint);
 }
 
 // `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows
@@ -906,6 +917,7 @@ NB_MODULE(tandem_core, m) {
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
+                nb::handle specular_ior_level, nb::handle specular_tint,
                 std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
@@ -914,8 +926,8 @@ NB_MODULE(tandem_core, m) {
                  // Validate everything first, then construct in place (RenderJob is not movable).
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors,
-                     {metallic, transmission, ior, roughness, alpha, emission, multiscatter, textures,
-                      base_color_texture, corner_uvs},
+                     {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
+                      specular_tint, textures, base_color_texture, corner_uvs},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -926,15 +938,18 @@ NB_MODULE(tandem_core, m) {
              "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
              "ior"_a = nb::none(), "roughness"_a = nb::none(), "alpha"_a = nb::none(), "emission"_a = nb::none(),
              "textures"_a = nb::none(),
-             "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
+             "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
              "pass_alpha_threshold"_a = 0.5f, "region"_a = nb::none(),
              "samples is the most per pixel; time_limit (seconds) and noise_threshold (estimated relative RMS "
              "error) stop sooner when > 0. Materials: base_colors (M, 3) and optional per-material metallic, transmission, ior, roughness "
-             "(of metal and glass: GGX with alpha = roughness^2), alpha (opacity; the rest passes through), multiscatter "
-             "(bools: Cycles' Multiscatter GGX on the rough metal and glass lobes; off: single-scatter GGX) (M,) and "
+             "(of metal, glass and the specular layer: GGX with alpha = roughness^2), alpha (opacity; the rest passes through), multiscatter "
+             "(bools: Cycles' Multiscatter GGX on the rough metal, glass and specular layer lobes; off: single-scatter "
+             "GGX), specular_ior_level (Principled Specular IOR Level of the dielectric layer over the base, F0 = "
+             "F0(ior) * 2 * level; default 0: no layer; Blender's 0.5) (M,), specular_tint (M, 3) and "
              "emission (M, 3); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

@@ -23,6 +23,8 @@ struct Vec3f {
     constexpr Vec3f operator*(float s) const { return {x * s, y * s, z * s}; }
     constexpr Vec3f operator/(float s) const { return {x / s, y / s, z / s}; }
     constexpr Vec3f operator-() const { return {-x, -y, -z}; }
+    // Component-wise, exact (NaN is unequal to everything).
+    constexpr bool operator==(const Vec3f& o) const = default;
     constexpr Vec3f& operator+=(const Vec3f& o) {
         x += o.x; y += o.y; z += o.z;
         return *this;

@@ -27,6 +27,8 @@ constexpr double kRimCrowding = 3.0;
 // spread over all of them.
 constexpr int kMetalPoints = 64;
 constexpr int kGlassPoints = 48;
+// The specular layer's entries are means of a bounded, smooth factor, like glass's.
+constexpr int kSpecularLayerPoints = 48;
 
 // Cycles' tables clamp the grid's roughness and cosine to at least this (which keeps the
 // view direction off the horizon and alpha off 0), and its IOR coordinate to [1e-4, 0.99].
@@ -138,6 +140,20 @@ double glass_albedo(const DiskQuadrature& q, double roughness, double mu, double
             if (cos_t < 0.0) w += (1.0 - f) * (straight ? 1.0 : sampled_weight(lambda_i, alpha2, -cos_t));
         }
         return w;
+    });
+}
+
+// S of the specular layer: the mean of the real Fresnel factor's interpolation between its
+// value at normal incidence and 1, over the normals that reflect wi above the surface
+// (Cycles counts the others as 0 too: its table is a mean over samples, with those that
+// leave below the surface giving 0).
+double specular_layer_interpolation(const DiskQuadrature& q, double roughness, double mu, double ior) {
+    const double eta = 1.0 / ior;  // n_incident / n_layer
+    const double f0 = ((ior - 1.0) / (ior + 1.0)) * ((ior - 1.0) / (ior + 1.0));
+    return q.mean(roughness, mu, [&](double cos_hi, double h_z, double) {
+        const double cos_o = 2.0 * cos_hi * h_z - mu;
+        if (!(cos_o > 0.0)) return 0.0;
+        return std::clamp((fresnel_dielectric(cos_hi, eta) - f0) / (1.0 - f0), 0.0, 1.0);
     });
 }
 
@@ -272,6 +288,34 @@ float GgxGlassAlbedoTable::directional(float roughness, float mu, float ior) con
 float GgxGlassAlbedoTable::average(float roughness, float ior) const {
     const IorLookup at = ior_lookup(ior);
     return lerp_block(&average_[at.side][0][0], kSize, roughness, at.z);
+}
+
+GgxSpecularLayerTable::GgxSpecularLayerTable() {
+    const DiskQuadrature quadrature(kSpecularLayerPoints);
+    // One task per (IOR, cosine) row of roughnesses, as the glass table.
+    constexpr int kRows = kSize * kSize;
+    parallel_chunks(kRows, 1, 0, [&](std::size_t begin, std::size_t end, unsigned) {
+        for (std::size_t row = begin; row < end; ++row) {
+            const int z = static_cast<int>(row) / kSize, m = static_cast<int>(row) % kSize;
+            const double ior = ior_of_coordinate(z, kSize);
+            for (int r = 0; r < kSize; ++r) {
+                const double s = specular_layer_interpolation(quadrature, grid_coordinate(r, kSize),
+                                                              grid_coordinate(m, kSize), ior);
+                entries_[z][m][r] = static_cast<float>(std::clamp(s, 0.0, 1.0));
+            }
+        }
+    });
+}
+
+const GgxSpecularLayerTable& GgxSpecularLayerTable::get() {
+    static const GgxSpecularLayerTable table;
+    return table;
+}
+
+float GgxSpecularLayerTable::mean_interpolation(float roughness, float mu, float ior) const {
+    // Cycles' coordinate of the layer's IOR, whichever side of 1 it lies.
+    const float z = std::sqrt(std::fabs((ior - 1.0f) / (ior + 1.0f)));
+    return lerp_blocks(&entries_[0][0][0], kSize, roughness, mu, z);
 }
 
 Vec3f ggx_multiscatter_scale(float roughness, float mu, const Vec3f& f_avg) {

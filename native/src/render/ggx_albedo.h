@@ -19,6 +19,10 @@
 // each i / 31, clamped to at least 1e-4; glass: 16 roughnesses by 16 cosines by 16 IOR
 // coordinates z = F0^(1/4) in [1e-4, 0.99], for relative IORs above 1 and, apart, below),
 // each computed once per process, on first use.
+//
+// The Principled specular layer's table (GgxSpecularLayerTable) is not an albedo: it is the
+// mean, over the visible normals, of where the layer's Fresnel factor lies between F0 and
+// 1, from which Cycles estimates the light the layer reflects (specular_layer.h).
 #pragma once
 
 #include "../core/vec.h"
@@ -63,6 +67,25 @@ private:
     // [relative IOR above 1, below 1][IOR coordinate][mu][roughness]
     float directional_[2][kSize][kSize][kSize];
     float average_[2][kSize][kSize];  // [side][IOR coordinate][roughness]
+};
+
+// The specular layer's S(roughness, mu, ior): the mean, over GGX(roughness)'s normals
+// visible from a direction at cosine mu, of (F(cos_hi) - F0) / (1 - F0) for the dielectric
+// Fresnel factor F of relative IOR `ior` (0 where the reflection leaves below the surface):
+// Cycles' ggx_gen_schlick_ior_s, on its 16^3 grid (that of the glass tables, IOR above 1).
+// A layer whose factor runs from f0 to 1 as F does reflects about f0 + (1 - f0) S.
+class GgxSpecularLayerTable {
+public:
+    static constexpr int kSize = 16;
+
+    float mean_interpolation(float roughness, float mu, float ior) const;  // trilinear
+    // Computed by the first call, spread over all cores (about 0.2 s of one core).
+    static const GgxSpecularLayerTable& get();
+
+private:
+    GgxSpecularLayerTable();
+
+    float entries_[kSize][kSize][kSize];  // [IOR coordinate][mu][roughness]
 };
 
 // Schlick's Fresnel from F0 averaged over the hemisphere, cosine-weighted:

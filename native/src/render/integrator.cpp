@@ -292,6 +292,14 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.normal = n;
             point.shading_normal = ns;
             point.weight = path.throughput * base * m.diffuse_weight();
+            if (m.has_specular_layer()) {
+                // Darkened by what its specular layer reflects, seen along the ray, to the
+                // normal the layer's lobe takes (RoughLobes::at).
+                const Vec3f wi = -normalize(d);
+                const Vec3f layer_normal = dot(ns, wi) > 0.0f ? ns : n;
+                point.weight = point.weight * m.specular_layer().base_weight(m.roughness, dot(layer_normal, wi),
+                                                                              m.is_multiscatter_specular_layer());
+            }
             point.path = path;
             point.path.key = shading_key(m, path);
             point.coherent = wave.coherent[i];
@@ -304,6 +312,14 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.path = path;
             point.path.key = shading_key(m, path);
             point.coherent = wave.coherent[i];
+            // A diffuse point just made here samples each light from the same origin and
+            // normals (and the same stream), so its shadow rays are the ones the lobes'
+            // reflection side would trace: one ray lights both (the lobes may take the
+            // geometric normal instead where the view lies below the shading normal).
+            if (diffuse && point.lobes.n == ns) {
+                s.points.back().glossy = static_cast<std::int32_t>(s.glossy_points.size());
+                point.lit_with_diffuse = 1;
+            }
             s.glossy_points.push_back(point);
         }
     }
@@ -432,9 +448,13 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
     if (child == kReflectionChild) {
         // Metal reflects with Schlick's Fresnel from F0 = its base colour (as rough metal
-        // and Cycles do), glass reflects white with the dielectric Fresnel weight.
+        // and Cycles do), glass reflects white with the dielectric Fresnel weight, and the
+        // specular layer with its own Fresnel factor.
         const Vec3f metal = schlick_fresnel(vmax(vmin(tint, Vec3f(1.0f)), Vec3f(0.0f)), cos_i);
-        c.throughput = path.throughput * (metal * m.metal_weight() + Vec3f(m.glass_weight() * fresnel));
+        Vec3f reflectance = metal * m.metal_weight() + Vec3f(m.glass_weight() * fresnel);
+        const SpecularLayer layer = m.specular_layer();
+        if (layer.present()) reflectance += layer.fresnel(cos_i) * layer.weight;
+        c.throughput = path.throughput * reflectance;
         Vec3f r = reflect(d, ns);
         if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
         ray = {offset_ray_origin(p, ng), r, 0.0f, kInfinity};
@@ -476,7 +496,13 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             sample_point(point.path, u1, u2);
             LightSample sample;
             if (!sample_light(light, point.origin, point.shading_normal, point.normal, u1, u2, sample)) continue;
-            const Vec3f radiance = point.weight * light.emission * (kInvPi * sample.scale);
+            Vec3f radiance = point.weight * light.emission * (kInvPi * sample.scale);
+            if (point.glossy >= 0) {
+                // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
+                const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
+                const Vec3f f = glossy.lobes.eval(normalize(sample.to_light));
+                radiance += glossy.path.throughput * f * light.emission * sample.scale;
+            }
             add_shadow_ray({point.origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
                            accum, light.cast_shadow, s);
         }
@@ -486,7 +512,7 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             const RoughLobes& lobes = point.lobes;
             // The side the ray came from (reflection) and, for glass, the far side (refraction).
             const int sides = lobes.glass > 0.0f ? 2 : 1;
-            for (int side = 0; side < sides; ++side) {
+            for (int side = point.lit_with_diffuse ? 1 : 0; side < sides; ++side) {
                 const Vec3f ns = side == 0 ? lobes.n : -lobes.n;
                 const Vec3f ng = side == 0 ? lobes.ng : -lobes.ng;
                 const Vec3f origin = offset_ray_origin(point.position, ng);

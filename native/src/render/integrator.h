@@ -72,6 +72,9 @@ struct GlossyPoint {
     RoughLobes lobes;
     PathVertex path;
     std::uint8_t coherent = 0;  // the ray that found it was coherent
+    // Its reflection side is lit by the shadow rays of the diffuse point of the same hit
+    // (ShadePoint::glossy), which are the rays it would trace.
+    std::uint8_t lit_with_diffuse = 0;
 };
 
 // A diffuse surface point to light: by the lights, by AO, by a GI bounce.
@@ -82,6 +85,9 @@ struct ShadePoint {
     Vec3f weight;          // path throughput * diffuse albedo
     PathVertex path;
     std::uint8_t coherent = 0;  // the ray that found it was coherent
+    // The rough lobes of the same hit that its shadow rays light too (an index into
+    // TileScratch::glossy_points), or -1.
+    std::int32_t glossy = -1;
 };
 
 // Occlusion rays of one kind (shadow or AO) traced as one batch, and how much light each

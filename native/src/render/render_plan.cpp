@@ -11,7 +11,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     // What the used materials need: diffuse points (lit, AO, GI), specular children,
     // rough points (lit), pass-throughs and transparent shadows.
     bool diffuse = false, specular = false, rough = false, transparent = false;
-    bool multiscatter_metal = false, multiscatter_glass = false;
+    bool multiscatter_metal = false, multiscatter_glass = false, layered_diffuse = false;
     for (std::size_t m = 0; m < used.size(); ++m) {
         if (!used[m]) continue;
         const Material& material = shading.materials[m];
@@ -19,7 +19,9 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         specular = specular || material.is_specular();
         rough = rough || material.is_rough();
         transparent = transparent || material.is_transparent();
-        multiscatter_metal = multiscatter_metal || material.is_multiscatter_metal();
+        multiscatter_metal =
+            multiscatter_metal || material.is_multiscatter_metal() || material.is_multiscatter_specular_layer();
+        layered_diffuse = layered_diffuse || material.is_layered_diffuse();
         multiscatter_glass = multiscatter_glass || material.is_multiscatter_glass();
     }
     bool shadowed_light = false;
@@ -41,6 +43,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
 
     plan.metal_albedo_table = multiscatter_metal;
     plan.glass_albedo_table = multiscatter_glass;
+    plan.specular_layer_table = layered_diffuse;
 
     auto& out = plan.left_out;
     if (shading.lights.empty()) {
@@ -53,8 +56,11 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     if (occlusion_rays && !plan.transparent_shadows) {
         out.push_back("transparent shadows: no material has alpha below 1");
     }
-    if (!multiscatter_metal) out.push_back("metal albedo table: no rough metal with Multiscatter GGX");
+    if (!multiscatter_metal) {
+        out.push_back("metal albedo table: no rough metal or specular layer with Multiscatter GGX");
+    }
     if (!multiscatter_glass) out.push_back("glass albedo table: no rough glass with Multiscatter GGX");
+    if (!layered_diffuse) out.push_back("specular layer table: no diffuse base under a specular layer");
     if (!plan.has(RayType::Secondary)) {
         if (!specular) {
             out.push_back("secondary rays: no reflective, transmissive or transparent material");

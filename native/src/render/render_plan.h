@@ -25,9 +25,12 @@ struct RenderPlan {
     // (transparent shadows: the AO rays stand for the world's light).
     bool pass_through = false;
     bool transparent_shadows = false;
-    // Some rough metal or glass has Multiscatter GGX: its albedo table (ggx_albedo.h) is needed.
+    // Some rough metal or specular layer (metal table) or rough glass (glass table) has
+    // Multiscatter GGX: its albedo table (ggx_albedo.h) is needed.
     bool metal_albedo_table = false;
     bool glass_albedo_table = false;
+    // Some diffuse base lies under a specular layer: the layer's table is needed.
+    bool specular_layer_table = false;
     std::vector<std::string> left_out;         // what is skipped, in words
 
     bool has(RayType type) const { return traces[static_cast<std::size_t>(type)]; }

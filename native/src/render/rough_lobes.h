@@ -1,10 +1,11 @@
-// The rough metal and glass of a Material at one hit, over one GGX distribution
+// The rough metal, glass and specular layer of a Material at one hit, over one GGX distribution
 // (microfacet.h), as Cycles' Principled BSDF mixes them: metal of weight Alpha * Metallic
 // (Material::metal_weight) with Schlick's Fresnel from F0 = the base colour clamped to [0, 1]
 // (Cycles' F82-tint model with the default white Specular Tint), and glass of weight
 // Alpha * (1 - Metallic) * Transmission with the dielectric Fresnel factor, reflecting
 // white and refracting tinted by the square root of the base colour per crossing (as
-// Tandem's ideal glass does, and Cycles). With Multiscatter GGX (Material::multiscatter)
+// Tandem's ideal glass does, and Cycles), and the specular layer over the base
+// (specular_layer.h), reflecting only. With Multiscatter GGX (Material::multiscatter)
 // each lobe is scaled, per hit, by the energy its single scattering loses (ggx_albedo.h),
 // as Cycles scales it. The integrator evaluates them for light directions (next-event estimation) and samples one
 // microfacet normal per hit, about which it reflects (and, for glass, refracts) one child
@@ -30,6 +31,8 @@ struct RoughLobes {
     Vec3f f0;             // metal reflectance at normal incidence: the base colour in [0, 1]
     Vec3f metal_scale{1.0f};  // multiscatter energy compensation of the metal lobe (1: none)
     Vec3f glass_scale{1.0f};  // and of the glass lobe
+    SpecularLayer layer;      // the specular layer over the base (weight 0: none)
+    Vec3f layer_scale{1.0f};  // and its multiscatter compensation
     Vec3f glass_tint;     // glass refraction tint per crossing (glass_crossing_tint)
     float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
 
@@ -60,14 +63,19 @@ struct RoughLobes {
             lobes.glass_scale =
                 ggx_glass_multiscatter_scale(m.roughness, dot(lobes.n, lobes.wi), 1.0f / lobes.eta_i, lobes.glass_tint);
         }
+        lobes.layer = m.specular_layer();
+        if (m.is_multiscatter_specular_layer()) {
+            lobes.layer_scale = lobes.layer.multiscatter_scale(m.roughness, dot(lobes.n, lobes.wi));
+        }
         return lobes;
     }
 
-    // Reflectance of both lobes for light reflected about a microfacet of cosine `cos_hi` to wi.
+    // Reflectance of the lobes for light reflected about a microfacet of cosine `cos_hi` to wi.
     Vec3f reflectance(float cos_hi) const {
         Vec3f r(0.0f);
         if (metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal_scale * metal;
         if (glass > 0.0f) r += glass_scale * (glass * fresnel_dielectric(cos_hi, eta_i));
+        if (layer.present()) r += layer.fresnel(cos_hi) * layer_scale * layer.weight;
         return r;
     }
 

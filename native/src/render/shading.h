@@ -9,25 +9,32 @@
 #include "../core/vec.h"
 #include "lights.h"
 #include "microfacet.h"
+#include "specular_layer.h"
 #include "texture.h"
 
 namespace tandem {
 
-// The surface model: Cycles' Principled BSDF without its specular layer, coat, sheen and
-// subsurface. A mix of a Lambertian base, metal and dielectric glass after the Metallic
-// and Transmission weights, plus emission, all scaled by Alpha; the rest, 1 - Alpha, is a
-// transparent pass-through (Cycles' Transparent BSDF). Metal and glass of roughness 0 are
-// the paper's ideal mirror and glass; rough ones are GGX lobes (rough_lobes.h).
+// The surface model: Cycles' Principled BSDF without its coat, sheen and subsurface. A mix
+// of a Lambertian base under a dielectric specular layer (specular_layer.h), metal and
+// dielectric glass after the Metallic and Transmission weights, plus emission, all scaled
+// by Alpha; the rest, 1 - Alpha, is a transparent pass-through (Cycles' Transparent BSDF).
+// Metal, glass and the specular layer of roughness 0 are the paper's ideal mirror and
+// glass; rough ones are GGX lobes (rough_lobes.h).
 struct Material {
     Vec3f base_color{0.8f, 0.8f, 0.8f};  // linear RGB: diffuse albedo, metal tint, glass tint
     float metallic = 0.0f;               // weight of the metal lobe
     float transmission = 0.0f;           // weight of the glass lobe among the non-metal part
-    float ior = 1.45f;                   // glass index of refraction (Blender's default)
-    float roughness = 0.0f;              // of metal and glass (GGX alpha = roughness^2)
+    float ior = 1.45f;                   // glass and specular layer index of refraction (Blender's default)
+    float roughness = 0.0f;              // of metal, glass and the specular layer (GGX alpha = roughness^2)
     float alpha = 1.0f;                  // opacity: the weight of everything but the pass-through
     // Cycles' "Multiscatter GGX": the rough metal and glass lobes get back the light that
     // bounces between their microfacets (ggx_albedo.h). Off: Cycles' single-scatter "GGX".
     bool multiscatter = false;
+    // The specular layer over the base: its F0 is that of `ior` times 2 * level (Cycles'
+    // Specular IOR Level; 0 removes the layer, as Tandem's default; Blender's is 0.5), times
+    // the tint.
+    float specular_ior_level = 0.0f;
+    Vec3f specular_tint{1.0f, 1.0f, 1.0f};
     Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength), before alpha
     // Index into ShadingInputs::textures of an image on the base colour (which then
     // multiplies it), or -1.
@@ -39,17 +46,26 @@ struct Material {
     float metal_weight() const { return alpha * metallic; }
     float glass_weight() const { return alpha * (1.0f - metallic) * transmission; }
     float transparency() const { return 1.0f - alpha; }
+    // The layer lies over the whole base part (diffuse_weight), whatever the base colour:
+    // over black it is a glossy plastic.
+    SpecularLayer specular_layer() const {
+        return SpecularLayer(diffuse_weight(), ior, specular_ior_level, specular_tint);
+    }
     Vec3f emitted() const { return emission * alpha; }
 
     bool is_diffuse() const {
         return diffuse_weight() > 0.0f && (base_color_texture >= 0 || max_component(base_color) > 0.0f);
     }
-    bool is_specular() const { return metal_weight() > 0.0f || glass_weight() > 0.0f; }
+    bool has_specular_layer() const { return specular_layer().present(); }
+    bool is_specular() const { return metal_weight() > 0.0f || glass_weight() > 0.0f || has_specular_layer(); }
     // Specular lobes that are GGX lobes rather than deltas (Cycles' threshold).
     bool is_rough() const { return is_specular() && ggx_alpha2(roughness) > kSingularGgxAlpha2; }
+    // A diffuse base darkened by its specular layer (which needs the layer's table).
+    bool is_layered_diffuse() const { return is_diffuse() && has_specular_layer(); }
     // Rough lobes with multiscatter energy compensation (each needs its albedo table).
     bool is_multiscatter_metal() const { return multiscatter && is_rough() && metal_weight() > 0.0f; }
     bool is_multiscatter_glass() const { return multiscatter && is_rough() && glass_weight() > 0.0f; }
+    bool is_multiscatter_specular_layer() const { return multiscatter && is_rough() && has_specular_layer(); }
     bool is_transparent() const { return alpha < 1.0f; }
     bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
 };

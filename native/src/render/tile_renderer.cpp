@@ -97,10 +97,12 @@ void RenderJob::run() {
         } else {
             scene_->kd_tree(&cancel_);
         }
-        // Multiscatter GGX's albedo tables, filled once per process before the workers need
-        // them (so they never wait on each other for them); counted in the build time.
+        // Multiscatter GGX's albedo tables and the specular layer's, filled once per process
+        // before the workers need them (so they never wait on each other for them); counted
+        // in the build time.
         if (plan_.metal_albedo_table) GgxAlbedoTable::get();
         if (plan_.glass_albedo_table) GgxGlassAlbedoTable::get();
+        if (plan_.specular_layer_table) GgxSpecularLayerTable::get();
     } catch (const BuildCancelled&) {
         // cancel_ is already set: no pass starts
     } catch (const std::exception& e) {
