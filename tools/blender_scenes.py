@@ -133,8 +133,9 @@ def _box(lower, upper):
 
 
 def build_demo_scene():
-    """A room (floor, back and left wall, a mirror on the back wall), Suzanne, a glass
-    sphere, two point lights, a camera: camera, shadow and secondary rays all occur."""
+    """A room (floor, back and left wall, a mirror on the back wall), Suzanne (glossy
+    plastic), a glass sphere, two point lights, a camera: camera, shadow and secondary
+    rays all occur."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     floor = _principled("Floor", (0.7, 0.7, 0.68))
@@ -149,7 +150,11 @@ def build_demo_scene():
     bpy.ops.mesh.primitive_monkey_add(size=1.6, location=(-1.3, 0.0, 1.0), rotation=(math.radians(-20), 0, 0))
     suzanne = bpy.context.active_object
     suzanne.name = "Suzanne"
-    suzanne.data.materials.append(_principled("Suzanne", (0.8, 0.45, 0.1)))
+    # An orange plastic: Blender's default specular layer over the base, a little glossier.
+    plastic = _principled(
+        "Suzanne", (0.8, 0.45, 0.1), ior=1.5, roughness=0.3, distribution="MULTI_GGX", specular_ior_level=0.5
+    )
+    suzanne.data.materials.append(plastic)
     subdivision = suzanne.modifiers.new("Subdivision", type="SUBSURF")
     subdivision.levels = subdivision.render_levels = 2
     shade_smooth(suzanne)
