@@ -25,6 +25,7 @@ add_library(tandem_engine STATIC
   src/scene/scene.cpp
   src/scene/trace_isa.cpp
   src/render/dispatch.cpp
+  src/render/emitters.cpp
   src/render/ggx_albedo.cpp
   src/render/integrator.cpp
   src/render/render_plan.cpp

@@ -194,6 +194,32 @@ def test_blender_default_material_exports_its_specular_layer_without_a_warning()
     assert len(notes) == 1 and "specular tint on metal and glass" in notes[0], notes
 
 
+def test_emission_shader_is_exported_as_an_emitter_and_its_sampling_setting_is_read():
+    """A material whose surface is an Emission shader emits Color * Strength and reflects
+    nothing; Cycles' Emission Sampling None keeps it from being sampled as a light."""
+    plane_under_light()
+    material = bpy.data.materials.new("Lamp")
+    if material.node_tree is None:  # Blender < 5 creates materials without nodes
+        material.use_nodes = True
+    tree = material.node_tree
+    for node in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
+        tree.nodes.remove(node)
+    emission = tree.nodes.new("ShaderNodeEmission")
+    emission.inputs["Color"].default_value = (1.0, 0.5, 0.25, 1.0)
+    emission.inputs["Strength"].default_value = 4.0
+    tree.links.new(emission.outputs["Emission"], next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL").inputs[0])
+    bpy.data.objects["Plane"].data.materials[0] = material
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    assert not [w for w in exported.warnings if "'Lamp'" in w], exported.warnings
+    arrays = exported.materials.arrays()
+    index = exported.materials.names.index("Lamp")
+    assert arrays["emission"][index] == pytest.approx([4.0, 2.0, 1.0])
+    assert arrays["base_colors"][index] == pytest.approx([0.0, 0.0, 0.0]) and arrays["emission_sampling"][index]
+    material.cycles.emission_sampling = "NONE"
+    arrays = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).materials.arrays()
+    assert not arrays["emission_sampling"][index]
+
+
 def test_principled_roughness_and_alpha_are_exported_and_linked_ones_warned():
     plane_under_light()
     material = bpy.data.materials["Grey"]

@@ -5,9 +5,10 @@ is seen on Lambert surfaces alone) and the images must agree: every channel's me
 pixel within a bound away from shadow and cone edges (pixels where Cycles' image changes
 fast are masked, since there a sub-pixel difference is a large relative one).
 
-Also: a directly seen emitter (Tandem does not sample emissive triangles as lights, so
-only the emitter's own pixels are compared, not the light it casts) and a perfect mirror
-(metallic 1, roughness 0; Cycles with one glossy bounce)."""
+Also: emissive meshes as lights (Principled emission and the Emission shader, lighting
+diffuse and glossy surfaces: Tandem samples emissive triangles as Cycles samples mesh
+lights) and seen directly, and a perfect mirror (metallic 1, roughness 0; Cycles with one
+glossy bounce)."""
 
 import math
 
@@ -115,9 +116,8 @@ def test_light_type_matches_cycles(name, tmp_path):
 
 
 def test_emission_seen_by_the_camera_matches_cycles(tmp_path):
-    """An emissive quad over a floor lit by a point light: Cycles also lights the floor
-    with the quad, Tandem does not sample emitters as lights, so only the quad's own
-    pixels (emission plus nothing else: its base colour is black) are compared."""
+    """An emissive quad over a floor lit by a point light and by the quad: its own pixels
+    show its emission exactly (its base colour is black), the rest as Cycles."""
     scene = _new_scene()
     _floor_with_blocker()
     emitter = blender_scenes._principled("Emitter", (0.0, 0.0, 0.0))
@@ -137,6 +137,58 @@ def test_emission_seen_by_the_camera_matches_cycles(tmp_path):
     m = MEASURED.compare("emission", tandem, cycles, quad)
     assert np.allclose(tandem[quad], (3.0, 1.5, 0.75), rtol=1e-5)
     assert m["mean_error"] < 0.02 and m["p95"] < 0.02, m
+    m = MEASURED.compare("emission and the light it casts", tandem, cycles)
+    assert m["mean_error"] < 0.005 and m["median"] < 0.01, m
+
+
+def _emission_material(name, colour, strength, shader):
+    """A material that only emits: a Principled BSDF with a black base, or an Emission shader."""
+    if shader == "principled":
+        material = blender_scenes._principled(name, (0.0, 0.0, 0.0))
+        bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        bsdf.inputs["Emission Color"].default_value = (*colour, 1.0)
+        bsdf.inputs["Emission Strength"].default_value = strength
+        return material
+    material = bpy.data.materials.new(name)
+    if material.node_tree is None:  # Blender < 5 creates materials without nodes
+        material.use_nodes = True
+    tree = material.node_tree
+    for node in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
+        tree.nodes.remove(node)
+    emission = tree.nodes.new("ShaderNodeEmission")
+    emission.inputs["Color"].default_value = (*colour, 1.0)
+    emission.inputs["Strength"].default_value = strength
+    output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    tree.links.new(emission.outputs["Emission"], output.inputs["Surface"])
+    return material
+
+
+@pytest.mark.parametrize(
+    ("shader", "roughness", "level"),
+    [("principled", 0.5, 0.0), ("emission", 0.5, 0.0), ("principled", 0.5, 0.5), ("emission", 0.2, 0.5)],
+)
+def test_emissive_meshes_light_the_scene_as_in_cycles(shader, roughness, level, tmp_path):
+    """No lights: an orange floor (Lambert, or with the specular layer, whose highlights
+    the emitters make) lit by a tilted emissive panel beside the view and a small one above
+    it, which the camera sees. Cycles samples both as mesh lights, Tandem as emitters."""
+    scene = _new_scene()
+    floor = blender_scenes._principled(
+        "Floor", COLORED, ior=1.5, roughness=roughness, distribution="MULTI_GGX", specular_ior_level=level
+    )
+    blender_scenes._add_mesh_object("Floor", [(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], [(0, 1, 2, 3)], floor)
+    panel = _emission_material("Panel", (1.0, 0.9, 0.7), 3.0, shader)
+    blender_scenes._add_mesh_object(
+        "Panel", [(2.5, -1, 0.2), (2.5, 1, 0.2), (2.2, 1, 1.5), (2.2, -1, 1.5)], [(0, 1, 2, 3)], panel
+    )
+    small = _emission_material("Small", (0.6, 0.8, 1.0), 5.0, shader)
+    blender_scenes._add_mesh_object(
+        "Small", [(-0.3, -0.3, 1.0), (0.3, -0.3, 1.0), (0.3, 0.3, 1.0), (-0.3, 0.3, 1.0)], [(0, 1, 2, 3)], small
+    )
+    tandem, cycles = _render_both(scene, tmp_path)
+    m = MEASURED.compare(f"emissive meshes {shader} {roughness} {level}", tandem, cycles)
+    # Measured within 0.04 %.
+    assert m["mean_error"] < 0.005, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.01 and m["p95"] < 0.03, m
 
 
 def test_perfect_mirror_matches_cycles(tmp_path):

@@ -413,6 +413,7 @@ def test_light_sampling_agrees_with_the_sampled_rays(name, roughness):
             base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
             triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(sheet_i), len(emitter_i)]),
             emission=f32([(0.0, 0.0, 0.0), (radiance,) * 3]),
+            emission_sampling=[False, False],  # only the sampled rays find the emitter
             seed=seed,
             **two,
             **{**common, "roughness": f32([roughness, 0.0])},

@@ -19,7 +19,7 @@ from . import _nothing_to_render
 from .changes import KINDS
 from .errors import ExportError
 from .lights import LightsExport, export_lights
-from .materials import MaterialTable, _principled_node, surface_of
+from .materials import MaterialTable, _surface_node, surface_of
 from .mesh import GEOMETRY_TYPES, _mesh_key, _read_local_mesh, export_meshes
 from .world import export_world_color
 
@@ -81,8 +81,8 @@ class CachedMaterialTable(MaterialTable):
 
 def _base_color_image(material):
     """The name of the image an Image Texture feeds the Base Color of `material` with."""
-    node = _principled_node(material)
-    socket = node.inputs["Base Color"] if node is not None else None
+    node = _surface_node(material)
+    socket = node.inputs["Base Color"] if node is not None and node.type == "BSDF_PRINCIPLED" else None
     if socket is None or not socket.is_linked:
         return None
     source = socket.links[0].from_node

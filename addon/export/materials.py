@@ -8,7 +8,9 @@ Roughness 0, GGX lobes above it: single-scatter as Cycles' "GGX" distribution, a
 microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes straight
 through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
-modes). Inputs outside that model are reported once per material."""
+modes). An Emission shader is emission alone. Emissive surfaces are sampled as lights
+unless the material's Emission Sampling is None. Inputs outside that model are reported
+once per material."""
 
 from dataclasses import dataclass
 
@@ -39,11 +41,13 @@ class SurfaceModel:
     specular_ior_level: float = 0.0
     specular_tint: tuple = (1.0, 1.0, 1.0)
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
+    emission_sampled: bool = True  # its triangles are sampled as lights (Cycles' Emission Sampling)
     base_color_texture: int = -1  # index into the texture table, or -1
     uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
 
 
-def _principled_node(material):
+def _surface_node(material):
+    """The shader node linked to the material's active output's Surface, or None."""
     tree = material.node_tree
     if tree is None:
         return None
@@ -53,8 +57,32 @@ def _principled_node(material):
     ) or next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"), None)
     if output is None or not output.inputs["Surface"].is_linked:
         return None
-    node = output.inputs["Surface"].links[0].from_node
-    return node if node.type == "BSDF_PRINCIPLED" else None
+    return output.inputs["Surface"].links[0].from_node
+
+
+def _emission_sampled(material):
+    """Cycles' per-material Emission Sampling: anything but None samples the emitter as a
+    light (Front, Back and Auto too: Tandem's emitters are sampled on both sides)."""
+    # From the original: the evaluated copy keeps a setting changed since the last
+    # depsgraph update (changing it tags nothing for re-evaluation).
+    cycles = getattr(getattr(material, "original", material), "cycles", None)
+    return getattr(cycles, "emission_sampling", "AUTO") != "NONE"
+
+
+def _emission_surface(material, node, warnings):
+    """An Emission shader: light of Color * Strength, nothing reflected."""
+    linked = [name for name in ("Color", "Strength") if node.inputs[name].is_linked]
+    if linked:
+        warnings.append(
+            f"material '{material.name}': only unlinked Emission inputs are read so far; using the "
+            f"unlinked values of {', '.join(linked)}"
+        )
+    strength = max(float(node.inputs["Strength"].default_value), 0.0)
+    return SurfaceModel(
+        base_color=(0.0, 0.0, 0.0),
+        emission=tuple(max(float(c), 0.0) * strength for c in node.inputs["Color"].default_value[:3]),
+        emission_sampled=_emission_sampled(material),
+    )
 
 
 # Principled BSDF inputs Tandem does not model, with the value at which leaving them out
@@ -107,11 +135,14 @@ def surface_of(material, warnings, textures=None):
     a TextureTable, receives the image of a textured Base Color."""
     if material is None:
         return SurfaceModel()
-    node = _principled_node(material)
-    if node is None:
+    node = _surface_node(material)
+    if node is not None and node.type == "EMISSION":
+        return _emission_surface(material, node, warnings)
+    if node is None or node.type != "BSDF_PRINCIPLED":
         if material.node_tree is not None and any(n.type == "OUTPUT_MATERIAL" for n in material.node_tree.nodes):
             warnings.append(
-                f"material '{material.name}': only the Principled BSDF is supported so far, using its viewport colour"
+                f"material '{material.name}': only the Principled BSDF and Emission shaders are supported so far, "
+                "using its viewport colour"
             )
         # No Principled BSDF to read: the material's viewport display settings, as
         # Blender's Workbench shows it (colour, metallic, and roughness, which shapes the
@@ -160,6 +191,7 @@ def surface_of(material, warnings, textures=None):
         specular_ior_level=max(float(values["Specular IOR Level"]), 0.0),
         specular_tint=tuple(max(c, 0.0) for c in specular_tint),
         emission=tuple(c * strength for c in values["Emission Color"][:3]),
+        emission_sampled=_emission_sampled(material),
     )
 
 
@@ -221,6 +253,7 @@ class MaterialTable:
             "multiscatter": np.array([s.multiscatter for s in self.surfaces], dtype=bool),
             "specular_ior_level": column("specular_ior_level"),
             "specular_tint": column("specular_tint", 3),
+            "emission_sampling": np.array([s.emission_sampled for s in self.surfaces], dtype=bool),
         }
         if self.has_textures:
             arrays["textures"] = self.textures.entries

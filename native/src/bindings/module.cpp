@@ -239,6 +239,7 @@ struct RenderJobArgs {
 struct MaterialInputs {
     nb::handle metallic, transmission, ior, roughness, alpha, emission, multiscatter;
     nb::handle specular_ior_level, specular_tint;  // the specular layer over the base
+    nb::handle emission_sampling;                  // emissive triangles sampled as lights
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
 };
 
@@ -274,6 +275,10 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
     if (!in.multiscatter.is_none()) {
         const std::vector<std::uint8_t> on = bool_per_row(in.multiscatter, "multiscatter", count);
         for (std::size_t m = 0; m < count; ++m) materials[m].multiscatter = on[m] != 0;
+    }
+    if (!in.emission_sampling.is_none()) {
+        const std::vector<std::uint8_t> on = bool_per_row(in.emission_sampling, "emission_sampling", count);
+        for (std::size_t m = 0; m < count; ++m) materials[m].emission_sampled = on[m] != 0;
     }
     per_material(in.ior, "ior", [](Material& mat, float ior, std::size_t m) {
         // Blender's IOR sockets accept [1, 1000]; below 1 or non-finite is not a medium.
@@ -732,6 +737,7 @@ nb::dict render_stats(const RenderJob& job) {
     d["box_tests"] = s.rays.trace.box_tests;
     d["tri_tests"] = s.rays.trace.tri_tests;
     d["build_seconds"] = s.build_seconds;
+    d["emitter_triangles"] = s.emitter_triangles;
     d["render_seconds"] = seconds;
     d["mrays_per_s"] = seconds > 0.0 ? static_cast<double>(rays) / seconds * 1e-6 : 0.0;
     d["tiles_done"] = s.tiles_done;
@@ -917,7 +923,7 @@ NB_MODULE(tandem_core, m) {
                 nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
-                nb::handle specular_ior_level, nb::handle specular_tint,
+                nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
                 std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
@@ -927,7 +933,7 @@ NB_MODULE(tandem_core, m) {
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
-                      specular_tint, textures, base_color_texture, corner_uvs},
+                      specular_tint, emission_sampling, textures, base_color_texture, corner_uvs},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -939,7 +945,8 @@ NB_MODULE(tandem_core, m) {
              "ior"_a = nb::none(), "roughness"_a = nb::none(), "alpha"_a = nb::none(), "emission"_a = nb::none(),
              "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
-             "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
+             "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -949,8 +956,9 @@ NB_MODULE(tandem_core, m) {
              "(of metal, glass and the specular layer: GGX with alpha = roughness^2), alpha (opacity; the rest passes through), multiscatter "
              "(bools: Cycles' Multiscatter GGX on the rough metal, glass and specular layer lobes; off: single-scatter "
              "GGX), specular_ior_level (Principled Specular IOR Level of the dielectric layer over the base, F0 = "
-             "F0(ior) * 2 * level; default 0: no layer; Blender's 0.5) (M,), specular_tint (M, 3) and "
-             "emission (M, 3); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
+             "F0(ior) * 2 * level; default 0: no layer; Blender's 0.5) (M,), specular_tint (M, 3), "
+             "emission (M, 3) and emission_sampling (bools, default all: emissive triangles sampled as lights, "
+             "Cycles' Emission Sampling; off: only rays that hit them see them) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
              "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "

@@ -94,8 +94,8 @@ void Wave::clear(RayType wave_type) {
 }
 
 Integrator::Integrator(const Scene& scene, const ShadingInputs& shading, const Camera& camera,
-                       const RenderSettings& settings, const RenderPlan& plan)
-    : scene_(scene), shading_(shading), camera_(camera), settings_(settings), plan_(plan) {}
+                       const RenderSettings& settings, const RenderPlan& plan, const EmitterTable& emitters)
+    : scene_(scene), shading_(shading), camera_(camera), settings_(settings), plan_(plan), emitters_(emitters) {}
 
 std::uint32_t Integrator::image_pixel(const TileRect& tile, std::uint32_t local) const {
     return (tile.y + local / tile.w) * settings_.width + tile.x + local % tile.w;
@@ -276,7 +276,9 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             // through any more, what lies beyond is lost and the surface covers it all.
             *pixel_alpha += passes_through(m, path) ? film_weight(path) * m.alpha : film_weight(path);
         }
-        if (m.is_emissive()) add_rgb(accum, path.pixel, path.throughput * m.emitted());
+        // An emitter the ray's vertex sampled as a light was counted by that sample.
+        const bool counted = path.emitters_sampled && m.is_sampled_emitter();
+        if (m.is_emissive() && !counted) add_rgb(accum, path.pixel, path.throughput * m.emitted());
         const bool diffuse = m.is_diffuse(), rough = m.is_rough();
         if (!diffuse && !rough) continue;
         const Vec3f d = wave.rays[i].dir;
@@ -440,9 +442,11 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         const bool made = child == kReflectionChild ? lobes.reflect_about(h, dir, weight) : lobes.refract_about(h, dir, weight);
         if (!made) return false;
         c.throughput = path.throughput * weight;
+        c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the glossy point drew its emitter sample
         ray = {offset_ray_origin(p, child == kReflectionChild ? ng : -ng), dir, 0.0f, kInfinity};
         return max_component(c.throughput) > 0.0f;
     }
+    c.emitters_sampled = 0;  // an ideal reflection or refraction: its vertex samples no emitter
     const float eta = entering ? 1.0f / m.ior : m.ior;
     const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
     const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
@@ -527,11 +531,63 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             }
         }
     }
+    light_by_emitters(tile, sample_index, accum, s);
     if (s.shadows.size() == 0) return;
     trace_occlusion(RayType::Shadow, s.shadows, s, dispatcher, counts);
     for (std::size_t r = 0; r < s.shadows.size(); ++r) {
         const float through = s.shadows.through[r];
         if (through > 0.0f) add_rgb(accum, s.shadow_pixel[r], s.shadow_radiance[r] * through);
+    }
+}
+
+// The emitters' light at every diffuse and rough point (emitters.h): one point on them per
+// shading point, drawn from the vertex's own stream, and one shadow ray to it. A diffuse
+// point lights the rough lobes of its hit with it too (ShadePoint::glossy) where the point
+// lies above the surface; a rough point lights the side the point lies on, unless that is
+// the side its diffuse point lit.
+void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
+                                   TileScratch& s) const {
+    if (emitters_.empty()) return;
+    constexpr float kInvPi = std::numbers::inv_pi_v<float>;
+    auto draw = [&](const PathVertex& path, const Vec3f& origin, EmitterSample& sample) {
+        const SampleStream stream(settings_.seed, image_pixel(tile, path.pixel),
+                                  light_stream_key(path.key, kEmitterStream));
+        float u1, u2;
+        stream.sample(sample_index, u1, u2);
+        return emitters_.sample(scene_, origin, u1, u2, sample);
+    };
+    for (const ShadePoint& point : s.points) {
+        EmitterSample sample;
+        if (!draw(point.path, point.origin, sample)) continue;
+        const Vec3f wo = normalize(sample.to_emitter);
+        if (!light_detail::faces(point.shading_normal, point.normal, wo)) continue;
+        Vec3f radiance = point.weight * sample.radiance * (kInvPi * dot(point.shading_normal, wo) * sample.inverse_density);
+        if (point.glossy >= 0) {
+            const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
+            const Vec3f f = glossy.lobes.eval(wo);
+            radiance += glossy.path.throughput * f * sample.radiance * (dot(glossy.lobes.n, wo) * sample.inverse_density);
+        }
+        if (!(max_component(radiance) > 0.0f)) continue;
+        add_shadow_ray({point.origin, sample.to_emitter, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance,
+                       accum, true, s);
+    }
+    for (const GlossyPoint& point : s.glossy_points) {
+        const RoughLobes& lobes = point.lobes;
+        // The same draw as its diffuse point's, if it has one (the same stream): offset to
+        // the side the emitter point lies on once it is known.
+        EmitterSample sample;
+        if (!draw(point.path, point.position, sample)) continue;
+        const bool above = dot(lobes.ng, sample.to_emitter) > 0.0f;
+        if (above && point.lit_with_diffuse) continue;
+        const Vec3f origin = offset_ray_origin(point.position, above ? lobes.ng : -lobes.ng);
+        const Vec3f to = sample.to_emitter + (point.position - origin);  // to the same emitter point
+        const Vec3f wo = normalize(to);
+        const Vec3f ns = above ? lobes.n : -lobes.n, ng = above ? lobes.ng : -lobes.ng;
+        if (!light_detail::faces(ns, ng, wo)) continue;
+        const Vec3f f = lobes.eval(wo);
+        const Vec3f radiance = point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density);
+        if (!(max_component(radiance) > 0.0f)) continue;
+        add_shadow_ray({origin, to, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance, accum, true, s);
     }
 }
 
@@ -642,6 +698,7 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.throughput = point.weight;
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
+        c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the diffuse point drew its emitter sample
         s.next_bounce.push({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f, kInfinity},
                            c);
     }

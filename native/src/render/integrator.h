@@ -20,6 +20,7 @@
 #include "../scene/scene.h"
 #include "camera.h"
 #include "dispatch.h"
+#include "emitters.h"
 #include "render_plan.h"
 #include "rough_lobes.h"
 #include "settings.h"
@@ -46,6 +47,9 @@ struct PathVertex {
     // A camera-line path that has not yet met the surface its depth and normal passes come
     // from (add_line_passes).
     std::uint8_t passes_pending = 0;
+    // The vertex this ray left drew a sample on the emitters (emitters.h): an emitter the
+    // ray hits adds nothing, that sample counted it.
+    std::uint8_t emitters_sampled = 0;
 };
 
 // Rays of one type traced as one batch, with their paths, in canonical order.
@@ -146,7 +150,7 @@ struct TileScratch {
 class Integrator {
 public:
     Integrator(const Scene& scene, const ShadingInputs& shading, const Camera& camera, const RenderSettings& settings,
-               const RenderPlan& plan);
+               const RenderPlan& plan, const EmitterTable& emitters);
 
     // Adds sample `sample_index` of every pixel of `tile` to `accum` (RGBA per pixel,
     // rows bottom-up within the tile) and to the pass sums whose buffers are not empty.
@@ -163,6 +167,8 @@ private:
     bool bundle_is_rough(const Wave& wave, std::size_t i) const;
     void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                       RayDispatcher& dispatcher, RayCounts& counts) const;
+    void light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
+                           TileScratch& s) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,
                         std::vector<float>& accum, bool casts_shadow, TileScratch& s) const;
     void trace_occlusion(RayType type, OcclusionBatch& batch, TileScratch& s, RayDispatcher& dispatcher,
@@ -181,6 +187,7 @@ private:
     const Camera& camera_;
     const RenderSettings& settings_;
     const RenderPlan& plan_;
+    const EmitterTable& emitters_;
 };
 
 }  // namespace tandem

@@ -10,7 +10,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     for (const std::uint32_t m : shading.triangle_material) used[m] = true;
     // What the used materials need: diffuse points (lit, AO, GI), specular children,
     // rough points (lit), pass-throughs and transparent shadows.
-    bool diffuse = false, specular = false, rough = false, transparent = false;
+    bool diffuse = false, specular = false, rough = false, transparent = false, emissive = false;
     bool multiscatter_metal = false, multiscatter_glass = false, layered_diffuse = false;
     for (std::size_t m = 0; m < used.size(); ++m) {
         if (!used[m]) continue;
@@ -19,6 +19,7 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         specular = specular || material.is_specular();
         rough = rough || material.is_rough();
         transparent = transparent || material.is_transparent();
+        emissive = emissive || material.is_sampled_emitter();
         multiscatter_metal =
             multiscatter_metal || material.is_multiscatter_metal() || material.is_multiscatter_specular_layer();
         layered_diffuse = layered_diffuse || material.is_layered_diffuse();
@@ -29,7 +30,8 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
 
     auto set = [&](RayType type, bool on) { plan.traces[static_cast<std::size_t>(type)] = on; };
     set(RayType::Primary, true);
-    set(RayType::Shadow, (diffuse || rough) && shadowed_light);
+    plan.emitter_sampling = emissive && (diffuse || rough);
+    set(RayType::Shadow, (diffuse || rough) && (shadowed_light || plan.emitter_sampling));
     // Pass-through rays are secondary rays too, whatever the max depth (which bounds
     // reflection and refraction only).
     set(RayType::Secondary, (specular && settings.max_depth > 0) || transparent);
@@ -46,12 +48,18 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     plan.specular_layer_table = layered_diffuse;
 
     auto& out = plan.left_out;
-    if (shading.lights.empty()) {
-        out.push_back("shadow rays: the scene has no lights");
-    } else if (!shadowed_light) {
-        out.push_back("shadow rays: no light casts shadows");
-    } else if (!diffuse && !rough) {
-        out.push_back("shadow rays: no diffuse or rough surface to light");
+    if (!plan.has(RayType::Shadow)) {
+        if (!diffuse && !rough) {
+            out.push_back("shadow rays: no diffuse or rough surface to light");
+        } else if (shading.lights.empty()) {
+            out.push_back("shadow rays: the scene has no lights and no emissive surface");
+        } else {
+            out.push_back("shadow rays: no light casts shadows and no surface emits");
+        }
+    }
+    if (!plan.emitter_sampling) {
+        out.push_back(emissive ? "emitter sampling: no diffuse or rough surface to light"
+                               : "emitter sampling: no emissive surface sampled as a light");
     }
     if (occlusion_rays && !plan.transparent_shadows) {
         out.push_back("transparent shadows: no material has alpha below 1");

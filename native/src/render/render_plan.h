@@ -31,6 +31,9 @@ struct RenderPlan {
     bool glass_albedo_table = false;
     // Some diffuse base lies under a specular layer: the layer's table is needed.
     bool specular_layer_table = false;
+    // Some surface emits and some diffuse or rough point can be lit: emissive triangles
+    // are sampled as lights (emitters.h).
+    bool emitter_sampling = false;
     std::vector<std::string> left_out;         // what is skipped, in words
 
     bool has(RayType type) const { return traces[static_cast<std::size_t>(type)]; }

@@ -36,6 +36,9 @@ struct Material {
     float specular_ior_level = 0.0f;
     Vec3f specular_tint{1.0f, 1.0f, 1.0f};
     Vec3f emission{0.0f, 0.0f, 0.0f};    // emitted radiance (colour * strength), before alpha
+    // Its triangles are sampled as lights (emitters.h; Cycles' Emission Sampling other than
+    // None). Off: only rays that hit them see their light.
+    bool emission_sampled = true;
     // Index into ShadingInputs::textures of an image on the base colour (which then
     // multiplies it), or -1.
     std::int32_t base_color_texture = -1;
@@ -68,6 +71,7 @@ struct Material {
     bool is_multiscatter_specular_layer() const { return multiscatter && is_rough() && has_specular_layer(); }
     bool is_transparent() const { return alpha < 1.0f; }
     bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
+    bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
 };
 
 // The tint of one crossing of a glass surface: the square root of the base colour, as

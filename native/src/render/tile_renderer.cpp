@@ -103,6 +103,7 @@ void RenderJob::run() {
         if (plan_.metal_albedo_table) GgxAlbedoTable::get();
         if (plan_.glass_albedo_table) GgxGlassAlbedoTable::get();
         if (plan_.specular_layer_table) GgxSpecularLayerTable::get();
+        if (plan_.emitter_sampling) emitters_ = EmitterTable(*scene_, shading_);
     } catch (const BuildCancelled&) {
         // cancel_ is already set: no pass starts
     } catch (const std::exception& e) {
@@ -112,6 +113,7 @@ void RenderJob::run() {
     {
         const std::lock_guard<std::mutex> lock(mutex_);
         stats_.build_seconds = std::chrono::duration<double>(render_start_ - t0).count();
+        stats_.emitter_triangles = emitters_.size();
     }
 
     StopReason reason = StopReason::Samples;
@@ -199,7 +201,7 @@ void RenderJob::guarded_work(std::uint32_t first_sample, std::uint32_t end_sampl
 }
 
 void RenderJob::work(std::uint32_t first_sample, std::uint32_t end_sample) {
-    const Integrator integrator(*scene_, shading_, camera_, settings_, plan_);
+    const Integrator integrator(*scene_, shading_, camera_, settings_, plan_, emitters_);
     RayDispatcher dispatcher(*scene_, settings_.strategy, plan_.wide_width, &cancel_);
     TileScratch scratch;
     while (!stop_pass_.load(std::memory_order_relaxed)) {

@@ -17,6 +17,7 @@
 
 #include "../scene/scene.h"
 #include "camera.h"
+#include "emitters.h"
 #include "integrator.h"
 #include "render_plan.h"
 #include "settings.h"
@@ -71,6 +72,7 @@ struct RenderStats {
     double progress = 0.0;           // fraction of the sample budget done
     std::vector<PassRecord> passes;
     unsigned threads = 0;
+    std::uint64_t emitter_triangles = 0;  // emissive triangles sampled as lights (emitters.h)
     StopReason stop_reason = StopReason::Running;
     bool cancelled = false;
     bool finished = false;
@@ -124,6 +126,7 @@ private:
     Camera camera_;
     RenderSettings settings_;
     RenderPlan plan_;
+    EmitterTable emitters_;  // filled before the workers start, when the plan samples emitters
     std::vector<TileState> tiles_;
     Clock::time_point render_start_;
 

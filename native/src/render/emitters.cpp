@@ -1,0 +1,63 @@
+#include "emitters.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace tandem {
+
+EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
+    std::vector<std::uint8_t> emissive(shading.materials.size(), 0);
+    bool any = false;
+    for (std::size_t m = 0; m < emissive.size(); ++m) {
+        emissive[m] = shading.materials[m].is_sampled_emitter() ? 1 : 0;
+        any = any || emissive[m];
+    }
+    if (!any) return;
+    double total = 0.0;
+    for (std::size_t prim = 0; prim < shading.triangle_material.size(); ++prim) {
+        const std::uint32_t m = shading.triangle_material[prim];
+        if (!emissive[m]) continue;
+        const auto p = static_cast<std::uint32_t>(prim);
+        const float area = 0.5f * length(scene.geometric_normal(p));
+        const Vec3f radiance = shading.materials[m].emitted();
+        // Power up to a constant (pi, and the two sides): area times the mean channel.
+        const double power = static_cast<double>(area) * (radiance.x + radiance.y + radiance.z) / 3.0;
+        if (!(power > 0.0) || !std::isfinite(power)) continue;  // no area, or an area past float
+        total += power;
+        triangles_.push_back(p);
+        cumulative_.push_back(total);
+        radiance_.push_back(radiance);
+        area_density_.push_back(static_cast<float>(power / area));  // divided by the total below
+    }
+    for (float& density : area_density_) density = static_cast<float>(density / total);
+}
+
+bool EmitterTable::sample(const Scene& scene, const Vec3f& origin, float u1, float u2, EmitterSample& out) const {
+    if (triangles_.empty()) return false;
+    // The first triangle whose cumulative power exceeds u1 * total, and u1 rescaled to
+    // where it fell within that triangle's share (a fresh uniform number for the point).
+    const double total = cumulative_.back();
+    const double target = static_cast<double>(u1) * total;
+    const auto found = std::upper_bound(cumulative_.begin(), cumulative_.end(), target);
+    const std::size_t i = std::min<std::size_t>(static_cast<std::size_t>(found - cumulative_.begin()), size() - 1);
+    const double below = i == 0 ? 0.0 : cumulative_[i - 1];
+    const float u = std::clamp(static_cast<float>((target - below) / (cumulative_[i] - below)), 0.0f, 1.0f);
+    // Uniform on the triangle: barycentrics (1 - r, r (1 - u2), r u2) with r = sqrt(u).
+    const float r = std::sqrt(u);
+    const std::uint32_t prim = triangles_[i];
+    const Vec3f point = scene.surface_point(prim, r * (1.0f - u2), r * u2);
+    const Vec3f to = point - origin;
+    const float d2 = dot(to, to);
+    const Vec3f n = scene.geometric_normal(prim);
+    const float n_length = length(n);
+    if (!(d2 > 0.0f) || !(n_length > 0.0f)) return false;
+    // Both sides emit: the cosine at the emitter is taken unsigned.
+    const float cos_e = std::fabs(dot(n, to)) / (n_length * std::sqrt(d2));
+    if (!(cos_e > 0.0f)) return false;
+    out.to_emitter = to;
+    out.radiance = radiance_[i];
+    out.inverse_density = cos_e / (d2 * area_density_[i]);
+    return std::isfinite(out.inverse_density);
+}
+
+}  // namespace tandem
