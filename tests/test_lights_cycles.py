@@ -237,3 +237,21 @@ def test_export_warns_once_about_what_is_not_modelled():
     assert arrays["color"][0] == pytest.approx(np.full(3, 10.0 / math.pi), rel=1e-6)
     assert arrays["color"][3] == pytest.approx(np.full(3, 2.0), rel=1e-6)
     assert arrays["direction"][3] == pytest.approx([0.0, 0.0, -1.0], abs=1e-6)
+
+
+def test_export_reads_the_scattering_each_light_lights():
+    """Cycles' ray visibility of a light object: Diffuse, Glossy and Transmission are
+    exported per light; a light that lights none of them is left out."""
+    from addon.export.lights import export_lights
+
+    _new_scene()
+    _floor_with_blocker()
+    plain = add_light("POINT", (0, 0, 2), glossy=True, energy=10.0)
+    no_diffuse = add_light("POINT", (1, 0, 2), glossy=True, energy=10.0)
+    no_diffuse.visible_diffuse = False
+    dark = add_light("POINT", (2, 0, 2), energy=10.0)  # add_light leaves glossy rays off
+    dark.visible_diffuse = dark.visible_transmission = False
+    arrays = export_lights(bpy.context.evaluated_depsgraph_get(), []).arrays()
+    assert plain.visible_transmission and len(arrays["type"]) == 2
+    assert arrays["diffuse"].tolist() == [True, False] and arrays["glossy"].tolist() == [True, True]
+    assert arrays["transmission"].tolist() == [True, True]

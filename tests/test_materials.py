@@ -298,6 +298,35 @@ def test_specular_layer_darkens_the_base_by_its_estimated_albedo(roughness, mu):
     assert (white - black).mean() == pytest.approx(1.0 - (f0 + (1.0 - f0) * s), abs=2e-4)
 
 
+@pytest.mark.parametrize(("roughness", "mu"), [(5 / 15, 10 / 15), (12 / 15, 4 / 15)])
+def test_multiscatter_specular_layer_darkens_the_base_by_its_lobe_s_darkening_too(roughness, mu):
+    """With Multiscatter GGX the base's weight is 1 - A * scale * E: the estimated albedo
+    times the lobe's Fresnel darkening (Kulla-Conty's factor scale with Cycles' dielectric
+    F_avg, times the single-scatter E; not its energy gain 1 / E), all from quadratures here
+    and Cycles' fit of the dielectric Fresnel average. Measured within 2e-5 and 1.2e-4; the
+    darkening moves the weight by 9e-4 and 1.7e-2."""
+    theta = math.acos(mu)
+    material = {
+        "ior": f32([GRID_IOR]),
+        "roughness": f32([roughness]),
+        "specular_ior_level": f32([0.5]),
+        "multiscatter": [True],
+    }
+    white = _furnace(theta, samples=4, base_colors=[(1.0, 1.0, 1.0)], gi_bounces=1, **material)
+    black = _furnace(theta, samples=4, base_colors=[(0.0, 0.0, 0.0)], gi_bounces=1, **material)
+    f0 = ((GRID_IOR - 1.0) / (GRID_IOR + 1.0)) ** 2
+    albedo = f0 + (1.0 - f0) * layer_interpolation_mean(roughness, mu, GRID_IOR)
+    e = single_scatter_albedo(roughness, mu)
+    mus = (np.arange(48) + 0.5) / 48
+    e_avg = float(np.mean([2.0 * m * single_scatter_albedo(roughness, m, n=400) for m in mus]))
+    f_avg_real = (GRID_IOR - 1.0) / (4.08567 + 1.00071 * GRID_IOR)  # Cycles' fresnel_dielectric_Fss
+    f_avg = f0 + (1.0 - f0) * min(max((f_avg_real - f0) / (1.0 - f0), 0.0), 1.0)
+    f_ms = f_avg * e_avg / (1.0 - f_avg * (1.0 - e_avg))
+    darkening = (1.0 + f_ms * (1.0 - e) / e) * e
+    assert darkening < 1.0
+    assert (white - black).mean() == pytest.approx(1.0 - albedo * darkening, abs=3e-4)
+
+
 def test_specular_layer_level_zero_and_a_base_without_weight_render_bit_for_bit_as_without_it():
     """Level 0 (Tandem's default) is no layer, and a layer over nothing (here alpha 0
     surfaces) neither; the tint alone changes nothing."""
@@ -332,6 +361,42 @@ def test_specular_layer_shares_its_points_shadow_rays_and_builds_only_the_tables
     assert metal_table in layered["left_out"]
     _, multi = render_showcase("coupled", specular_ior_level=levels, multiscatter=np.ones(count, bool), **rough)
     assert metal_table not in multi["left_out"]
+
+
+@pytest.mark.parametrize("glass", [False, True], ids=["plastic", "rough glass"])
+def test_a_light_lights_only_the_scattering_its_visibility_allows(glass):
+    """Cycles' ray visibility of a light (Diffuse, Glossy, Transmission): a layered plastic,
+    or a half-glass one, under an area light renders as the sum of what each kind of
+    scattering shows alone, each sample for sample, and with none of them black."""
+    vertices, indices = grid(4, size=4.0)
+    lights = {
+        "type": ["area", "area"],
+        "position": f32([(0.5, 0.0, 1.5), (0.0, 0.3, -1.0)]),  # one above, one below the sheet
+        "color": f32([(2.0, 2.0, 2.0), (1.0, 1.0, 1.0)]),
+        "direction": f32([(0.0, 0.0, -1.0), (0.0, 0.0, 1.0)]),
+        "axis_u": f32([(1.0, 0.0, 0.0), (1.0, 0.0, 0.0)]),
+        "size": f32([(1.0, 1.0), (1.0, 1.0)]),
+    }
+    material = {
+        "albedo": (0.8, 0.35, 0.1),
+        "roughness": f32([0.4]),
+        "specular_ior_level": f32([0.5]),
+        "ior": f32([1.5]),
+        "transmission": f32([0.5 if glass else 0.0]),
+        "world_color": (0.0, 0.0, 0.0),
+        "samples": 16,
+    }
+
+    def render(diffuse, glossy, transmission):
+        flags = {"diffuse": [diffuse] * 2, "glossy": [glossy] * 2, "transmission": [transmission] * 2}
+        job = make_job(vertices, indices, 16, 16, camera=tilted_ortho_camera(0.5), lights=lights | flags, **material)
+        return render_image(job, 16, 16)[0][..., :3].astype(np.float64)
+
+    parts = [render(True, False, False), render(False, True, False), render(False, False, True)]
+    both = render(True, True, True)
+    assert all(part.max() > 0.0 for part in parts[: 3 if glass else 2])
+    assert np.allclose(parts[0] + parts[1] + parts[2], both, rtol=1e-5, atol=1e-7)
+    assert not render(False, False, False).any()
 
 
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
@@ -442,7 +507,7 @@ ROUGH_AND_ALPHA = {
     # A rough mirror wall, a rough glass sphere, a rough specular layer on the box.
     "roughness": f32([0.0, 0.4, 0.3, 0.3, 0.0]),
     "alpha": f32([1.0, 1.0, 1.0, 0.5, 1.0]),  # the box half-transparent
-    "specular_ior_level": f32([0.5, 0.0, 0.0, 0.5, 0.0]),  # a smooth specular layer on the floor, the box's
+    "specular_ior_level": f32([0.5, 0.0, 0.0, 0.5, 0.0]),  # a smooth layer on the floor, a rough one on the box
 }
 
 

@@ -23,6 +23,9 @@ import numpy as np
 
 from .mesh import name_list
 
+# The scattering a light may light, by Cycles' ray visibility flags (visible_<kind>).
+SCATTERING = ("diffuse", "glossy", "transmission")
+
 # Cycles' area light spread of 180 degrees: no attenuation; a narrower spread is not modelled.
 FULL_SPREAD = math.pi
 
@@ -42,6 +45,10 @@ class LightsExport:
     sizes: list = field(default_factory=list)  # (size along local X, along local Y), scaled
     ellipses: list = field(default_factory=list)
     cast_shadow: list = field(default_factory=list)
+    # Cycles' ray visibility: the scattering each light lights.
+    lights_diffuse: list = field(default_factory=list)
+    lights_glossy: list = field(default_factory=list)
+    lights_transmission: list = field(default_factory=list)
 
     @property
     def count(self):
@@ -67,6 +74,9 @@ class LightsExport:
             "size": rows(self.sizes, 2),
             "ellipse": np.array(self.ellipses, bool),
             "cast_shadow": np.array(self.cast_shadow, bool),
+            "diffuse": np.array(self.lights_diffuse, bool),
+            "glossy": np.array(self.lights_glossy, bool),
+            "transmission": np.array(self.lights_transmission, bool),
         }
 
 
@@ -129,7 +139,7 @@ def _notes(light, obj, notes):
         or (light.type == "SUN" and light.angle > 0.0)
     )
     if sized and (getattr(obj, "visible_camera", False) or getattr(obj, "visible_glossy", False)):
-        notes.append(("light shapes seen by camera and mirror rays (only their light on diffuse surfaces)", obj.name))
+        notes.append(("light shapes seen by camera and mirror rays (only their light on surfaces)", obj.name))
 
 
 def export_lights(depsgraph, warnings):
@@ -149,8 +159,9 @@ def export_lights(depsgraph, warnings):
         if light.type == "AREA" and cycles is not None and getattr(cycles, "is_portal", False):
             portals[obj.name] = None  # a portal guides world sampling: it emits nothing itself
             continue
-        if not getattr(obj, "visible_diffuse", True):
-            continue  # Cycles: the light does not light diffuse surfaces, the only ones Tandem lights
+        visibility = tuple(bool(getattr(obj, f"visible_{kind}", True)) for kind in SCATTERING)
+        if not any(visibility):
+            continue  # Cycles: the light lights no surface
         matrix = np.array(inst.matrix_world, dtype=np.float64)
         position = matrix[:3, 3]
         axis_x, axis_y, axis_z = matrix[:3, 0], matrix[:3, 1], matrix[:3, 2]
@@ -209,6 +220,9 @@ def export_lights(depsgraph, warnings):
         out.sizes.append(size)
         out.ellipses.append(ellipse)
         out.cast_shadow.append(bool(getattr(light, "use_shadow", True)))
+        out.lights_diffuse.append(visibility[0])
+        out.lights_glossy.append(visibility[1])
+        out.lights_transmission.append(visibility[2])
     by_note = {}
     for what, name in notes:
         by_note.setdefault(what, {})[name] = None

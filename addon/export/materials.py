@@ -36,8 +36,8 @@ class SurfaceModel:
     roughness: float = 0.0  # of metal, glass and the specular layer (GGX alpha = roughness^2)
     alpha: float = 1.0  # opacity; 1 - alpha passes through
     multiscatter: bool = False  # Multiscatter GGX: the rough lobes' energy compensation
-    # The specular layer over the base: Cycles' Specular IOR Level (0: none, as for a
-    # material without a Principled BSDF, which Cycles renders as a plain Diffuse BSDF) and Tint.
+    # The specular layer over the base: Cycles' Specular IOR Level (0: none, as for objects
+    # without a material, whose surface Cycles makes a plain Diffuse BSDF) and Tint.
     specular_ior_level: float = 0.0
     specular_tint: tuple = (1.0, 1.0, 1.0)
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength

@@ -405,8 +405,9 @@ void apply_trace_options(const TraceOptions& o, RenderSettings& settings) {
 }
 
 // The keys of RenderJob's `lights` dict: required first, then optional ones with their defaults.
-constexpr const char* kLightKeys[] = {"type",      "position",   "color", "direction", "axis_u",  "radius", "sphere",
-                                      "spot_size", "spot_blend", "angle", "size",      "ellipse", "cast_shadow"};
+constexpr const char* kLightKeys[] = {"type",      "position",   "color",   "direction", "axis_u",      "radius",
+                                      "sphere",    "spot_size",  "spot_blend", "angle",  "size",        "ellipse",
+                                      "cast_shadow", "diffuse",  "glossy",  "transmission"};
 
 LightType parse_light_type(const std::string& name, std::size_t l) {
     if (name == "point") return LightType::Point;
@@ -477,6 +478,10 @@ std::vector<Light> read_lights(nb::handle obj) {
     const std::vector<std::uint8_t> sphere = flags("sphere", false);
     const std::vector<std::uint8_t> ellipse = flags("ellipse", false);
     const std::vector<std::uint8_t> shadow = flags("cast_shadow", true);
+    // Cycles' ray visibility of a light: which closures it lights.
+    const std::vector<std::uint8_t> lights_diffuse = flags("diffuse", true);
+    const std::vector<std::uint8_t> lights_glossy = flags("glossy", true);
+    const std::vector<std::uint8_t> lights_transmission = flags("transmission", true);
     std::vector<float> size(2 * count, 1.0f);
     if (d.contains("size")) {
         std::size_t rows = 0;
@@ -494,6 +499,9 @@ std::vector<Light> read_lights(nb::handle obj) {
             fail("lights['color'] row " + std::to_string(l) + " must be >= 0");
         }
         light.cast_shadow = shadow[l] != 0;
+        light.lights_diffuse = lights_diffuse[l] != 0;
+        light.lights_glossy = lights_glossy[l] != 0;
+        light.lights_transmission = lights_transmission[l] != 0;
         const float dir_len = length(direction[l]);
         if (light.type != LightType::Point) {
             if (!(dir_len > 0.0f) || !std::isfinite(dir_len)) {
@@ -962,7 +970,9 @@ NB_MODULE(tandem_core, m) {
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
              "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "
-             "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow'. strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays). "
+             "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow', and 'diffuse', 'glossy', 'transmission' (bools, default true: "
+             "the surfaces it lights, Cycles' ray visibility: the diffuse base, the reflections of metal, glass and the "
+             "specular layer, glass's refraction). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays). "
              "passes: the render passes to compute besides Combined, any of 'depth' (along the view axis, 1e10 on the "
              "background), 'normal' (world-space shading normal) and 'ao' (unoccluded fraction within ao_distance); "
              "pass_alpha_threshold: depth and normal come from the first surface of at least this alpha (Cycles' View "

@@ -419,6 +419,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         return max_component(c.throughput) > 0.0f;
     }
     if (!m.is_specular() || path.specular_depth >= settings_.max_depth) return false;
+    if (child == kRefractionChild && !(m.glass_weight() > 0.0f)) return false;  // only glass refracts
     c = path;
     c.key = path_child_key(shading_key(m, path), child);
     c.camera_line = 0;
@@ -456,8 +457,12 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         // specular layer with its own Fresnel factor.
         const Vec3f metal = schlick_fresnel(vmax(vmin(tint, Vec3f(1.0f)), Vec3f(0.0f)), cos_i);
         Vec3f reflectance = metal * m.metal_weight() + Vec3f(m.glass_weight() * fresnel);
-        const SpecularLayer layer = m.specular_layer();
-        if (layer.present()) reflectance += layer.fresnel(cos_i) * layer.weight;
+        const SpecularLayer& layer = m.specular_layer();
+        if (layer.present()) {
+            // At the cosine to the normal the layer's darkening of the base took (shade_wave).
+            const Vec3f layer_normal = dot(ns, d) < 0.0f ? ns : ng;
+            reflectance += layer.fresnel(std::clamp(-dot(d, layer_normal), 0.0f, 1.0f)) * layer.weight;
+        }
         c.throughput = path.throughput * reflectance;
         Vec3f r = reflect(d, ns);
         if (!(dot(r, ng) > 0.0f)) r = reflect(d, ng);  // shading normal bent it into the surface
@@ -496,17 +501,22 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             stream.sample(sample_index, u1, u2);
         };
         for (const ShadePoint& point : s.points) {
+            // It traces its hit's rough reflection's ray too, which the light may light alone.
+            const bool glossy_part = point.glossy >= 0 && light.lights_glossy;
+            if (!light.lights_diffuse && !glossy_part) continue;
             float u1, u2;
             sample_point(point.path, u1, u2);
             LightSample sample;
             if (!sample_light(light, point.origin, point.shading_normal, point.normal, u1, u2, sample)) continue;
-            Vec3f radiance = point.weight * light.emission * (kInvPi * sample.scale);
-            if (point.glossy >= 0) {
+            Vec3f radiance(0.0f);
+            if (light.lights_diffuse) radiance = point.weight * light.emission * (kInvPi * sample.scale);
+            if (glossy_part) {
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
                 const Vec3f f = glossy.lobes.eval(normalize(sample.to_light));
-                radiance += glossy.path.throughput * f * light.emission * sample.scale;
+                if (max_component(f) > 0.0f) radiance += glossy.path.throughput * f * light.emission * sample.scale;
             }
+            if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
             add_shadow_ray({point.origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
                            accum, light.cast_shadow, s);
         }
@@ -517,6 +527,7 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             // The side the ray came from (reflection) and, for glass, the far side (refraction).
             const int sides = lobes.glass > 0.0f ? 2 : 1;
             for (int side = point.lit_with_diffuse ? 1 : 0; side < sides; ++side) {
+                if (!(side == 0 ? light.lights_glossy : light.lights_transmission)) continue;
                 const Vec3f ns = side == 0 ? lobes.n : -lobes.n;
                 const Vec3f ng = side == 0 ? lobes.ng : -lobes.ng;
                 const Vec3f origin = offset_ray_origin(point.position, ng);
@@ -565,7 +576,9 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         if (point.glossy >= 0) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
-            radiance += glossy.path.throughput * f * sample.radiance * (dot(glossy.lobes.n, wo) * sample.inverse_density);
+            if (max_component(f) > 0.0f) {
+                radiance += glossy.path.throughput * f * sample.radiance * (dot(glossy.lobes.n, wo) * sample.inverse_density);
+            }
         }
         if (!(max_component(radiance) > 0.0f)) continue;
         add_shadow_ray({point.origin, sample.to_emitter, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance,

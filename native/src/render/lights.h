@@ -45,6 +45,11 @@ struct Light {
     float size_u = 0.0f, size_v = 0.0f;  // area: extents along axis_u and axis_v
     bool ellipse = false;                // area: disk or ellipse inside the size_u x size_v box
     bool cast_shadow = true;
+    // Which scattering it lights (Cycles' ray visibility Diffuse, Glossy, Transmission): the
+    // diffuse base, the reflections (metal, glass and the specular layer), glass's refraction.
+    bool lights_diffuse = true;
+    bool lights_glossy = true;
+    bool lights_transmission = true;
 
     // Whether a sample depends on the 2D sample point (false: a point, spot or sun of size 0).
     bool is_soft() const {

@@ -24,7 +24,7 @@ struct Material {
     Vec3f base_color{0.8f, 0.8f, 0.8f};  // linear RGB: diffuse albedo, metal tint, glass tint
     float metallic = 0.0f;               // weight of the metal lobe
     float transmission = 0.0f;           // weight of the glass lobe among the non-metal part
-    float ior = 1.45f;                   // glass and specular layer index of refraction (Blender's default)
+    float ior = 1.45f;                   // glass and specular layer index of refraction (Blender 3's default; 4+: 1.5)
     float roughness = 0.0f;              // of metal, glass and the specular layer (GGX alpha = roughness^2)
     float alpha = 1.0f;                  // opacity: the weight of everything but the pass-through
     // Cycles' "Multiscatter GGX": the rough metal and glass lobes get back the light that
@@ -51,9 +51,10 @@ struct Material {
     float transparency() const { return 1.0f - alpha; }
     // The layer lies over the whole base part (diffuse_weight), whatever the base colour:
     // over black it is a glossy plastic.
-    SpecularLayer specular_layer() const {
-        return SpecularLayer(diffuse_weight(), ior, specular_ior_level, specular_tint);
-    }
+    // What the inputs above imply, kept so a hit need not recompute it: set once they are
+    // all set (ShadingInputs::prepare, which RenderJob calls).
+    void prepare() { layer_ = SpecularLayer(diffuse_weight(), ior, specular_ior_level, specular_tint); }
+    const SpecularLayer& specular_layer() const { return layer_; }
     Vec3f emitted() const { return emission * alpha; }
 
     bool is_diffuse() const {
@@ -72,6 +73,9 @@ struct Material {
     bool is_transparent() const { return alpha < 1.0f; }
     bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
     bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
+
+private:
+    SpecularLayer layer_;  // prepare()
 };
 
 // The tint of one crossing of a glass surface: the square root of the base colour, as
@@ -93,6 +97,11 @@ struct ShadingInputs {
     // UV at the 3 corners of every triangle (u, v pairs), or empty: only given when a
     // material has a texture (a scene without textures carries no UVs).
     std::vector<float> corner_uvs;
+
+    // Derives each material's kept values from its inputs (Material::prepare).
+    void prepare() {
+        for (Material& m : materials) m.prepare();
+    }
 
     // The base colour of material `m` at barycentrics (u, v) of triangle `prim`.
     Vec3f base_color(const Material& m, std::uint32_t prim, float u, float v) const {

@@ -67,8 +67,12 @@ struct SpecularLayer {
 
     bool present() const { return weight > 0.0f; }
 
-    // Where a Fresnel factor F lies between the real one at normal incidence and 1.
-    float interpolation(float f) const { return std::clamp((f - f0_real) / (1.0f - f0_real), 0.0f, 1.0f); }
+    // Where a Fresnel factor F lies between the real one at normal incidence and 1, in
+    // [0, 1] (NaN to 0, as Cycles' saturatef).
+    float interpolation(float f) const {
+        const float s = (f - f0_real) / (1.0f - f0_real);
+        return s > 0.0f ? std::min(s, 1.0f) : 0.0f;
+    }
 
     // The Fresnel factor for light reflected about a microfacet at cosine `cos_hi` to the
     // view: F0 * tint mixed toward 1 by where the real factor lies (Cycles' generalized
@@ -105,7 +109,8 @@ struct SpecularLayer {
             const float e = GgxAlbedoTable::get().directional(roughness, mu);
             if (e > 0.0f) albedo = albedo * multiscatter_scale(roughness, mu) * e;
         }
-        return std::clamp(1.0f - max_component(albedo), 0.0f, 1.0f);
+        const float left = 1.0f - max_component(albedo);
+        return left > 0.0f ? std::min(left, 1.0f) : 0.0f;
     }
 };
 

@@ -34,10 +34,20 @@ const char* stop_reason_name(StopReason reason) {
     return "?";
 }
 
+namespace {
+
+// The shading inputs with every material's derived values set (Material::prepare).
+ShadingInputs prepared(ShadingInputs shading) {
+    shading.prepare();
+    return shading;
+}
+
+}  // namespace
+
 RenderJob::RenderJob(std::shared_ptr<const Scene> scene, ShadingInputs shading, Camera camera,
                      RenderSettings settings)
     : scene_(std::move(scene)),
-      shading_(std::move(shading)),
+      shading_(prepared(std::move(shading))),
       camera_(camera),
       settings_(settings),
       plan_(plan_render(shading_, settings_)) {
