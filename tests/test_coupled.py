@@ -122,9 +122,11 @@ def test_coupled_routes_each_ray_type_as_its_dispatcher_says(showcase_renders):
         assert routes[ray_type] == {_coupled_route(ray_type, True), _coupled_route(ray_type, False)}
     used = {tree for per_type in routes.values() for tree, _ in per_type}
     assert {tree for tree in ("bvh", "bsp") if stats["trees"][tree]["built"]} == used
-    # Every ray type is traced: only transparent shadows (no alpha material), the render
-    # passes it was not asked for, and a tree no route needs are left out.
+    # Every ray type is traced: only light shapes (its lights are points), transparent
+    # shadows (no alpha material), the tables no material needs, the render passes it was
+    # not asked for, and a tree no route needs are left out.
     left_out = [
+        "light shapes: no light has a size",
         "transparent shadows: no material has alpha below 1",
         "metal albedo table: no rough metal or specular layer with Multiscatter GGX",
         "glass albedo table: no rough glass with Multiscatter GGX",

@@ -255,3 +255,70 @@ def test_export_reads_the_scattering_each_light_lights():
     assert plain.visible_transmission and len(arrays["type"]) == 2
     assert arrays["diffuse"].tolist() == [True, False] and arrays["glossy"].tolist() == [True, True]
     assert arrays["transmission"].tolist() == [True, True]
+
+
+# Lights beside the view, where a mirror at 45 degrees looking down sees (toward -x): each
+# shining toward +x (Blender's local -Z turned by -90 degrees about y).
+TOWARD_PLUS_X = (0.0, -math.pi / 2, 0.0)
+SEEN_LIGHTS = {
+    "area": ("AREA", (-2.5, 0.2, 0.1), TOWARD_PLUS_X, {"energy": 40.0, "size": 1.2}),
+    "disk ellipse": (
+        "AREA",
+        (-2.5, 0.2, 0.1),
+        TOWARD_PLUS_X,
+        {"energy": 40.0, "shape": "ELLIPSE", "size": 1.4, "size_y": 0.8},
+    ),
+    "point disk": ("POINT", (-2.5, 0.3, 0.2), (0.0, 0.0, 0.0), {"energy": 200.0, "shadow_soft_size": 0.4}),
+    "point sphere": (
+        "POINT",
+        (-2.5, 0.3, 0.2),
+        (0.0, 0.0, 0.0),
+        {"energy": 200.0, "shadow_soft_size": 0.4, "use_soft_falloff": False},
+    ),
+    "spot": ("SPOT", (-2.5, 0.3, 0.2), TOWARD_PLUS_X, {"energy": 300.0, "shadow_soft_size": 0.4, "spot_size": 1.0}),
+    "sun": ("SUN", (-2.5, 0.0, 0.0), TOWARD_PLUS_X, {"energy": 3.0, "angle": math.radians(20.0)}),
+}
+
+
+@pytest.mark.parametrize("surface", ["mirror", "smooth plastic"])
+@pytest.mark.parametrize("name", list(SEEN_LIGHTS))
+def test_light_shapes_seen_in_a_smooth_reflection_match_cycles(name, surface, tmp_path):
+    """A smooth mirror (or a black plastic: the specular layer alone, roughness 0) at 45
+    degrees fills the view and reflects a light beside it (Glossy visibility on): its shape
+    (area, ellipse, a point's disk or sphere, a spot's disk, the sun's disk) with the
+    radiance it lights with, as Cycles' rays see lights (one glossy bounce)."""
+    scene = _new_scene(ortho_scale=2.0)
+    if surface == "mirror":
+        material = blender_scenes._principled("Mirror", (1.0, 1.0, 1.0), metallic=1.0)
+    else:
+        material = blender_scenes._principled("Plastic", (0.0, 0.0, 0.0), ior=1.5, specular_ior_level=0.5)
+    blender_scenes._add_mesh_object(
+        "Mirror", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], [(0, 1, 2, 3)], material
+    )
+    kind, location, rotation, settings = SEEN_LIGHTS[name]
+    add_light(kind, location, rotation, glossy=True, **settings)
+    tandem, cycles = _render_both(scene, tmp_path, max_bounces=1, glossy_bounces=1)
+    m = MEASURED.compare(f"{name} in a {surface}", tandem, cycles)
+    assert (cycles.sum(axis=-1) > 0.01).mean() > 0.02, "the light is seen in Cycles' image"
+    assert m["mean_error"] < 0.01, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+
+
+@pytest.mark.parametrize("kind", ["AREA", "POINT"])
+def test_a_light_seen_by_the_camera_matches_cycles(kind, tmp_path):
+    """Camera visibility on: the camera sees the light's shape (an area light facing it, a
+    point light's disk) and, through it, the lit floor it stands above, as in Cycles."""
+    scene = _new_scene()
+    _floor_with_blocker()
+    settings = {"size": 1.0, "energy": 30.0} if kind == "AREA" else {"shadow_soft_size": 0.4, "energy": 100.0}
+    # An area light turned over to face up, at the camera; a point light above the floor.
+    rotation = (math.pi, 0.0, 0.0) if kind == "AREA" else (0.0, 0.0, 0.0)
+    light = add_light(kind, (0.6, -0.9, 2.5), rotation, **settings)
+    light.visible_camera = True
+    if kind == "AREA":  # and a second one facing down, lighting the floor, that the camera does not see
+        add_light("AREA", (-0.8, 0.9, 2.0), size=1.0, energy=60.0).visible_camera = True
+    # Cycles' rays pass through the lights they see as a transparent bounce: with its
+    # default 8 (the helper's 0 would end them there), as Tandem, which passes through.
+    tandem, cycles = _render_both(scene, tmp_path, transparent_bounces=8)
+    m = MEASURED.compare(f"{kind.lower()} light seen by the camera", tandem, cycles)
+    assert (tandem.sum(axis=-1) > 3.0).mean() > 0.005, "the light's shape shows"
+    assert m["mean_error"] < 0.01, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"

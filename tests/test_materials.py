@@ -399,6 +399,45 @@ def test_a_light_lights_only_the_scattering_its_visibility_allows(glass):
     assert not render(False, False, False).any()
 
 
+@pytest.mark.parametrize("glossy", [True, False])
+def test_an_ideal_mirror_shows_the_area_light_it_reflects(glossy):
+    """A white mirror (F = 1) under an area light of radiance L, seen from above: the
+    pixels that see the light's reflection show L exactly, the rest black; with the light's
+    Glossy visibility off, nothing (and nothing lights the mirror)."""
+    vertices, indices = grid(4, size=8.0)
+    lights = {
+        "type": ["area"],
+        "position": f32([(0.0, 0.0, 3.0)]),
+        "color": f32([(2.0, 1.0, 0.5)]),
+        "direction": f32([(0.0, 0.0, -1.0)]),
+        "axis_u": f32([(1.0, 0.0, 0.0)]),
+        "size": f32([(3.0, 2.0)]),
+        "glossy": [glossy],
+    }
+    camera = perspective_camera((0.0, -0.5, 6.0), (0.0, 0.0, 0.0), fov_tan=0.5)
+    job = make_job(
+        vertices,
+        indices,
+        32,
+        32,
+        camera=camera,
+        lights=lights,
+        albedo=(1.0, 1.0, 1.0),
+        metallic=f32([1.0]),
+        world_color=(0.0, 0.0, 0.0),
+        samples=1,
+    )
+    rgb = render_image(job, 32, 32)[0][..., :3]
+    if not glossy:
+        assert not rgb.any()
+        return
+    # The camera looks through the light (it faces away from it: seen from behind, nothing).
+    lit = rgb[..., 0] > 0.0
+    assert 0.02 < lit.mean() < 0.5
+    assert np.allclose(rgb[lit], (2.0, 1.0, 0.5), rtol=1e-6)
+    assert not [reason for reason in job.stats()["left_out"] if reason.startswith("light shapes")]
+
+
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
 
 

@@ -49,6 +49,7 @@ class LightsExport:
     lights_diffuse: list = field(default_factory=list)
     lights_glossy: list = field(default_factory=list)
     lights_transmission: list = field(default_factory=list)
+    seen_by_camera: list = field(default_factory=list)
 
     @property
     def count(self):
@@ -77,6 +78,7 @@ class LightsExport:
             "diffuse": np.array(self.lights_diffuse, bool),
             "glossy": np.array(self.lights_glossy, bool),
             "transmission": np.array(self.lights_transmission, bool),
+            "camera": np.array(self.seen_by_camera, bool),
         }
 
 
@@ -133,13 +135,6 @@ def _notes(light, obj, notes):
         notes.append(("square spot cones (rendered round)", light.name))
     if light.type == "AREA" and float(getattr(light, "spread", FULL_SPREAD)) < FULL_SPREAD - 1e-6:
         notes.append(("area light spread below 180 degrees", light.name))
-    sized = (
-        (light.type in ("POINT", "SPOT") and light.shadow_soft_size > 0.0)
-        or light.type == "AREA"
-        or (light.type == "SUN" and light.angle > 0.0)
-    )
-    if sized and (getattr(obj, "visible_camera", False) or getattr(obj, "visible_glossy", False)):
-        notes.append(("light shapes seen by camera and mirror rays (only their light on surfaces)", obj.name))
 
 
 def export_lights(depsgraph, warnings):
@@ -160,8 +155,8 @@ def export_lights(depsgraph, warnings):
             portals[obj.name] = None  # a portal guides world sampling: it emits nothing itself
             continue
         visibility = tuple(bool(getattr(obj, f"visible_{kind}", True)) for kind in SCATTERING)
-        if not any(visibility):
-            continue  # Cycles: the light lights no surface
+        if not any(visibility) and not getattr(obj, "visible_camera", False):
+            continue  # Cycles: the light lights no surface and nothing sees it
         matrix = np.array(inst.matrix_world, dtype=np.float64)
         position = matrix[:3, 3]
         axis_x, axis_y, axis_z = matrix[:3, 0], matrix[:3, 1], matrix[:3, 2]
@@ -223,6 +218,7 @@ def export_lights(depsgraph, warnings):
         out.lights_diffuse.append(visibility[0])
         out.lights_glossy.append(visibility[1])
         out.lights_transmission.append(visibility[2])
+        out.seen_by_camera.append(bool(getattr(obj, "visible_camera", False)))
     by_note = {}
     for what, name in notes:
         by_note.setdefault(what, {})[name] = None

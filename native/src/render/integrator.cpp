@@ -124,6 +124,7 @@ void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_ind
         path.pixel = local;
         path.camera_line = 1;
         path.passes_pending = 1;
+        path.lights_seen = LightsSeen::Camera;
         wave.push(ray, path);
     }
     // Camera rays come in bundles: all coherent, and each full 64-ray block is an 8x8
@@ -261,6 +262,9 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         const PathVertex& path = wave.paths[i];
         float* pixel_alpha = &accum[4 * static_cast<std::size_t>(path.pixel) + 3];
         const Hit& hit = wave.hits[i];
+        if (plan_.lights_seen && path.lights_seen != LightsSeen::None) {
+            add_seen_lights(wave.rays[i], hit.found() ? hit.t : wave.rays[i].tmax, path, accum);
+        }
         if (!hit.found()) {
             // A transparent film leaves out the sky the camera sees (through alpha
             // surfaces too), as Cycles does: no colour, no coverage.
@@ -444,10 +448,12 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         if (!made) return false;
         c.throughput = path.throughput * weight;
         c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the glossy point drew its emitter sample
+        c.lights_seen = LightsSeen::None;                 // and sampled the lights
         ray = {offset_ray_origin(p, child == kReflectionChild ? ng : -ng), dir, 0.0f, kInfinity};
         return max_component(c.throughput) > 0.0f;
     }
-    c.emitters_sampled = 0;  // an ideal reflection or refraction: its vertex samples no emitter
+    c.emitters_sampled = 0;  // an ideal reflection or refraction: its vertex samples no emitter or light
+    c.lights_seen = child == kReflectionChild ? LightsSeen::Glossy : LightsSeen::Transmission;
     const float eta = entering ? 1.0f / m.ior : m.ior;
     const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
     const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;
@@ -548,6 +554,17 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
     for (std::size_t r = 0; r < s.shadows.size(); ++r) {
         const float through = s.shadows.through[r];
         if (through > 0.0f) add_rgb(accum, s.shadow_pixel[r], s.shadow_radiance[r] * through);
+    }
+}
+
+// The lights whose shapes a ray sees before t_end (light_seen), by the kind of ray.
+void Integrator::add_seen_lights(const Ray& ray, float t_end, const PathVertex& path, std::vector<float>& accum) const {
+    for (const Light& light : shading_.lights) {
+        const bool sees = path.lights_seen == LightsSeen::Camera   ? light.seen_by_camera
+                          : path.lights_seen == LightsSeen::Glossy ? light.lights_glossy
+                                                                   : light.lights_transmission;
+        Vec3f radiance;
+        if (sees && light_seen(light, ray, t_end, radiance)) add_rgb(accum, path.pixel, path.throughput * radiance);
     }
 }
 
@@ -712,6 +729,7 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
         c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the diffuse point drew its emitter sample
+        c.lights_seen = LightsSeen::None;                 // and sampled the lights
         s.next_bounce.push({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f, kInfinity},
                            c);
     }

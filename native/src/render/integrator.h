@@ -32,6 +32,11 @@ struct TileRect {
     std::uint32_t x = 0, y = 0, w = 0, h = 0;
 };
 
+// Which lights' shapes a ray sees (light_seen): a camera ray those seen by the camera, an
+// ideal reflection or refraction those lighting glossy or transmission; a ray a point
+// sampled none, its vertex lit itself by light sampling (no light is counted twice).
+enum class LightsSeen : std::uint8_t { None, Camera, Glossy, Transmission };
+
 // The path a ray of a wave extends.
 struct PathVertex {
     Vec3f throughput;         // what the path's radiance is multiplied by
@@ -50,6 +55,7 @@ struct PathVertex {
     // The vertex this ray left drew a sample on the emitters (emitters.h): an emitter the
     // ray hits adds nothing, that sample counted it.
     std::uint8_t emitters_sampled = 0;
+    LightsSeen lights_seen = LightsSeen::None;
 };
 
 // Rays of one type traced as one batch, with their paths, in canonical order.
@@ -167,6 +173,7 @@ private:
     bool bundle_is_rough(const Wave& wave, std::size_t i) const;
     void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                       RayDispatcher& dispatcher, RayCounts& counts) const;
+    void add_seen_lights(const Ray& ray, float t_end, const PathVertex& path, std::vector<float>& accum) const;
     void light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                            TileScratch& s) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,

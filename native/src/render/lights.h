@@ -50,6 +50,9 @@ struct Light {
     bool lights_diffuse = true;
     bool lights_glossy = true;
     bool lights_transmission = true;
+    // Its shape is seen by camera rays (Cycles' Camera visibility; off by default there), and
+    // by ideal reflections and refractions where it lights glossy and transmission.
+    bool seen_by_camera = false;
 
     // Whether a sample depends on the 2D sample point (false: a point, spot or sun of size 0).
     bool is_soft() const {
@@ -62,6 +65,16 @@ struct Light {
         return false;
     }
     float area() const { return size_u * size_v * (ellipse ? 0.25f * std::numbers::pi_v<float> : 1.0f); }
+    // Whether rays can see it (light_seen): a point or spot of some radius, a sun of some angle, an area light.
+    bool has_shape() const {
+        switch (type) {
+            case LightType::Point:
+            case LightType::Spot: return radius > 0.0f;
+            case LightType::Sun: return sun_half_angle > 0.0f;
+            case LightType::Area: return area() > 0.0f;
+        }
+        return false;
+    }
 };
 
 // One sample of a light at a shading point: the shadow ray and the point's radiance
@@ -212,6 +225,75 @@ inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& n
             out.to_light = to;
             out.scale = dot(ns, to) * cos_l_t * area / (t2 * t2);
             return out.scale > 0.0f && std::isfinite(out.scale);
+        }
+    }
+    return false;
+}
+
+// What a ray sees of a light's shape: the radiance of the first point of it along the ray
+// within (ray.tmin, t_end), or false. Lights are not geometry and block nothing, so a ray
+// sees every light before the surface it hits (t_end), as Cycles' rays pass through the
+// lights they meet; the sun, a disk of directions, only by a ray that hits nothing
+// (t_end infinite). Shapes and radiance as sample_light takes them: a point or spot light
+// of radius r is a disk facing the ray's origin (or a sphere) of radiance I / (pi r^2),
+// the spot cone masking it; an area light is seen from the side it faces. A light without
+// a shape (radius or angle 0) is never seen.
+inline bool light_seen(const Light& light, const Ray& ray, float t_end, Vec3f& radiance) {
+    using namespace light_detail;
+    constexpr float kPi = std::numbers::pi_v<float>;
+    const Vec3f& o = ray.origin;
+    const Vec3f& d = ray.dir;
+    const auto within = [&](float t) { return t > ray.tmin && t < t_end; };
+    switch (light.type) {
+        case LightType::Point:
+        case LightType::Spot: {
+            const float r = light.radius;
+            if (!(r > 0.0f)) return false;
+            const Vec3f to_centre = light.position - o;
+            const float dd = dot(d, d);
+            float t;
+            if (light.sphere) {
+                // |o + t d - c|^2 = r^2, the nearer root ahead of the origin.
+                const float b = dot(d, to_centre) / dd;
+                const Vec3f closest = to_centre - d * b;
+                const float h2 = (r * r - dot(closest, closest)) / dd;
+                if (!(h2 >= 0.0f)) return false;
+                const float h = std::sqrt(h2);
+                t = within(b - h) ? b - h : b + h;
+            } else {
+                // The disk through the centre facing the origin: t where the ray meets its plane.
+                const float towards = dot(d, to_centre);
+                if (!(towards > 0.0f)) return false;
+                t = dot(to_centre, to_centre) / towards;
+                const Vec3f off = d * t - to_centre;
+                if (!(dot(off, off) <= r * r)) return false;
+            }
+            if (!within(t)) return false;
+            radiance = light.emission / (kPi * r * r);
+            // The cone masks the light leaving toward the ray's origin.
+            if (light.type == LightType::Spot) radiance = radiance * spot_mask(light, -normalize(d));
+            return max_component(radiance) > 0.0f;
+        }
+        case LightType::Sun: {
+            const float half = light.sun_half_angle;
+            if (!(half > 0.0f) || t_end < kInfinity) return false;
+            if (!(dot(normalize(d), -light.direction) >= std::cos(half))) return false;
+            const float s = std::sin(half);
+            radiance = light.emission / (kPi * s * s);
+            return true;
+        }
+        case LightType::Area: {
+            const float facing = dot(d, light.direction);
+            if (!(facing < 0.0f) || !(light.area() > 0.0f)) return false;  // one-sided: seen from the side it lights
+            const float t = dot(light.position - o, light.direction) / facing;
+            if (!within(t)) return false;
+            const Vec3f off = o + d * t - light.position;
+            const float x = dot(off, light.axis_u) / light.size_u, y = dot(off, light.axis_v) / light.size_v;
+            const bool inside = light.ellipse ? 4.0f * (x * x + y * y) <= 1.0f
+                                              : std::fabs(x) <= 0.5f && std::fabs(y) <= 0.5f;
+            if (!inside) return false;
+            radiance = light.emission;
+            return max_component(radiance) > 0.0f;
         }
     }
     return false;

@@ -43,6 +43,13 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     const bool occlusion_rays = plan.has(RayType::Shadow) || plan.has(RayType::AmbientOcclusion);
     plan.transparent_shadows = transparent && occlusion_rays;
 
+    bool shaped_light = false, camera_sees_light = false;
+    for (const Light& light : shading.lights) {
+        shaped_light = shaped_light || light.has_shape();
+        camera_sees_light = camera_sees_light || (light.has_shape() && light.seen_by_camera);
+    }
+    plan.lights_seen = camera_sees_light || (shaped_light && specular && settings.max_depth > 0);
+
     plan.metal_albedo_table = multiscatter_metal;
     plan.glass_albedo_table = multiscatter_glass;
     plan.specular_layer_table = layered_diffuse;
@@ -56,6 +63,10 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
         } else {
             out.push_back("shadow rays: no light casts shadows and no surface emits");
         }
+    }
+    if (!plan.lights_seen) {
+        out.push_back(shaped_light ? "light shapes: no camera ray or ideal reflection or refraction may see them"
+                                   : "light shapes: no light has a size");
     }
     if (!plan.emitter_sampling) {
         out.push_back(emissive ? "emitter sampling: no diffuse or rough surface to light"

@@ -34,6 +34,8 @@ struct RenderPlan {
     // Some surface emits and some diffuse or rough point can be lit: emissive triangles
     // are sampled as lights (emitters.h).
     bool emitter_sampling = false;
+    // Some light has a shape that camera rays or ideal reflections and refractions may see.
+    bool lights_seen = false;
     std::vector<std::string> left_out;         // what is skipped, in words
 
     bool has(RayType type) const { return traces[static_cast<std::size_t>(type)]; }
