@@ -1,10 +1,10 @@
 """Emissive triangles as light sources (native/src/render/emitters.h): a diffuse or rough
 point draws one point on the emitters (a triangle by power, a point uniformly on it) and
-traces one shadow ray to it; the rays it samples then add nothing when they hit an
-emitter, so every emitter's light is counted once. Against Tandem's own area light of the
-same shape and radiance, against the rays that find the emitter when it is not sampled
-(Cycles' Emission Sampling None), and in the render plan; Cycles side by side is in
-tests/test_lights_cycles.py."""
+traces one shadow ray to it; the rays it samples that hit an emitter add its light
+weighted against that sample's (the balance heuristic), so every emitter's light is
+counted once. Against Tandem's own area light of the same shape and radiance, against the
+rays that find the emitter when it is not sampled (Cycles' Emission Sampling None), and
+in the render plan; Cycles side by side is in tests/test_lights_cycles.py."""
 
 import math
 
@@ -70,24 +70,35 @@ def _with_emitter(size=16, samples=64, seed=0, sampled=True, **options):
     return render_image(job, size, size)[0][..., :3], job.stats()
 
 
-@pytest.mark.parametrize("material", [{}, {"metallic": f32([1.0]), "roughness": f32([0.5])}], ids=["diffuse", "metal"])
-def test_a_sampled_emitter_lights_as_the_area_light_of_its_shape(material):
+def test_a_sampled_emitter_lights_a_diffuse_sheet_as_the_area_light_of_its_shape():
     """Both draw points uniformly on the same square (the emitter: one of its two
     triangles by power, then uniformly on it), so the images agree to their noise:
-    measured 0.02 % on the mean (diffuse) and 0.13 % (rough metal, two standard errors)."""
-    light, _ = _with_area_light(samples=256, **material)
-    emitter, stats = _with_emitter(samples=256, **material)
+    measured 0.02 % on the mean."""
+    light, _ = _with_area_light(samples=256)
+    emitter, stats = _with_emitter(samples=256)
     assert stats["emitter_triangles"] == 2 and "shadow" in stats["ray_types"]
     assert light.mean() > 0.0
     assert emitter.mean() == pytest.approx(light.mean(), rel=2e-3)
-    # Per pixel within their noise (64 samples, soft light).
+    # Per pixel within their noise (soft light).
     assert np.abs(emitter - light).max() < 0.1 * light.max()
 
 
+def test_a_sampled_emitter_lights_rough_metal_as_the_area_light_of_its_shape():
+    """On rough metal the emitter's light comes by its shadow rays and by the reflections
+    that hit it, weighted against each other (the balance heuristic); the area light's by
+    shadow rays alone. The same light over seeds (measured 0.05 %, 0.4 standard errors)."""
+    metal = {"metallic": f32([1.0]), "roughness": f32([0.5])}
+    light = [_with_area_light(samples=256, seed=seed, **metal)[0].mean() for seed in range(4)]
+    emitter = [_with_emitter(samples=256, seed=seed, **metal)[0].mean() for seed in range(4)]
+    mean_l, error_l = mean_and_standard_error(light)
+    mean_e, error_e = mean_and_standard_error(emitter)
+    assert abs(mean_e - mean_l) < 4.5 * math.hypot(error_l, error_e) + 1e-4 * mean_l
+
+
 def test_an_emitter_is_counted_once_whether_sampled_or_hit():
-    """With one GI bounce, a sampled emitter is lit by its shadow rays only (the bounces
-    that hit it add nothing), an unsampled one by the bounces only: the same light, the
-    first far less noisy. Compared over seeds within 4.5 standard errors."""
+    """With one GI bounce, a sampled emitter lights the sheet by its shadow rays and the
+    bounces that hit it, weighted against each other; an unsampled one by the bounces only:
+    the same light, the first far less noisy. Compared over seeds within 4.5 standard errors."""
     sampled, unsampled = [], []
     for seed in range(6):
         sampled.append(_with_emitter(size=8, samples=256, seed=seed, gi_bounces=1)[0].mean())
@@ -96,6 +107,75 @@ def test_an_emitter_is_counted_once_whether_sampled_or_hit():
     mean_u, error_u = mean_and_standard_error(unsampled)
     assert abs(mean_s - mean_u) < 4.5 * math.hypot(error_s, error_u) + 1e-4 * mean_u
     assert error_s < 0.2 * error_u  # the shadow rays find the small emitter, the bounces seldom do
+
+
+def _under_a_large_emitter(roughness, sampled, transmission=0.0, ior=1.5):
+    """A sheet (metal, or glass) under a 12 x 12 emitter, seen from between them (the
+    camera looks down from below the emitter, which it does not see)."""
+    sheet, panel = _quad(0.0, 3.0, 0.0), _quad(4.0, 6.0, 0.0)
+    vertices, indices = merge([sheet, panel])
+    job = make_job(
+        vertices,
+        indices,
+        16,
+        16,
+        camera=ortho_down_camera(center=(0.0, 0.0, 3.0), half_size=1.0),
+        lights=[],
+        base_colors=[(0.9, 0.9, 0.9), (0.0, 0.0, 0.0)],
+        triangle_material=np.array([0, 0, 1, 1], np.uint32),
+        metallic=f32([0.0 if transmission else 1.0, 0.0]),
+        transmission=f32([transmission, 0.0]),
+        ior=f32([ior, 1.45]),
+        roughness=f32([roughness, 0.0]),
+        emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0)]),
+        emission_sampling=[sampled, sampled],
+        world_color=(0.0, 0.0, 0.0),
+        samples=64,
+    )
+    return render_image(job, 16, 16)[0][..., :3]
+
+
+@pytest.mark.parametrize("roughness", [0.05, 0.2, 0.4])
+def test_a_narrow_lobe_under_a_large_emitter_is_weighted_toward_its_own_rays(roughness):
+    """Shadow rays to a uniformly drawn point of a large emitter seldom fall in a narrow
+    lobe; the lobe's own reflections find it at once. Weighted against each other (the
+    balance heuristic), the sampled emitter shows what the unsampled one does, with little
+    noise (without the weights, roughness 0.05 came out at 3 % of the light, per-pixel
+    noise 5x the mean). Measured: means within 0.1 %, noise 0.8-2.9 % per pixel."""
+    sampled, unsampled = _under_a_large_emitter(roughness, True), _under_a_large_emitter(roughness, False)
+    assert sampled.mean() == pytest.approx(unsampled.mean(), rel=3e-3)
+    assert sampled.std() < 0.05 * sampled.mean()
+
+
+@pytest.mark.parametrize("ior", [1.0, 1.00005, 1.01])
+def test_rough_glass_of_ior_near_1_shows_the_emitter_behind_it(ior):
+    """Below 1e-4 from IOR 1 rough glass refracts straight on (a delta, which light
+    sampling cannot see): that ray sees the emitter as an ideal refraction does."""
+    sheet, panel = _quad(0.0, 3.0, 0.0), _quad(-2.0, 6.0, 0.0)
+    vertices, indices = merge([sheet, panel])
+    images = []
+    for sampled in (True, False):
+        job = make_job(
+            vertices,
+            indices,
+            8,
+            8,
+            camera=ortho_down_camera(center=(0.0, 0.0, 3.0), half_size=1.0),
+            lights=[],
+            base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
+            triangle_material=np.array([0, 0, 1, 1], np.uint32),
+            transmission=f32([1.0, 0.0]),
+            ior=f32([ior, 1.45]),
+            roughness=f32([0.5, 0.0]),
+            emission=f32([(0.0, 0.0, 0.0), (2.0, 2.0, 2.0)]),
+            emission_sampling=[sampled, sampled],
+            world_color=(0.0, 0.0, 0.0),
+            samples=64,
+            max_depth=2,
+        )
+        images.append(render_image(job, 8, 8)[0][..., :3])
+    assert images[0].mean() > 1.9
+    assert images[0].mean() == pytest.approx(images[1].mean(), rel=2e-3)
 
 
 def test_the_plan_samples_emitters_only_where_they_light_something():

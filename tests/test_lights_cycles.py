@@ -186,7 +186,7 @@ def test_emissive_meshes_light_the_scene_as_in_cycles(shader, roughness, level, 
     )
     tandem, cycles = _render_both(scene, tmp_path)
     m = MEASURED.compare(f"emissive meshes {shader} {roughness} {level}", tandem, cycles)
-    # Measured within 0.04 %.
+    # Measured within 0.01-0.02 %.
     assert m["mean_error"] < 0.005, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["median"] < 0.01 and m["p95"] < 0.03, m
 

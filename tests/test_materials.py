@@ -366,8 +366,10 @@ def test_specular_layer_shares_its_points_shadow_rays_and_builds_only_the_tables
 @pytest.mark.parametrize("glass", [False, True], ids=["plastic", "rough glass"])
 def test_a_light_lights_only_the_scattering_its_visibility_allows(glass):
     """Cycles' ray visibility of a light (Diffuse, Glossy, Transmission): a layered plastic,
-    or a half-glass one, under an area light renders as the sum of what each kind of
-    scattering shows alone, each sample for sample, and with none of them black."""
+    or a half-glass one, under an area light renders, sample for sample, as the sum of what
+    its Diffuse and its Glossy visibility show alone; Glossy lights the specular layer and
+    glass (reflecting and refracting), Transmission glass alone (Cycles leaves a glass
+    closure out only when both are off)."""
     vertices, indices = grid(4, size=4.0)
     lights = {
         "type": ["area", "area"],
@@ -392,10 +394,13 @@ def test_a_light_lights_only_the_scattering_its_visibility_allows(glass):
         job = make_job(vertices, indices, 16, 16, camera=tilted_ortho_camera(0.5), lights=lights | flags, **material)
         return render_image(job, 16, 16)[0][..., :3].astype(np.float64)
 
-    parts = [render(True, False, False), render(False, True, False), render(False, False, True)]
-    both = render(True, True, True)
-    assert all(part.max() > 0.0 for part in parts[: 3 if glass else 2])
-    assert np.allclose(parts[0] + parts[1] + parts[2], both, rtol=1e-5, atol=1e-7)
+    diffuse, glossy, transmission = render(True, False, False), render(False, True, False), render(False, False, True)
+    assert diffuse.max() > 0.0 and glossy.max() > 0.0
+    assert np.allclose(diffuse + glossy, render(True, True, True), rtol=1e-5, atol=1e-7)
+    if glass:  # the glass alone: less than the glass and the layer
+        assert 0.0 < transmission.sum() < glossy.sum()
+    else:
+        assert not transmission.any()
     assert not render(False, False, False).any()
 
 

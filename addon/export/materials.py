@@ -77,10 +77,13 @@ def _emission_surface(material, node, warnings):
             f"material '{material.name}': only unlinked Emission inputs are read so far; using the "
             f"unlinked values of {', '.join(linked)}"
         )
-    strength = max(float(node.inputs["Strength"].default_value), 0.0)
+    raw_strength, raw_colour = float(node.inputs["Strength"].default_value), node.inputs["Color"].default_value[:3]
+    if raw_strength < 0.0 or min(float(c) for c in raw_colour) < 0.0:
+        warnings.append(f"material '{material.name}': negative emission is not modelled, clamped to 0")
+    strength = max(raw_strength, 0.0)
     return SurfaceModel(
         base_color=(0.0, 0.0, 0.0),
-        emission=tuple(max(float(c), 0.0) * strength for c in node.inputs["Color"].default_value[:3]),
+        emission=tuple(max(float(c), 0.0) * strength for c in raw_colour),
         emission_sampled=_emission_sampled(material),
     )
 
@@ -177,7 +180,10 @@ def surface_of(material, warnings, textures=None):
             f"material '{material.name}': only an Image Texture on the Base Color is read so far; using the "
             f"unlinked values of {', '.join(linked)}"
         )
-    strength = max(float(values["Emission Strength"]), 0.0)
+    raw_strength, raw_colour = float(values["Emission Strength"]), [float(c) for c in values["Emission Color"][:3]]
+    if raw_strength < 0.0 or min(raw_colour) < 0.0:
+        warnings.append(f"material '{material.name}': negative emission is not modelled, clamped to 0")
+    strength = max(raw_strength, 0.0)
     return SurfaceModel(
         base_color=base_color,
         base_color_texture=texture,
@@ -190,7 +196,7 @@ def surface_of(material, warnings, textures=None):
         multiscatter=multiscatter,
         specular_ior_level=max(float(values["Specular IOR Level"]), 0.0),
         specular_tint=tuple(max(c, 0.0) for c in specular_tint),
-        emission=tuple(c * strength for c in values["Emission Color"][:3]),
+        emission=tuple(max(c, 0.0) * strength for c in raw_colour),
         emission_sampled=_emission_sampled(material),
     )
 

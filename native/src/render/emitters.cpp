@@ -27,23 +27,19 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
         triangles_.push_back(p);
         cumulative_.push_back(total);
         radiance_.push_back(radiance);
-        area_density_.push_back(static_cast<float>(power / area));  // divided by the total below
+        area_density_.push_back(power / area);  // divided by the total below
     }
-    for (float& density : area_density_) density = static_cast<float>(density / total);
+    for (double& density : area_density_) density /= total;
 }
 
-bool EmitterTable::sample(const Scene& scene, const Vec3f& origin, float u1, float u2, EmitterSample& out) const {
+bool EmitterTable::sample(const Scene& scene, const Vec3f& origin, double pick, float u1, float u2,
+                          EmitterSample& out) const {
     if (triangles_.empty()) return false;
-    // The first triangle whose cumulative power exceeds u1 * total, and u1 rescaled to
-    // where it fell within that triangle's share (a fresh uniform number for the point).
-    const double total = cumulative_.back();
-    const double target = static_cast<double>(u1) * total;
-    const auto found = std::upper_bound(cumulative_.begin(), cumulative_.end(), target);
+    // The first triangle whose cumulative power exceeds pick * total.
+    const auto found = std::upper_bound(cumulative_.begin(), cumulative_.end(), pick * cumulative_.back());
     const std::size_t i = std::min<std::size_t>(static_cast<std::size_t>(found - cumulative_.begin()), size() - 1);
-    const double below = i == 0 ? 0.0 : cumulative_[i - 1];
-    const float u = std::clamp(static_cast<float>((target - below) / (cumulative_[i] - below)), 0.0f, 1.0f);
-    // Uniform on the triangle: barycentrics (1 - r, r (1 - u2), r u2) with r = sqrt(u).
-    const float r = std::sqrt(u);
+    // Uniform on the triangle: barycentrics (1 - r, r (1 - u2), r u2) with r = sqrt(u1).
+    const float r = std::sqrt(u1);
     const std::uint32_t prim = triangles_[i];
     const Vec3f point = scene.surface_point(prim, r * (1.0f - u2), r * u2);
     const Vec3f to = point - origin;
@@ -56,8 +52,20 @@ bool EmitterTable::sample(const Scene& scene, const Vec3f& origin, float u1, flo
     if (!(cos_e > 0.0f)) return false;
     out.to_emitter = to;
     out.radiance = radiance_[i];
-    out.inverse_density = cos_e / (d2 * area_density_[i]);
+    out.inverse_density = static_cast<float>(cos_e / (d2 * area_density_[i]));
     return std::isfinite(out.inverse_density);
+}
+
+float EmitterTable::density(const Scene& scene, std::uint32_t prim, const Ray& ray, float t) const {
+    const auto found = std::lower_bound(triangles_.begin(), triangles_.end(), prim);
+    if (found == triangles_.end() || *found != prim) return 0.0f;
+    const double area_density = area_density_[static_cast<std::size_t>(found - triangles_.begin())];
+    // Per area to per solid angle: times distance^2 / cos at the emitter.
+    const Vec3f n = scene.geometric_normal(prim);
+    const double along = static_cast<double>(t) * length(ray.dir);
+    const double cos_e = std::fabs(dot(n, ray.dir)) / (static_cast<double>(length(n)) * length(ray.dir));
+    if (!(cos_e > 0.0)) return 0.0f;
+    return static_cast<float>(area_density * along * along / cos_e);
 }
 
 }  // namespace tandem

@@ -2,18 +2,21 @@
 // that lights itself by the lights (diffuse and rough points) also draws one point on the
 // scene's emissive triangles, a triangle picked in proportion to its power (area times
 // emitted radiance) and a point uniformly on it, and traces one shadow ray to it. The
-// rays those points sample (GI bounces, rough reflections and refractions) then add
-// nothing when they hit an emitter, which that shadow ray already counted (PathVertex::
-// emitters_sampled): every path counts an emitter's light once, by one route. Camera rays
-// and ideal (roughness 0) reflections and refractions, whose vertex draws no sample,
-// still see emitters as they did, and so does every ray for a material whose emission is
-// not sampled (Cycles' Emission Sampling "None"). Emitters emit on both sides, as
-// Cycles' mesh lights.
+// rays those points sample (GI bounces, rough reflections and refractions) that hit an
+// emitter add its light too, and the two estimates are weighted against each other by
+// the balance heuristic (multiple importance sampling: each by its density over the sum of
+// both, PathVertex::emitter_pdf and EmitterTable::density), so every path counts an
+// emitter's light once, and a narrow lobe finds a large emitter by its own rays. Camera
+// rays and ideal (roughness 0) reflections and refractions, whose vertex draws no sample,
+// see emitters with their full weight, and so does every ray for a material whose
+// emission is not sampled (Cycles' Emission Sampling "None"). Emitters emit on both
+// sides, as Cycles' mesh lights.
 #pragma once
 
 #include <cstdint>
 #include <vector>
 
+#include "../core/ray.h"
 #include "../core/vec.h"
 #include "../scene/scene.h"
 #include "lights.h"
@@ -29,8 +32,11 @@ struct EmitterSample {
     float inverse_density = 0.0f;
 };
 
-// The sample streams of emitter sampling: a light index no light has.
-constexpr std::uint32_t kEmitterStream = 0xFFFFFFFFu;
+// The sample streams of emitter sampling: light indices no light has. One picks the
+// triangle (two numbers of 24 bits, so that millions of triangles each get their share),
+// the other places the point on it.
+constexpr std::uint32_t kEmitterPickStream = 0xFFFFFFFFu;
+constexpr std::uint32_t kEmitterPointStream = 0xFFFFFFFEu;
 
 class EmitterTable {
 public:
@@ -41,16 +47,20 @@ public:
     bool empty() const { return triangles_.empty(); }
     std::size_t size() const { return triangles_.size(); }
 
-    // A point on the emitters seen from `origin`, from (u1, u2) in [0, 1)^2 (u1 picks the
-    // triangle and, rescaled, places the point with u2); false where it adds nothing (the
-    // point lies in the origin's own plane).
-    bool sample(const Scene& scene, const Vec3f& origin, float u1, float u2, EmitterSample& out) const;
+    // A point on the emitters seen from `origin`: `pick` in [0, 1) chooses the triangle,
+    // (u1, u2) in [0, 1)^2 the point on it; false where it adds nothing (the point lies in
+    // the origin's own plane).
+    bool sample(const Scene& scene, const Vec3f& origin, double pick, float u1, float u2, EmitterSample& out) const;
+
+    // The density per solid angle with which sample() draws the point where `ray` hits
+    // triangle `prim` at t, seen from the ray's origin; 0 if the triangle is not in the table.
+    float density(const Scene& scene, std::uint32_t prim, const Ray& ray, float t) const;
 
 private:
-    std::vector<std::uint32_t> triangles_;
+    std::vector<std::uint32_t> triangles_;  // ascending
     std::vector<double> cumulative_;  // power up to and including each triangle, the last one the total
     std::vector<Vec3f> radiance_;     // per triangle: its material's emitted radiance
-    std::vector<float> area_density_;  // per triangle: the probability per unit area of a point on it
+    std::vector<double> area_density_;  // per triangle: the probability per unit area of a point on it
 };
 
 }  // namespace tandem

@@ -75,6 +75,16 @@ void bundle_order(std::uint32_t w, std::uint32_t h, std::vector<std::uint32_t>& 
     }
 }
 
+// The density per solid angle of a GI ray's cosine-weighted direction (unit) about the
+// shading normal ns.
+float diffuse_pdf(const Vec3f& ns, const Vec3f& dir) {
+    return std::max(0.0f, dot(ns, dir)) * std::numbers::inv_pi_v<float>;
+}
+
+// The balance heuristic's weight of a light sample of density 1 / inverse_density against
+// a BSDF sample of density bsdf_pdf for the same direction.
+float light_weight(float inverse_density, float bsdf_pdf) { return 1.0f / (1.0f + bsdf_pdf * inverse_density); }
+
 void add_rgb(std::vector<float>& accum, std::uint32_t pixel, const Vec3f& c) {
     float* out = &accum[4 * static_cast<std::size_t>(pixel)];
     out[0] += c.x;
@@ -280,9 +290,15 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             // through any more, what lies beyond is lost and the surface covers it all.
             *pixel_alpha += passes_through(m, path) ? film_weight(path) * m.alpha : film_weight(path);
         }
-        // An emitter the ray's vertex sampled as a light was counted by that sample.
-        const bool counted = path.emitters_sampled && m.is_sampled_emitter();
-        if (m.is_emissive() && !counted) add_rgb(accum, path.pixel, path.throughput * m.emitted());
+        if (m.is_emissive()) {
+            // An emitter the ray's vertex also sampled as a light: weighted against that sample.
+            float weight = 1.0f;
+            if (path.emitters_sampled && m.is_sampled_emitter()) {
+                const float light_pdf = emitters_.density(scene_, prim, wave.rays[i], hit.t);
+                if (light_pdf > 0.0f) weight = path.emitter_pdf / (path.emitter_pdf + light_pdf);
+            }
+            if (weight > 0.0f) add_rgb(accum, path.pixel, path.throughput * (m.emitted() * weight));
+        }
         const bool diffuse = m.is_diffuse(), rough = m.is_rough();
         if (!diffuse && !rough) continue;
         const Vec3f d = wave.rays[i].dir;
@@ -447,8 +463,15 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         const bool made = child == kReflectionChild ? lobes.reflect_about(h, dir, weight) : lobes.refract_about(h, dir, weight);
         if (!made) return false;
         c.throughput = path.throughput * weight;
-        c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the glossy point drew its emitter sample
-        c.lights_seen = LightsSeen::None;                 // and sampled the lights
+        if (child == kRefractionChild && lobes.refracts_straight()) {
+            // A delta, which light sampling never meets: it sees emitters and lights as an ideal refraction.
+            c.emitters_sampled = 0;
+            c.lights_seen = LightsSeen::Transmission;
+        } else {
+            c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the glossy point drew its emitter sample
+            c.emitter_pdf = lobes.pdf(dir);
+            c.lights_seen = LightsSeen::None;  // and sampled the lights
+        }
         ray = {offset_ray_origin(p, child == kReflectionChild ? ng : -ng), dir, 0.0f, kInfinity};
         return max_component(c.throughput) > 0.0f;
     }
@@ -506,9 +529,16 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                                       light_stream_key(path.key, static_cast<std::uint32_t>(l)));
             stream.sample(sample_index, u1, u2);
         };
+        // Cycles' ray visibility: Glossy gates metal and the specular layer, and glass (one
+        // lobe that reflects and refracts) is lit unless both Glossy and Transmission are off.
+        const bool opaque_lobes = light.lights_glossy;
+        const bool glass_lobe = light.lights_glossy || light.lights_transmission;
         for (const ShadePoint& point : s.points) {
             // It traces its hit's rough reflection's ray too, which the light may light alone.
-            const bool glossy_part = point.glossy >= 0 && light.lights_glossy;
+            const bool glossy_part =
+                point.glossy >= 0 &&
+                (opaque_lobes ||
+                 (glass_lobe && s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.glass > 0.0f));
             if (!light.lights_diffuse && !glossy_part) continue;
             float u1, u2;
             sample_point(point.path, u1, u2);
@@ -519,7 +549,7 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             if (glossy_part) {
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
-                const Vec3f f = glossy.lobes.eval(normalize(sample.to_light));
+                const Vec3f f = glossy.lobes.eval(normalize(sample.to_light), opaque_lobes, glass_lobe);
                 if (max_component(f) > 0.0f) radiance += glossy.path.throughput * f * light.emission * sample.scale;
             }
             if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
@@ -533,14 +563,14 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             // The side the ray came from (reflection) and, for glass, the far side (refraction).
             const int sides = lobes.glass > 0.0f ? 2 : 1;
             for (int side = point.lit_with_diffuse ? 1 : 0; side < sides; ++side) {
-                if (!(side == 0 ? light.lights_glossy : light.lights_transmission)) continue;
+                if (!(side == 0 ? opaque_lobes || (glass_lobe && lobes.glass > 0.0f) : glass_lobe)) continue;
                 const Vec3f ns = side == 0 ? lobes.n : -lobes.n;
                 const Vec3f ng = side == 0 ? lobes.ng : -lobes.ng;
                 const Vec3f origin = offset_ray_origin(point.position, ng);
                 LightSample sample;
                 if (!sample_light(light, origin, ns, ng, u1, u2, sample)) continue;
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
-                const Vec3f f = lobes.eval(normalize(sample.to_light));
+                const Vec3f f = lobes.eval(normalize(sample.to_light), opaque_lobes, glass_lobe);
                 if (!(max_component(f) > 0.0f)) continue;
                 const Vec3f radiance = point.path.throughput * f * light.emission * sample.scale;
                 add_shadow_ray({origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
@@ -569,32 +599,46 @@ void Integrator::add_seen_lights(const Ray& ray, float t_end, const PathVertex& 
 }
 
 // The emitters' light at every diffuse and rough point (emitters.h): one point on them per
-// shading point, drawn from the vertex's own stream, and one shadow ray to it. A diffuse
+// shading point, drawn from the vertex's own streams, and one shadow ray to it. A diffuse
 // point lights the rough lobes of its hit with it too (ShadePoint::glossy) where the point
 // lies above the surface; a rough point lights the side the point lies on, unless that is
-// the side its diffuse point lit.
+// the side its diffuse point lit. Each lobe's part is weighted against the ray that lobe
+// samples (multiple importance sampling, the balance heuristic; PathVertex::emitter_pdf),
+// where the path goes on by one: a GI bounce, a rough reflection or refraction.
 void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                                    TileScratch& s) const {
     if (emitters_.empty()) return;
     constexpr float kInvPi = std::numbers::inv_pi_v<float>;
+    constexpr double kPickLow = 1.0 / 16777216.0;  // 2^-24: the second number refines the first
     auto draw = [&](const PathVertex& path, const Vec3f& origin, EmitterSample& sample) {
-        const SampleStream stream(settings_.seed, image_pixel(tile, path.pixel),
-                                  light_stream_key(path.key, kEmitterStream));
-        float u1, u2;
-        stream.sample(sample_index, u1, u2);
-        return emitters_.sample(scene_, origin, u1, u2, sample);
+        const std::uint32_t pixel = image_pixel(tile, path.pixel);
+        const SampleStream pick(settings_.seed, pixel, light_stream_key(path.key, kEmitterPickStream));
+        const SampleStream point(settings_.seed, pixel, light_stream_key(path.key, kEmitterPointStream));
+        float p1, p2, u1, u2;
+        pick.sample(sample_index, p1, p2);
+        point.sample(sample_index, u1, u2);
+        const double at = std::min(static_cast<double>(p1) + static_cast<double>(p2) * kPickLow, 1.0 - kPickLow * kPickLow);
+        return emitters_.sample(scene_, origin, at, u1, u2, sample);
     };
+    const bool bounces = plan_.has(RayType::DiffuseBounce), reflects = plan_.has(RayType::Secondary);
+    auto glossy_child = [&](const PathVertex& path) { return reflects && path.specular_depth < settings_.max_depth; };
     for (const ShadePoint& point : s.points) {
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
         const Vec3f wo = normalize(sample.to_emitter);
         if (!light_detail::faces(point.shading_normal, point.normal, wo)) continue;
-        Vec3f radiance = point.weight * sample.radiance * (kInvPi * dot(point.shading_normal, wo) * sample.inverse_density);
+        const float cos_s = dot(point.shading_normal, wo);
+        const bool gi_child = bounces && point.path.diffuse_depth < settings_.gi_bounces;
+        const float diffuse_weight = gi_child ? light_weight(sample.inverse_density, cos_s * kInvPi) : 1.0f;
+        Vec3f radiance = point.weight * sample.radiance * (kInvPi * cos_s * sample.inverse_density * diffuse_weight);
         if (point.glossy >= 0) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
             if (max_component(f) > 0.0f) {
-                radiance += glossy.path.throughput * f * sample.radiance * (dot(glossy.lobes.n, wo) * sample.inverse_density);
+                const float weight =
+                    glossy_child(glossy.path) ? light_weight(sample.inverse_density, glossy.lobes.pdf(wo)) : 1.0f;
+                radiance += glossy.path.throughput * f * sample.radiance *
+                            (dot(glossy.lobes.n, wo) * sample.inverse_density * weight);
             }
         }
         if (!(max_component(radiance) > 0.0f)) continue;
@@ -603,7 +647,9 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
     }
     for (const GlossyPoint& point : s.glossy_points) {
         const RoughLobes& lobes = point.lobes;
-        // The same draw as its diffuse point's, if it has one (the same stream): offset to
+        // Lit above by its diffuse point's ray; opaque lobes have nothing below.
+        if (point.lit_with_diffuse && !(lobes.glass > 0.0f)) continue;
+        // The same draw as its diffuse point's, if it has one (the same streams): offset to
         // the side the emitter point lies on once it is known.
         EmitterSample sample;
         if (!draw(point.path, point.position, sample)) continue;
@@ -615,7 +661,10 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const Vec3f ns = above ? lobes.n : -lobes.n, ng = above ? lobes.ng : -lobes.ng;
         if (!light_detail::faces(ns, ng, wo)) continue;
         const Vec3f f = lobes.eval(wo);
-        const Vec3f radiance = point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density);
+        if (!(max_component(f) > 0.0f)) continue;
+        const float weight = glossy_child(point.path) ? light_weight(sample.inverse_density, lobes.pdf(wo)) : 1.0f;
+        const Vec3f radiance =
+            point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density * weight);
         if (!(max_component(radiance) > 0.0f)) continue;
         add_shadow_ray({origin, to, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance, accum, true, s);
     }
@@ -728,10 +777,11 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.throughput = point.weight;
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
+        const Vec3f dir = cosine_hemisphere(u1, u2, point.shading_normal, point.normal);
         c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the diffuse point drew its emitter sample
-        c.lights_seen = LightsSeen::None;                 // and sampled the lights
-        s.next_bounce.push({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f, kInfinity},
-                           c);
+        c.emitter_pdf = diffuse_pdf(point.shading_normal, dir);
+        c.lights_seen = LightsSeen::None;  // and sampled the lights
+        s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);
     }
 }
 

@@ -53,8 +53,11 @@ struct PathVertex {
     // from (add_line_passes).
     std::uint8_t passes_pending = 0;
     // The vertex this ray left drew a sample on the emitters (emitters.h): an emitter the
-    // ray hits adds nothing, that sample counted it.
+    // ray hits adds its light weighted against that sample's (multiple importance sampling,
+    // the balance heuristic), with emitter_pdf the density per solid angle with which the
+    // vertex sampled the ray's direction.
     std::uint8_t emitters_sampled = 0;
+    float emitter_pdf = 0.0f;
     LightsSeen lights_seen = LightsSeen::None;
 };
 

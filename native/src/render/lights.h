@@ -46,7 +46,8 @@ struct Light {
     bool ellipse = false;                // area: disk or ellipse inside the size_u x size_v box
     bool cast_shadow = true;
     // Which scattering it lights (Cycles' ray visibility Diffuse, Glossy, Transmission): the
-    // diffuse base, the reflections (metal, glass and the specular layer), glass's refraction.
+    // diffuse base; metal and the specular layer (Glossy); glass, reflecting and refracting
+    // (Glossy or Transmission: Cycles leaves a glass closure out only when both are off).
     bool lights_diffuse = true;
     bool lights_glossy = true;
     bool lights_transmission = true;

@@ -70,26 +70,58 @@ struct RoughLobes {
         return lobes;
     }
 
-    // Reflectance of the lobes for light reflected about a microfacet of cosine `cos_hi` to wi.
-    Vec3f reflectance(float cos_hi) const {
+    // Reflectance of the lobes for light reflected about a microfacet of cosine `cos_hi` to
+    // wi: of the opaque ones (metal, the specular layer) and of glass, each where asked.
+    Vec3f reflectance(float cos_hi, bool opaque_lobes = true, bool glass_lobe = true) const {
         Vec3f r(0.0f);
-        if (metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal_scale * metal;
-        if (glass > 0.0f) r += glass_scale * (glass * fresnel_dielectric(cos_hi, eta_i));
-        if (layer.present()) r += layer.fresnel(cos_hi) * layer_scale * layer.weight;
+        if (opaque_lobes && metal > 0.0f) r = schlick_fresnel(f0, cos_hi) * metal_scale * metal;
+        if (glass_lobe && glass > 0.0f) r += glass_scale * (glass * fresnel_dielectric(cos_hi, eta_i));
+        if (opaque_lobes && layer.present()) r += layer.fresnel(cos_hi) * layer_scale * layer.weight;
         return r;
     }
 
-    // The BSDF (no cosine) for light arriving from unit direction wo, on either side.
-    Vec3f eval(const Vec3f& wo) const {
+    // The BSDF (no cosine) for light arriving from unit direction wo, on either side: of the
+    // opaque lobes and of glass (whose reflection and refraction are one lobe), each where asked.
+    Vec3f eval(const Vec3f& wo, bool opaque_lobes = true, bool glass_lobe = true) const {
         float cos_hi = 1.0f;
         if (dot(n, wo) > 0.0f) {
             const float f = ggx_reflection(alpha2, n, wi, wo, cos_hi);
-            return f > 0.0f ? reflectance(cos_hi) * f : Vec3f(0.0f);
+            return f > 0.0f ? reflectance(cos_hi, opaque_lobes, glass_lobe) * f : Vec3f(0.0f);
         }
-        if (!(glass > 0.0f)) return Vec3f(0.0f);
+        if (!(glass > 0.0f) || !glass_lobe) return Vec3f(0.0f);
         const float f = ggx_refraction(alpha2, n, wi, wo, 1.0f / eta_i, cos_hi);
         if (!(f > 0.0f)) return Vec3f(0.0f);
         return glass_scale * glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * f);
+    }
+
+    // Straight through a boundary of relative IOR ~1 the refraction is a delta (of weight 1 - F).
+    bool refracts_straight() const { return std::fabs(eta_i - 1.0f) < kStraightRefractionEta; }
+
+    // The density per solid angle with which a child of these lobes leaves along unit wo:
+    // reflected about a visible normal (above n) or, for glass, refracted (below), 0 where
+    // no normal sends it there (or the refraction is a delta). The visible normals' density
+    // D_vis(h) = G1(wi) (wi.h) D(h) / cos_i, times the Jacobian of h to wo: 1 / (4 wo.h)
+    // for reflection, eta_t^2 |wo.h| / (wi.h + eta_t wo.h)^2 for refraction (Walter et al.
+    // 2007, eqs. 14 and 17).
+    float pdf(const Vec3f& wo) const {
+        const float cos_i = dot(n, wi);
+        if (!(cos_i > 0.0f)) return 0.0f;
+        const float g1 = 1.0f / (1.0f + ggx_lambda(alpha2, cos_i));
+        if (dot(n, wo) > 0.0f) {
+            const Vec3f h = normalize(wi + wo);
+            if (!(dot(h, wi) > 0.0f)) return 0.0f;
+            return g1 * ggx_distribution(alpha2, dot(n, h)) / (4.0f * cos_i);
+        }
+        if (!(glass > 0.0f) || refracts_straight()) return 0.0f;
+        const float eta_t = 1.0f / eta_i;
+        const Vec3f half = -(wi + wo * eta_t);
+        const float len2 = dot(half, half);
+        if (!(len2 > 0.0f)) return 0.0f;
+        Vec3f h = half / std::sqrt(len2);
+        if (dot(h, n) < 0.0f) h = -h;
+        const float cos_hi = dot(h, wi), cos_ho = dot(h, wo);
+        if (!(cos_hi > 0.0f) || !(cos_ho < 0.0f)) return 0.0f;
+        return g1 * cos_hi * ggx_distribution(alpha2, dot(n, h)) / cos_i * eta_t * eta_t * -cos_ho / len2;
     }
 
     // The microfacet normal that sample point (u1, u2) picks.
@@ -118,9 +150,7 @@ struct RoughLobes {
         if (!(cos_hi > 0.0f) || !refract(-wi, h, eta_i, dir)) return false;
         const float cos_o = dot(n, dir);
         if (!(cos_o < 0.0f) || !(dot(ng, dir) < 0.0f)) return false;
-        // Straight through a boundary of relative IOR ~1 the lobe is a delta of weight 1 - F.
-        const bool straight = std::fabs(eta_i - 1.0f) < kStraightRefractionEta;
-        const float g = straight ? 1.0f : ggx_sampled_weight(alpha2, dot(n, wi), -cos_o);
+        const float g = refracts_straight() ? 1.0f : ggx_sampled_weight(alpha2, dot(n, wi), -cos_o);
         weight = glass_scale * glass_tint * (glass * (1.0f - fresnel_dielectric(cos_hi, eta_i)) * g);
         return true;
     }
