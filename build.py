@@ -314,6 +314,7 @@ SANITIZED_TESTS = (
     "test_coupled.py",
     "test_render_passes.py",
     "test_materials.py",
+    "test_emitters.py",
     "test_robustness.py",
 )
 

@@ -178,6 +178,42 @@ def test_rough_glass_of_ior_near_1_shows_the_emitter_behind_it(ior):
     assert images[0].mean() == pytest.approx(images[1].mean(), rel=2e-3)
 
 
+def test_bent_shading_normals_keep_the_sampled_emitter_s_light():
+    """Shading normals tilted 40 degrees from the sheet's: a GI direction drawn below the
+    surface is mirrored back above it, so the bounce's density is not cos / pi there. The
+    emitter sample weighs the diffuse part by the bounce's own density, so sampled and
+    unsampled emitters still give the same light (before, 2.5 % darker at 30 degrees)."""
+    sheet, top, side = _quad(0.0, 3.0, 0.0), _quad(4.0, 6.0, 0.0), _quad(0.5, 1.0, 2.5)
+    vertices, indices = merge([sheet, top, side])
+    normals = np.tile(f32([0.0, 0.0, 1.0]), (18, 1))
+    normals[:6] = (math.sin(math.radians(40.0)), 0.0, math.cos(math.radians(40.0)))
+
+    def render(sampled, seed):
+        job = make_job(
+            vertices,
+            indices,
+            16,
+            16,
+            camera=ortho_down_camera(center=(0.0, 0.0, 2.0), half_size=1.0),
+            lights=[],
+            base_colors=[(0.9, 0.8, 0.7), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)],
+            triangle_material=np.array([0, 0, 1, 1, 2, 2], np.uint32),
+            corner_normals=normals,
+            emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (3.0, 2.0, 1.0)]),
+            emission_sampling=[sampled] * 3,
+            world_color=(0.0, 0.0, 0.0),
+            samples=64,
+            seed=seed,
+            gi_bounces=1,
+        )
+        return render_image(job, 16, 16)[0][..., :3].mean()
+
+    sampled, unsampled = [render(True, k) for k in range(6)], [render(False, k) for k in range(6)]
+    mean_s, error_s = mean_and_standard_error(sampled)
+    mean_u, error_u = mean_and_standard_error(unsampled)
+    assert abs(mean_s - mean_u) < 4.5 * math.hypot(error_s, error_u) + 1e-4 * mean_u
+
+
 def test_the_plan_samples_emitters_only_where_they_light_something():
     _, stats = _with_emitter(size=8, samples=1)
     assert not [reason for reason in stats["left_out"] if reason.startswith(("emitter", "shadow rays"))]

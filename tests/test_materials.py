@@ -443,6 +443,37 @@ def test_an_ideal_mirror_shows_the_area_light_it_reflects(glossy):
     assert not [reason for reason in job.stats()["left_out"] if reason.startswith("light shapes")]
 
 
+def test_a_sphere_light_is_seen_once_through_an_alpha_surface_and_the_camera_sees_the_sun():
+    """A ray continued past an alpha 0 plane through a sphere light's centre sees the
+    sphere once (its near side), not its far side again; and a camera ray that hits nothing
+    sees a sun of some angle (its disk's radiance E / (pi sin^2 a)) whatever its clip end."""
+    vertices, indices = grid(2, size=4.0)  # at z = 0, under the light's centre
+    camera = ortho_down_camera(center=(0.0, 0.0, 5.0), half_size=0.2)
+    sphere = {
+        "type": ["point"],
+        "position": f32([(0.0, 0.0, 0.0)]),
+        "color": f32([(1.0, 1.0, 1.0)]),
+        "radius": f32([1.0]),
+        "sphere": [True],
+        "camera": [True],
+    }
+    job = make_job(vertices, indices, 4, 4, camera=camera, lights=sphere, alpha=f32([0.0]), world_color=(0.0, 0.0, 0.0))
+    rgb = render_image(job, 4, 4)[0][..., :3]
+    assert np.allclose(rgb, 1.0 / math.pi, rtol=1e-6)  # I / (pi r^2)
+    half = math.radians(10.0)
+    sun = {
+        "type": ["sun"],
+        "position": f32([(0.0, 0.0, 0.0)]),
+        "color": f32([(2.0, 2.0, 2.0)]),
+        "direction": f32([(0.0, 0.0, 1.0)]),  # shining up, into the camera looking down
+        "angle": f32([2.0 * half]),
+        "camera": [True],
+    }
+    far = make_job(vertices, indices, 4, 4, camera=camera, lights=sun, alpha=f32([0.0]), world_color=(0.0, 0.0, 0.0))
+    rgb = render_image(far, 4, 4)[0][..., :3]
+    assert np.allclose(rgb, 2.0 / (math.pi * math.sin(half) ** 2), rtol=1e-5)
+
+
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
 
 

@@ -75,12 +75,6 @@ void bundle_order(std::uint32_t w, std::uint32_t h, std::vector<std::uint32_t>& 
     }
 }
 
-// The density per solid angle of a GI ray's cosine-weighted direction (unit) about the
-// shading normal ns.
-float diffuse_pdf(const Vec3f& ns, const Vec3f& dir) {
-    return std::max(0.0f, dot(ns, dir)) * std::numbers::inv_pi_v<float>;
-}
-
 // The balance heuristic's weight of a light sample of density 1 / inverse_density against
 // a BSDF sample of density bsdf_pdf for the same direction.
 float light_weight(float inverse_density, float bsdf_pdf) { return 1.0f / (1.0f + bsdf_pdf * inverse_density); }
@@ -273,7 +267,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         float* pixel_alpha = &accum[4 * static_cast<std::size_t>(path.pixel) + 3];
         const Hit& hit = wave.hits[i];
         if (plan_.lights_seen && path.lights_seen != LightsSeen::None) {
-            add_seen_lights(wave.rays[i], hit.found() ? hit.t : wave.rays[i].tmax, path, accum);
+            add_seen_lights(wave.rays[i], hit, path, accum);
         }
         if (!hit.found()) {
             // A transparent film leaves out the sky the camera sees (through alpha
@@ -587,14 +581,17 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
     }
 }
 
-// The lights whose shapes a ray sees before t_end (light_seen), by the kind of ray.
-void Integrator::add_seen_lights(const Ray& ray, float t_end, const PathVertex& path, std::vector<float>& accum) const {
+// The lights whose shapes a ray sees before what it hits (light_seen), by the kind of ray.
+void Integrator::add_seen_lights(const Ray& ray, const Hit& hit, const PathVertex& path, std::vector<float>& accum) const {
+    const float t_end = hit.found() ? hit.t : ray.tmax;
     for (const Light& light : shading_.lights) {
         const bool sees = path.lights_seen == LightsSeen::Camera   ? light.seen_by_camera
                           : path.lights_seen == LightsSeen::Glossy ? light.lights_glossy
                                                                    : light.lights_transmission;
         Vec3f radiance;
-        if (sees && light_seen(light, ray, t_end, radiance)) add_rgb(accum, path.pixel, path.throughput * radiance);
+        if (sees && light_seen(light, ray, t_end, !hit.found(), radiance)) {
+            add_rgb(accum, path.pixel, path.throughput * radiance);
+        }
     }
 }
 
@@ -608,7 +605,6 @@ void Integrator::add_seen_lights(const Ray& ray, float t_end, const PathVertex& 
 void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                                    TileScratch& s) const {
     if (emitters_.empty()) return;
-    constexpr float kInvPi = std::numbers::inv_pi_v<float>;
     constexpr double kPickLow = 1.0 / 16777216.0;  // 2^-24: the second number refines the first
     auto draw = [&](const PathVertex& path, const Vec3f& origin, EmitterSample& sample) {
         const std::uint32_t pixel = image_pixel(tile, path.pixel);
@@ -626,12 +622,16 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
         const Vec3f wo = normalize(sample.to_emitter);
-        if (!light_detail::faces(point.shading_normal, point.normal, wo)) continue;
-        const float cos_s = dot(point.shading_normal, wo);
+        if (!(dot(point.normal, wo) > 0.0f)) continue;  // no light through the surface
+        // The diffuse part as its GI ray sees it: the BSDF times the cosine is the density
+        // of cosine_hemisphere's directions (cos / pi, and where a bent shading normal puts
+        // a drawn direction below the surface, its mirror image's too), so that this sample
+        // and the ray estimate the same light and their weights sum to 1.
+        const float diffuse = cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
         const bool gi_child = bounces && point.path.diffuse_depth < settings_.gi_bounces;
-        const float diffuse_weight = gi_child ? light_weight(sample.inverse_density, cos_s * kInvPi) : 1.0f;
-        Vec3f radiance = point.weight * sample.radiance * (kInvPi * cos_s * sample.inverse_density * diffuse_weight);
-        if (point.glossy >= 0) {
+        const float diffuse_weight = gi_child ? light_weight(sample.inverse_density, diffuse) : 1.0f;
+        Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
+        if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
             if (max_component(f) > 0.0f) {
@@ -779,7 +779,7 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
         const Vec3f dir = cosine_hemisphere(u1, u2, point.shading_normal, point.normal);
         c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the diffuse point drew its emitter sample
-        c.emitter_pdf = diffuse_pdf(point.shading_normal, dir);
+        c.emitter_pdf = cosine_hemisphere_pdf(point.shading_normal, point.normal, normalize(dir));
         c.lights_seen = LightsSeen::None;  // and sampled the lights
         s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);
     }

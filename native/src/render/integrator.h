@@ -176,7 +176,7 @@ private:
     bool bundle_is_rough(const Wave& wave, std::size_t i) const;
     void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                       RayDispatcher& dispatcher, RayCounts& counts) const;
-    void add_seen_lights(const Ray& ray, float t_end, const PathVertex& path, std::vector<float>& accum) const;
+    void add_seen_lights(const Ray& ray, const Hit& hit, const PathVertex& path, std::vector<float>& accum) const;
     void light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                            TileScratch& s) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,

@@ -234,12 +234,12 @@ inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& n
 // What a ray sees of a light's shape: the radiance of the first point of it along the ray
 // within (ray.tmin, t_end), or false. Lights are not geometry and block nothing, so a ray
 // sees every light before the surface it hits (t_end), as Cycles' rays pass through the
-// lights they meet; the sun, a disk of directions, only by a ray that hits nothing
-// (t_end infinite). Shapes and radiance as sample_light takes them: a point or spot light
+// lights they meet; the sun, a disk of directions, only by a ray that `escaped` (hit
+// nothing, whatever its own end, as Cycles' camera rays see it past the clip end). Shapes and radiance as sample_light takes them: a point or spot light
 // of radius r is a disk facing the ray's origin (or a sphere) of radiance I / (pi r^2),
 // the spot cone masking it; an area light is seen from the side it faces. A light without
 // a shape (radius or angle 0) is never seen.
-inline bool light_seen(const Light& light, const Ray& ray, float t_end, Vec3f& radiance) {
+inline bool light_seen(const Light& light, const Ray& ray, float t_end, bool escaped, Vec3f& radiance) {
     using namespace light_detail;
     constexpr float kPi = std::numbers::pi_v<float>;
     const Vec3f& o = ray.origin;
@@ -253,14 +253,19 @@ inline bool light_seen(const Light& light, const Ray& ray, float t_end, Vec3f& r
             const Vec3f to_centre = light.position - o;
             const float dd = dot(d, d);
             float t;
+            bool inside = false;
             if (light.sphere) {
-                // |o + t d - c|^2 = r^2, the nearer root ahead of the origin.
+                // |o + t d - c|^2 = r^2: from outside the near root, from inside the far one
+                // (never the far one from outside: a ray continued past a surface inside the
+                // sphere must not see it a second time).
                 const float b = dot(d, to_centre) / dd;
                 const Vec3f closest = to_centre - d * b;
                 const float h2 = (r * r - dot(closest, closest)) / dd;
                 if (!(h2 >= 0.0f)) return false;
                 const float h = std::sqrt(h2);
-                t = within(b - h) ? b - h : b + h;
+                inside = dot(to_centre, to_centre) <= r * r;
+                if (inside && !(b > 0.0f)) return false;  // Cycles: from inside, only toward the centre
+                t = inside ? b + h : b - h;
             } else {
                 // The disk through the centre facing the origin: t where the ray meets its plane.
                 const float towards = dot(d, to_centre);
@@ -271,13 +276,14 @@ inline bool light_seen(const Light& light, const Ray& ray, float t_end, Vec3f& r
             }
             if (!within(t)) return false;
             radiance = light.emission / (kPi * r * r);
-            // The cone masks the light leaving toward the ray's origin.
-            if (light.type == LightType::Spot) radiance = radiance * spot_mask(light, -normalize(d));
+            // The cone masks the light leaving toward the ray's origin (not seen from inside
+            // a sphere, as sample_light and Cycles have it).
+            if (light.type == LightType::Spot && !inside) radiance = radiance * spot_mask(light, -normalize(d));
             return max_component(radiance) > 0.0f;
         }
         case LightType::Sun: {
             const float half = light.sun_half_angle;
-            if (!(half > 0.0f) || t_end < kInfinity) return false;
+            if (!(half > 0.0f) || !escaped) return false;
             if (!(dot(normalize(d), -light.direction) >= std::cos(half))) return false;
             const float s = std::sin(half);
             radiance = light.emission / (kPi * s * s);

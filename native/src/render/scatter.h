@@ -48,6 +48,13 @@ inline Vec3f cosine_hemisphere(float u1, float u2, const Vec3f& n, const Vec3f& 
     return d;
 }
 
+// The density per solid angle of cosine_hemisphere's unit direction d (above ng): d drawn
+// as it is, or drawn as its mirror image below the surface and mirrored back.
+inline float cosine_hemisphere_pdf(const Vec3f& n, const Vec3f& ng, const Vec3f& d) {
+    const Vec3f mirrored = d - ng * (2.0f * dot(d, ng));
+    return (std::max(0.0f, dot(n, d)) + std::max(0.0f, dot(n, mirrored))) * std::numbers::inv_pi_v<float>;
+}
+
 // Mirror direction of `d` about the unit normal `n`.
 inline Vec3f reflect(const Vec3f& d, const Vec3f& n) { return d - n * (2.0f * dot(d, n)); }
 
