@@ -240,8 +240,9 @@ def test_export_warns_once_about_what_is_not_modelled():
 
 
 def test_export_reads_the_scattering_each_light_lights():
-    """Cycles' ray visibility of a light object: Diffuse, Glossy and Transmission are
-    exported per light; a light that lights none of them is left out."""
+    """Cycles' ray visibility of a light object (Diffuse, Glossy, Transmission, Camera) and
+    its Multiple Importance are exported per light; a light that lights nothing and that
+    nothing sees is left out."""
     from addon.export.lights import export_lights
 
     _new_scene()
@@ -251,10 +252,12 @@ def test_export_reads_the_scattering_each_light_lights():
     no_diffuse.visible_diffuse = False
     dark = add_light("POINT", (2, 0, 2), energy=10.0)  # add_light leaves glossy rays off
     dark.visible_diffuse = dark.visible_transmission = False
+    no_diffuse.data.cycles.use_multiple_importance_sampling = False
     arrays = export_lights(bpy.context.evaluated_depsgraph_get(), []).arrays()
     assert plain.visible_transmission and len(arrays["type"]) == 2
     assert arrays["diffuse"].tolist() == [True, False] and arrays["glossy"].tolist() == [True, True]
-    assert arrays["transmission"].tolist() == [True, True]
+    assert arrays["transmission"].tolist() == [True, True] and arrays["camera"].tolist() == [False, False]
+    assert arrays["mis"].tolist() == [True, False]  # Cycles' Multiple Importance
 
 
 # Lights beside the view, where a mirror at 45 degrees looking down sees (toward -x): each

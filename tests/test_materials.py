@@ -391,6 +391,9 @@ def test_a_light_lights_only_the_scattering_its_visibility_allows(glass):
 
     def render(diffuse, glossy, transmission):
         flags = {"diffuse": [diffuse] * 2, "glossy": [glossy] * 2, "transmission": [transmission] * 2}
+        # Light sampling alone, so the parts add up sample for sample (with Multiple
+        # Importance the rough rays see the light where it lights their kind).
+        flags["mis"] = [False] * 2
         job = make_job(vertices, indices, 16, 16, camera=tilted_ortho_camera(0.5), lights=lights | flags, **material)
         return render_image(job, 16, 16)[0][..., :3].astype(np.float64)
 
@@ -472,6 +475,66 @@ def test_a_sphere_light_is_seen_once_through_an_alpha_surface_and_the_camera_see
     far = make_job(vertices, indices, 4, 4, camera=camera, lights=sun, alpha=f32([0.0]), world_color=(0.0, 0.0, 0.0))
     rgb = render_image(far, 4, 4)[0][..., :3]
     assert np.allclose(rgb, 2.0 / (math.pi * math.sin(half) ** 2), rtol=1e-5)
+
+
+@pytest.mark.parametrize("roughness", [0.05, 0.2])
+@pytest.mark.parametrize("glass", [False, True], ids=["metal", "glass"])
+def test_a_large_light_in_a_narrow_lobe_is_weighted_toward_the_lobe_s_own_rays(roughness, glass):
+    """A 12 x 12 area light over rough metal (or under rough glass): light sampling seldom
+    draws a direction in a narrow lobe, its reflections (refractions) find the light at once;
+    with Multiple Importance the two are weighted against each other and the image is what
+    an emitter of the same shape, found by those rays alone, gives, with little noise
+    (measured: means within 0.05 %, noise 0.3-1.8 % per pixel; light sampling alone: noise
+    1.5-11x the mean)."""
+    vertices, indices = grid(4, size=6.0)
+    z = -4.0 if glass else 4.0  # the light above the metal, below the glass
+    material = {"metallic": f32([0.0 if glass else 1.0]), "transmission": f32([1.0 if glass else 0.0])}
+    common = {
+        "camera": ortho_down_camera(center=(0.0, 0.0, 3.0), half_size=1.0),
+        "world_color": (0.0, 0.0, 0.0),
+        "samples": 64,
+        "ior": f32([1.5, 1.45]),
+    }
+    lights = {
+        "type": ["area"],
+        "position": f32([(0.0, 0.0, z)]),
+        "color": f32([(1.0, 1.0, 1.0)]),
+        "direction": f32([(0.0, 0.0, 1.0 if glass else -1.0)]),
+        "axis_u": f32([(1.0, 0.0, 0.0)]),
+        "size": f32([(12.0, 12.0)]),
+    }
+    job = make_job(
+        vertices,
+        indices,
+        16,
+        16,
+        lights=lights,
+        albedo=(0.9, 0.9, 0.9),
+        roughness=f32([roughness]),
+        **{key: value for key, value in common.items() if key != "ior"},
+        ior=f32([1.5]),
+        **material,
+    )
+    light = render_image(job, 16, 16)[0][..., :3]
+    panel = f32([(-6.0, -6.0, z), (6.0, -6.0, z), (6.0, 6.0, z), (-6.0, 6.0, z)])
+    both, both_i = merge([(vertices, indices), (panel, np.array([(0, 1, 2), (0, 2, 3)], np.uint32))])
+    job = make_job(
+        both,
+        both_i,
+        16,
+        16,
+        lights=[],
+        base_colors=[(0.9, 0.9, 0.9), (0.0, 0.0, 0.0)],
+        triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(indices), 2]),
+        emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0)]),
+        emission_sampling=[False, False],
+        roughness=f32([roughness, 0.0]),
+        **{key: np.concatenate([value, f32([0.0])]) for key, value in material.items()},
+        **common,
+    )
+    emitter = render_image(job, 16, 16)[0][..., :3]
+    assert light.mean() == pytest.approx(emitter.mean(), rel=3e-3)
+    assert light.std() < 0.03 * light.mean()
 
 
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---

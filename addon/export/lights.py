@@ -50,6 +50,7 @@ class LightsExport:
     lights_glossy: list = field(default_factory=list)
     lights_transmission: list = field(default_factory=list)
     seen_by_camera: list = field(default_factory=list)
+    mis: list = field(default_factory=list)  # Cycles' Multiple Importance
 
     @property
     def count(self):
@@ -79,6 +80,7 @@ class LightsExport:
             "glossy": np.array(self.lights_glossy, bool),
             "transmission": np.array(self.lights_transmission, bool),
             "camera": np.array(self.seen_by_camera, bool),
+            "mis": np.array(self.mis, bool),
         }
 
 
@@ -219,6 +221,7 @@ def export_lights(depsgraph, warnings):
         out.lights_glossy.append(visibility[1])
         out.lights_transmission.append(visibility[2])
         out.seen_by_camera.append(bool(getattr(obj, "visible_camera", False)))
+        out.mis.append(bool(getattr(cycles, "use_multiple_importance_sampling", True)))
     by_note = {}
     for what, name in notes:
         by_note.setdefault(what, {})[name] = None

@@ -407,7 +407,7 @@ void apply_trace_options(const TraceOptions& o, RenderSettings& settings) {
 // The keys of RenderJob's `lights` dict: required first, then optional ones with their defaults.
 constexpr const char* kLightKeys[] = {"type",      "position",   "color",   "direction", "axis_u",      "radius",
                                       "sphere",    "spot_size",  "spot_blend", "angle",  "size",        "ellipse",
-                                      "cast_shadow", "diffuse",  "glossy",  "transmission", "camera"};
+                                      "cast_shadow", "diffuse",  "glossy",  "transmission", "camera", "mis"};
 
 LightType parse_light_type(const std::string& name, std::size_t l) {
     if (name == "point") return LightType::Point;
@@ -483,6 +483,7 @@ std::vector<Light> read_lights(nb::handle obj) {
     const std::vector<std::uint8_t> lights_glossy = flags("glossy", true);
     const std::vector<std::uint8_t> lights_transmission = flags("transmission", true);
     const std::vector<std::uint8_t> seen_by_camera = flags("camera", false);
+    const std::vector<std::uint8_t> mis = flags("mis", true);
     std::vector<float> size(2 * count, 1.0f);
     if (d.contains("size")) {
         std::size_t rows = 0;
@@ -504,6 +505,7 @@ std::vector<Light> read_lights(nb::handle obj) {
         light.lights_glossy = lights_glossy[l] != 0;
         light.lights_transmission = lights_transmission[l] != 0;
         light.seen_by_camera = seen_by_camera[l] != 0;
+        light.mis = mis[l] != 0;
         const float dir_len = length(direction[l]);
         if (light.type != LightType::Point) {
             if (!(dir_len > 0.0f) || !std::isfinite(dir_len)) {
@@ -975,7 +977,9 @@ NB_MODULE(tandem_core, m) {
              "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow', and 'diffuse', 'glossy', 'transmission' (bools, default true: "
              "the surfaces it lights, Cycles' ray visibility: the diffuse base, the reflections of metal, glass and the "
              "specular layer, glass's refraction; ideal reflections and refractions see its shape where it lights "
-             "them), 'camera' (bools, default false: camera rays see its shape). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays). "
+             "them), 'camera' (bools, default false: camera rays see its shape), 'mis' (bools, default true: rough "
+             "reflections and refractions see its shape too, weighted against light sampling, Cycles' Multiple "
+             "Importance). strategy: 'coupled' (the paper's dispatch), 'bvh' or 'bsp' (one tree for all rays). "
              "passes: the render passes to compute besides Combined, any of 'depth' (along the view axis, 1e10 on the "
              "background), 'normal' (world-space shading normal) and 'ao' (unoccluded fraction within ao_distance); "
              "pass_alpha_threshold: depth and normal come from the first surface of at least this alpha (Cycles' View "

@@ -5,7 +5,7 @@
 // rays those points sample (GI bounces, rough reflections and refractions) that hit an
 // emitter add its light too, and the two estimates are weighted against each other by
 // the balance heuristic (multiple importance sampling: each by its density over the sum of
-// both, PathVertex::emitter_pdf and EmitterTable::density), so every path counts an
+// both, PathVertex::bsdf_pdf and EmitterTable::density), so every path counts an
 // emitter's light once, and a narrow lobe finds a large emitter by its own rays. Camera
 // rays and ideal (roughness 0) reflections and refractions, whose vertex draws no sample,
 // see emitters with their full weight, and so does every ray for a material whose

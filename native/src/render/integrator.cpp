@@ -289,7 +289,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             float weight = 1.0f;
             if (path.emitters_sampled && m.is_sampled_emitter()) {
                 const float light_pdf = emitters_.density(scene_, prim, wave.rays[i], hit.t);
-                if (light_pdf > 0.0f) weight = path.emitter_pdf / (path.emitter_pdf + light_pdf);
+                if (light_pdf > 0.0f) weight = path.bsdf_pdf / (path.bsdf_pdf + light_pdf);
             }
             if (weight > 0.0f) add_rgb(accum, path.pixel, path.throughput * (m.emitted() * weight));
         }
@@ -463,8 +463,9 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
             c.lights_seen = LightsSeen::Transmission;
         } else {
             c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the glossy point drew its emitter sample
-            c.emitter_pdf = lobes.pdf(dir);
-            c.lights_seen = LightsSeen::None;  // and sampled the lights
+            c.bsdf_pdf = lobes.pdf(dir);
+            // and its light samples, against which the lights it sees are weighted
+            c.lights_seen = child == kReflectionChild ? LightsSeen::SampledGlossy : LightsSeen::SampledTransmission;
         }
         ray = {offset_ray_origin(p, child == kReflectionChild ? ng : -ng), dir, 0.0f, kInfinity};
         return max_component(c.throughput) > 0.0f;
@@ -543,8 +544,12 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             if (glossy_part) {
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
-                const Vec3f f = glossy.lobes.eval(normalize(sample.to_light), opaque_lobes, glass_lobe);
-                if (max_component(f) > 0.0f) radiance += glossy.path.throughput * f * light.emission * sample.scale;
+                const Vec3f wo = normalize(sample.to_light);
+                const Vec3f f = glossy.lobes.eval(wo, opaque_lobes, glass_lobe);
+                if (max_component(f) > 0.0f) {
+                    const float weight = glossy_light_weight(light, sample, point.origin, glossy, wo, light.lights_glossy);
+                    radiance += glossy.path.throughput * f * light.emission * (sample.scale * weight);
+                }
             }
             if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
             add_shadow_ray({point.origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
@@ -564,9 +569,13 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 LightSample sample;
                 if (!sample_light(light, origin, ns, ng, u1, u2, sample)) continue;
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
-                const Vec3f f = lobes.eval(normalize(sample.to_light), opaque_lobes, glass_lobe);
+                const Vec3f wo = normalize(sample.to_light);
+                const Vec3f f = lobes.eval(wo, opaque_lobes, glass_lobe);
                 if (!(max_component(f) > 0.0f)) continue;
-                const Vec3f radiance = point.path.throughput * f * light.emission * sample.scale;
+                // Weighed against the child on this side, where it sees the light.
+                const bool seen = side == 0 ? light.lights_glossy : light.lights_transmission;
+                const float weight = glossy_light_weight(light, sample, origin, point, wo, seen);
+                const Vec3f radiance = point.path.throughput * f * light.emission * (sample.scale * weight);
                 add_shadow_ray({origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
                                accum, light.cast_shadow, s);
             }
@@ -581,17 +590,33 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
     }
 }
 
-// The lights whose shapes a ray sees before what it hits (light_seen), by the kind of ray.
+// The lights whose shapes a ray sees before what it hits (light_seen), by the kind of ray
+// (LightsSeen), weighted against its vertex's light samples where it is a rough point's.
 void Integrator::add_seen_lights(const Ray& ray, const Hit& hit, const PathVertex& path, std::vector<float>& accum) const {
     const float t_end = hit.found() ? hit.t : ray.tmax;
+    const bool sampled = path.lights_seen == LightsSeen::SampledGlossy || path.lights_seen == LightsSeen::SampledTransmission;
     for (const Light& light : shading_.lights) {
-        const bool sees = path.lights_seen == LightsSeen::Camera   ? light.seen_by_camera
-                          : path.lights_seen == LightsSeen::Glossy ? light.lights_glossy
-                                                                   : light.lights_transmission;
-        Vec3f radiance;
-        if (sees && light_seen(light, ray, t_end, !hit.found(), radiance)) {
-            add_rgb(accum, path.pixel, path.throughput * radiance);
+        bool sees = false;
+        switch (path.lights_seen) {
+            case LightsSeen::None: break;
+            case LightsSeen::Camera: sees = light.seen_by_camera; break;
+            case LightsSeen::Glossy: sees = light.lights_glossy; break;
+            case LightsSeen::Transmission: sees = light.lights_transmission; break;
+            case LightsSeen::SampledGlossy: sees = light.mis && light.lights_glossy; break;
+            case LightsSeen::SampledTransmission: sees = light.mis && light.lights_transmission; break;
         }
+        Vec3f radiance;
+        float t_seen = 0.0f;
+        if (!sees || !light_seen(light, ray, t_end, !hit.found(), radiance, &t_seen)) continue;
+        float weight = 1.0f;
+        if (sampled) {
+            // Where light sampling draws no density (a sphere from inside), it alone counts the light.
+            const float length_dir = length(ray.dir);
+            const float light_density = light_pdf(light, ray.origin, ray.dir / length_dir, t_seen * length_dir);
+            if (!(light_density > 0.0f)) continue;
+            weight = path.bsdf_pdf / (path.bsdf_pdf + light_density);
+        }
+        add_rgb(accum, path.pixel, path.throughput * (radiance * weight));
     }
 }
 
@@ -600,7 +625,7 @@ void Integrator::add_seen_lights(const Ray& ray, const Hit& hit, const PathVerte
 // point lights the rough lobes of its hit with it too (ShadePoint::glossy) where the point
 // lies above the surface; a rough point lights the side the point lies on, unless that is
 // the side its diffuse point lit. Each lobe's part is weighted against the ray that lobe
-// samples (multiple importance sampling, the balance heuristic; PathVertex::emitter_pdf),
+// samples (multiple importance sampling, the balance heuristic; PathVertex::bsdf_pdf),
 // where the path goes on by one: a GI bounce, a rough reflection or refraction.
 void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                                    TileScratch& s) const {
@@ -616,8 +641,8 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const double at = std::min(static_cast<double>(p1) + static_cast<double>(p2) * kPickLow, 1.0 - kPickLow * kPickLow);
         return emitters_.sample(scene_, origin, at, u1, u2, sample);
     };
-    const bool bounces = plan_.has(RayType::DiffuseBounce), reflects = plan_.has(RayType::Secondary);
-    auto glossy_child = [&](const PathVertex& path) { return reflects && path.specular_depth < settings_.max_depth; };
+    const bool bounces = plan_.has(RayType::DiffuseBounce);
+    auto glossy_child = [&](const PathVertex& path) { return spawns_rough_children(path); };
     for (const ShadePoint& point : s.points) {
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
@@ -668,6 +693,24 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         if (!(max_component(radiance) > 0.0f)) continue;
         add_shadow_ray({origin, to, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance, accum, true, s);
     }
+}
+
+// Whether a rough point's path goes on by a sampled reflection or refraction.
+bool Integrator::spawns_rough_children(const PathVertex& path) const {
+    return plan_.has(RayType::Secondary) && path.specular_depth < settings_.max_depth;
+}
+
+// The balance heuristic's weight of a light sample in direction wo at a rough point
+// against the rough child that may take the same direction and see the light (`seen`:
+// the light lights that child's kind; add_seen_lights weighs the child alike); 1 where no
+// such child is made or light sampling draws no density there.
+float Integrator::glossy_light_weight(const Light& light, const LightSample& sample, const Vec3f& origin,
+                                      const GlossyPoint& point, const Vec3f& wo, bool seen) const {
+    if (!light.mis || !seen || !spawns_rough_children(point.path)) return 1.0f;
+    const float distance = light.type == LightType::Sun ? 1.0f : length(sample.to_light);
+    const float light_density = light_pdf(light, origin, wo, distance);
+    if (!(light_density > 0.0f)) return 1.0f;
+    return light_density / (light_density + point.lobes.pdf(wo));
 }
 
 // Queues a shadow ray that adds `radiance` if it reaches the light, or adds it at once for
@@ -779,7 +822,7 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
         const Vec3f dir = cosine_hemisphere(u1, u2, point.shading_normal, point.normal);
         c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the diffuse point drew its emitter sample
-        c.emitter_pdf = cosine_hemisphere_pdf(point.shading_normal, point.normal, normalize(dir));
+        c.bsdf_pdf = cosine_hemisphere_pdf(point.shading_normal, point.normal, normalize(dir));
         c.lights_seen = LightsSeen::None;  // and sampled the lights
         s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);
     }

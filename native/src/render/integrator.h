@@ -33,9 +33,11 @@ struct TileRect {
 };
 
 // Which lights' shapes a ray sees (light_seen): a camera ray those seen by the camera, an
-// ideal reflection or refraction those lighting glossy or transmission; a ray a point
-// sampled none, its vertex lit itself by light sampling (no light is counted twice).
-enum class LightsSeen : std::uint8_t { None, Camera, Glossy, Transmission };
+// ideal reflection or refraction those lighting glossy or transmission, with full weight;
+// a rough point's sampled reflection or refraction those of them with Multiple Importance
+// on, weighted against the light sample its vertex drew (the balance heuristic); a GI ray
+// none, its diffuse vertex lit itself by light sampling (no light is counted twice).
+enum class LightsSeen : std::uint8_t { None, Camera, Glossy, Transmission, SampledGlossy, SampledTransmission };
 
 // The path a ray of a wave extends.
 struct PathVertex {
@@ -54,10 +56,10 @@ struct PathVertex {
     std::uint8_t passes_pending = 0;
     // The vertex this ray left drew a sample on the emitters (emitters.h): an emitter the
     // ray hits adds its light weighted against that sample's (multiple importance sampling,
-    // the balance heuristic), with emitter_pdf the density per solid angle with which the
-    // vertex sampled the ray's direction.
+    // the balance heuristic), with bsdf_pdf the density per solid angle with which the
+    // vertex sampled the ray's direction (which weighs the lights it sees too, LightsSeen).
     std::uint8_t emitters_sampled = 0;
-    float emitter_pdf = 0.0f;
+    float bsdf_pdf = 0.0f;
     LightsSeen lights_seen = LightsSeen::None;
 };
 
@@ -179,6 +181,9 @@ private:
     void add_seen_lights(const Ray& ray, const Hit& hit, const PathVertex& path, std::vector<float>& accum) const;
     void light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                            TileScratch& s) const;
+    bool spawns_rough_children(const PathVertex& path) const;
+    float glossy_light_weight(const Light& light, const LightSample& sample, const Vec3f& origin,
+                              const GlossyPoint& point, const Vec3f& wo, bool seen) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,
                         std::vector<float>& accum, bool casts_shadow, TileScratch& s) const;
     void trace_occlusion(RayType type, OcclusionBatch& batch, TileScratch& s, RayDispatcher& dispatcher,

@@ -54,6 +54,11 @@ struct Light {
     // Its shape is seen by camera rays (Cycles' Camera visibility; off by default there), and
     // by ideal reflections and refractions where it lights glossy and transmission.
     bool seen_by_camera = false;
+    // The reflections and refractions rough points sample see its shape too, and their
+    // light and the light sample's are weighted against each other (Cycles' Multiple
+    // Importance, on by default); off: only light sampling finds it from those points.
+    // (Diffuse points find lights by light sampling alone, which suits their broad lobe.)
+    bool mis = true;
 
     // Whether a sample depends on the 2D sample point (false: a point, spot or sun of size 0).
     bool is_soft() const {
@@ -231,6 +236,45 @@ inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& n
     return false;
 }
 
+// The density per solid angle with which sample_light draws the unit direction `dir` from
+// `origin` toward a point `distance` away on the light, for multiple importance sampling:
+// area lights and disks facing the point uniformly by area (distance^2 / (cos_l A)), a
+// sphere seen from outside and a sun of some angle uniformly in their cones. 0 where
+// sample_light draws no such density (deltas; from inside a sphere it samples about the
+// shading normal): light sampling alone finds those.
+inline float light_pdf(const Light& light, const Vec3f& origin, const Vec3f& dir, float distance) {
+    using namespace light_detail;
+    constexpr float kPi = std::numbers::pi_v<float>;
+    switch (light.type) {
+        case LightType::Point:
+        case LightType::Spot: {
+            const float r = light.radius;
+            if (!(r > 0.0f)) return 0.0f;
+            const Vec3f to_centre = light.position - origin;
+            const float d2 = dot(to_centre, to_centre);
+            if (!(d2 > r * r)) return 0.0f;
+            if (light.sphere) return 1.0f / (2.0f * kPi * one_minus_cos_from_sin2(r * r / d2));
+            // The disk faces the origin: its normal is along to_centre.
+            const float cos_l = dot(dir, to_centre) / std::sqrt(d2);
+            if (!(cos_l > 0.0f)) return 0.0f;
+            return distance * distance / (cos_l * kPi * r * r);
+        }
+        case LightType::Sun: {
+            const float half = light.sun_half_angle;
+            if (!(half > 0.0f)) return 0.0f;
+            const float one_minus_cos = 2.0f * std::sin(0.5f * half) * std::sin(0.5f * half);
+            return 1.0f / (2.0f * kPi * one_minus_cos);
+        }
+        case LightType::Area: {
+            const float cos_l = -dot(light.direction, dir);
+            const float area = light.area();
+            if (!(cos_l > 0.0f) || !(area > 0.0f)) return 0.0f;
+            return distance * distance / (cos_l * area);
+        }
+    }
+    return 0.0f;
+}
+
 // What a ray sees of a light's shape: the radiance of the first point of it along the ray
 // within (ray.tmin, t_end), or false. Lights are not geometry and block nothing, so a ray
 // sees every light before the surface it hits (t_end), as Cycles' rays pass through the
@@ -239,7 +283,8 @@ inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& n
 // of radius r is a disk facing the ray's origin (or a sphere) of radiance I / (pi r^2),
 // the spot cone masking it; an area light is seen from the side it faces. A light without
 // a shape (radius or angle 0) is never seen.
-inline bool light_seen(const Light& light, const Ray& ray, float t_end, bool escaped, Vec3f& radiance) {
+inline bool light_seen(const Light& light, const Ray& ray, float t_end, bool escaped, Vec3f& radiance,
+                       float* t_seen = nullptr) {
     using namespace light_detail;
     constexpr float kPi = std::numbers::pi_v<float>;
     const Vec3f& o = ray.origin;
@@ -275,6 +320,7 @@ inline bool light_seen(const Light& light, const Ray& ray, float t_end, bool esc
                 if (!(dot(off, off) <= r * r)) return false;
             }
             if (!within(t)) return false;
+            if (t_seen) *t_seen = t;
             radiance = light.emission / (kPi * r * r);
             // The cone masks the light leaving toward the ray's origin (not seen from inside
             // a sphere, as sample_light and Cycles have it).
@@ -287,6 +333,7 @@ inline bool light_seen(const Light& light, const Ray& ray, float t_end, bool esc
             if (!(dot(normalize(d), -light.direction) >= std::cos(half))) return false;
             const float s = std::sin(half);
             radiance = light.emission / (kPi * s * s);
+            if (t_seen) *t_seen = kInfinity;
             return true;
         }
         case LightType::Area: {
@@ -299,6 +346,7 @@ inline bool light_seen(const Light& light, const Ray& ray, float t_end, bool esc
             const bool inside = light.ellipse ? 4.0f * (x * x + y * y) <= 1.0f
                                               : std::fabs(x) <= 0.5f && std::fabs(y) <= 0.5f;
             if (!inside) return false;
+            if (t_seen) *t_seen = t;
             radiance = light.emission;
             return max_component(radiance) > 0.0f;
         }
