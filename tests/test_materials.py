@@ -537,6 +537,64 @@ def test_a_large_light_in_a_narrow_lobe_is_weighted_toward_the_lobe_s_own_rays(r
     assert light.std() < 0.03 * light.mean()
 
 
+@pytest.mark.parametrize("case", ["shadowless light behind a blocker", "light flush with a ceiling", "alpha veil"])
+def test_multiple_importance_keeps_every_light_s_light(case):
+    """Where light sampling and a rough reflection meet a light differently, Multiple
+    Importance must not change the light, only the noise: a light that casts no shadow
+    (light sampling shines through the blocker, which the reflection cannot see past: such
+    a light is left to light sampling), an area light flush with a ceiling (the shadow ray
+    stops short of it, so the reflection sees lights up to its hit / kShadowRayEnd), and an
+    alpha 0.5 veil between (each light counted in one segment of the continued ray)."""
+    sheet = grid(2, size=6.0)
+    parts, materials = [sheet], [0] * len(sheet[1])
+    light_z, camera_z, alpha, cast_shadow = 2.0, 3.0, [1.0, 1.0], True
+    if case == "shadowless light behind a blocker":
+        parts.append(_quad(1.0, 0.4))
+        cast_shadow = False
+    elif case == "light flush with a ceiling":
+        parts.append(_quad(light_z, 3.0))
+        camera_z = 1.5
+    else:
+        parts.append(_quad(1.0, 3.0))
+        alpha, camera_z = [1.0, 0.5], 1.5
+    materials += [1] * (sum(len(i) for _, i in parts) - len(materials))
+    vertices, indices = merge(parts)
+    lights = {
+        "type": ["area"],
+        "position": f32([(0.3, 0.0, light_z)]),
+        "color": f32([(1.0, 1.0, 1.0)]),
+        "direction": f32([(0.0, 0.0, -1.0)]),
+        "axis_u": f32([(1.0, 0.0, 0.0)]),
+        "size": f32([(1.5, 1.5)]),
+        "cast_shadow": [cast_shadow],
+    }
+
+    def render(mis, seed):
+        job = make_job(
+            vertices,
+            indices,
+            8,
+            8,
+            camera=ortho_down_camera(center=(0.0, 0.0, camera_z), half_size=0.8),
+            lights={**lights, "mis": [mis]},
+            base_colors=[(0.9, 0.9, 0.9), (0.5, 0.5, 0.5)],
+            triangle_material=np.array(materials, np.uint32),
+            metallic=f32([1.0, 0.0]),
+            roughness=f32([0.3, 0.0]),
+            alpha=f32(alpha),
+            world_color=(0.0, 0.0, 0.0),
+            samples=256,
+            seed=seed,
+        )
+        return render_image(job, 8, 8)[0][..., :3].mean()
+
+    weighted, sampled = [render(True, k) for k in range(6)], [render(False, k) for k in range(6)]
+    mean_w, error_w = mean_and_standard_error(weighted)
+    mean_s, error_s = mean_and_standard_error(sampled)
+    assert mean_s > 0.0
+    assert abs(mean_w - mean_s) < 4.5 * math.hypot(error_w, error_s) + 1e-4 * mean_s
+
+
 # --- light sampling (NEE) and sampled rays estimate the same rough lobes ---
 
 

@@ -572,7 +572,7 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 const Vec3f wo = normalize(sample.to_light);
                 const Vec3f f = lobes.eval(wo, opaque_lobes, glass_lobe);
                 if (!(max_component(f) > 0.0f)) continue;
-                // Weighed against the child on this side, where it sees the light.
+                // Weighted against the child on this side, where it sees the light.
                 const bool seen = side == 0 ? light.lights_glossy : light.lights_transmission;
                 const float weight = glossy_light_weight(light, sample, origin, point, wo, seen);
                 const Vec3f radiance = point.path.throughput * f * light.emission * (sample.scale * weight);
@@ -593,8 +593,18 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
 // The lights whose shapes a ray sees before what it hits (light_seen), by the kind of ray
 // (LightsSeen), weighted against its vertex's light samples where it is a rough point's.
 void Integrator::add_seen_lights(const Ray& ray, const Hit& hit, const PathVertex& path, std::vector<float>& accum) const {
-    const float t_end = hit.found() ? hit.t : ray.tmax;
     const bool sampled = path.lights_seen == LightsSeen::SampledGlossy || path.lights_seen == LightsSeen::SampledTransmission;
+    // A rough ray sees a light where its vertex's shadow ray to it would get through: that
+    // ray stops at kShadowRayEnd of the way (so a light flush with a surface lights past
+    // it), so this one sees lights up to its hit / kShadowRayEnd, and a continuation past
+    // an alpha surface those from its start / kShadowRayEnd on: each light in one segment.
+    Ray seen_ray = ray;
+    float t_end = hit.found() ? hit.t : ray.tmax;
+    if (sampled) {
+        seen_ray.tmin = ray.tmin / kShadowRayEnd;
+        if (hit.found()) t_end = hit.t / kShadowRayEnd;
+    }
+    const float length_dir = length(ray.dir);
     for (const Light& light : shading_.lights) {
         bool sees = false;
         switch (path.lights_seen) {
@@ -602,16 +612,15 @@ void Integrator::add_seen_lights(const Ray& ray, const Hit& hit, const PathVerte
             case LightsSeen::Camera: sees = light.seen_by_camera; break;
             case LightsSeen::Glossy: sees = light.lights_glossy; break;
             case LightsSeen::Transmission: sees = light.lights_transmission; break;
-            case LightsSeen::SampledGlossy: sees = light.mis && light.lights_glossy; break;
-            case LightsSeen::SampledTransmission: sees = light.mis && light.lights_transmission; break;
+            case LightsSeen::SampledGlossy: sees = light.weighs_rough_rays() && light.lights_glossy; break;
+            case LightsSeen::SampledTransmission: sees = light.weighs_rough_rays() && light.lights_transmission; break;
         }
         Vec3f radiance;
         float t_seen = 0.0f;
-        if (!sees || !light_seen(light, ray, t_end, !hit.found(), radiance, &t_seen)) continue;
+        if (!sees || !light_seen(light, seen_ray, t_end, !hit.found(), radiance, &t_seen)) continue;
         float weight = 1.0f;
         if (sampled) {
             // Where light sampling draws no density (a sphere from inside), it alone counts the light.
-            const float length_dir = length(ray.dir);
             const float light_density = light_pdf(light, ray.origin, ray.dir / length_dir, t_seen * length_dir);
             if (!(light_density > 0.0f)) continue;
             weight = path.bsdf_pdf / (path.bsdf_pdf + light_density);
@@ -706,7 +715,7 @@ bool Integrator::spawns_rough_children(const PathVertex& path) const {
 // such child is made or light sampling draws no density there.
 float Integrator::glossy_light_weight(const Light& light, const LightSample& sample, const Vec3f& origin,
                                       const GlossyPoint& point, const Vec3f& wo, bool seen) const {
-    if (!light.mis || !seen || !spawns_rough_children(point.path)) return 1.0f;
+    if (!light.weighs_rough_rays() || !seen || !spawns_rough_children(point.path)) return 1.0f;
     const float distance = light.type == LightType::Sun ? 1.0f : length(sample.to_light);
     const float light_density = light_pdf(light, origin, wo, distance);
     if (!(light_density > 0.0f)) return 1.0f;

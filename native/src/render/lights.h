@@ -59,6 +59,10 @@ struct Light {
     // Importance, on by default); off: only light sampling finds it from those points.
     // (Diffuse points find lights by light sampling alone, which suits their broad lobe.)
     bool mis = true;
+    // Whether rough rays see it and are weighted against its light samples: with Multiple
+    // Importance, and only for a light that casts shadows (a ray cannot see a light past
+    // the surfaces that a shadowless light shines through).
+    bool weighs_rough_rays() const { return mis && cast_shadow && has_shape(); }
 
     // Whether a sample depends on the 2D sample point (false: a point, spot or sun of size 0).
     bool is_soft() const {
@@ -241,7 +245,8 @@ inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& n
 // area lights and disks facing the point uniformly by area (distance^2 / (cos_l A)), a
 // sphere seen from outside and a sun of some angle uniformly in their cones. 0 where
 // sample_light draws no such density (deltas; from inside a sphere it samples about the
-// shading normal): light sampling alone finds those.
+// shading normal, and within a facing disk's radius of its centre it has no disk to face):
+// light sampling alone finds those.
 inline float light_pdf(const Light& light, const Vec3f& origin, const Vec3f& dir, float distance) {
     using namespace light_detail;
     constexpr float kPi = std::numbers::pi_v<float>;

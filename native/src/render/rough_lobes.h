@@ -35,6 +35,7 @@ struct RoughLobes {
     Vec3f layer_scale{1.0f};  // and its multiscatter compensation
     Vec3f glass_tint;     // glass refraction tint per crossing (glass_crossing_tint)
     float eta_i = 1.0f;   // n_near / n_far (Tandem's refract and fresnel_dielectric convention)
+    float g1_i = 1.0f;    // Smith's G1 of wi, for pdf
 
     // The lobes of material `m` (rough: Material::is_rough) at a hit of a ray with unit
     // direction `d`; `ng` and `ns` face the ray, `base` is the base colour there. A shading
@@ -63,6 +64,7 @@ struct RoughLobes {
             lobes.glass_scale =
                 ggx_glass_multiscatter_scale(m.roughness, dot(lobes.n, lobes.wi), 1.0f / lobes.eta_i, lobes.glass_tint);
         }
+        lobes.g1_i = 1.0f / (1.0f + ggx_lambda(lobes.alpha2, dot(lobes.n, lobes.wi)));
         lobes.layer = m.specular_layer();
         if (m.is_multiscatter_specular_layer()) {
             lobes.layer_scale = lobes.layer.multiscatter_scale(m.roughness, dot(lobes.n, lobes.wi));
@@ -106,7 +108,7 @@ struct RoughLobes {
     float pdf(const Vec3f& wo) const {
         const float cos_i = dot(n, wi);
         if (!(cos_i > 0.0f)) return 0.0f;
-        const float g1 = 1.0f / (1.0f + ggx_lambda(alpha2, cos_i));
+        const float g1 = g1_i;
         if (dot(n, wo) > 0.0f) {
             const Vec3f h = normalize(wi + wo);
             if (!(dot(h, wi) > 0.0f)) return 0.0f;
