@@ -220,6 +220,14 @@ def test_emission_shader_is_exported_as_an_emitter_and_its_sampling_setting_is_r
     assert not arrays["emission_sampling"][index]
 
 
+def test_object_ray_visibility_is_reported_as_not_modelled():
+    plane_under_light()
+    assert not [w for w in export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).warnings if "visibility" in w]
+    bpy.data.objects["Plane"].visible_camera = False
+    notes = [w for w in export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).warnings if "visibility" in w]
+    assert len(notes) == 1 and "'Plane'" in notes[0], notes
+
+
 def test_principled_roughness_and_alpha_are_exported_and_linked_ones_warned():
     plane_under_light()
     material = bpy.data.materials["Grey"]

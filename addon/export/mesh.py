@@ -91,6 +91,11 @@ def _mesh_key(obj):
     return data.as_pointer() if data is not None else obj.as_pointer()
 
 
+# Cycles' per-object ray visibility (Object.visible_<kind>); Tandem renders every object as
+# seen by every ray, and says so where one turns some off.
+OBJECT_VISIBILITY = ("camera", "diffuse", "glossy", "transmission", "shadow")
+
+
 def export_meshes(depsgraph, materials, warnings, local_mesh=None):
     """World-space triangles of every visible mesh instance. `local_mesh(obj, uv_map)`
     gives an instance's LocalMesh (the viewport's export cache passes its own); by default
@@ -110,12 +115,17 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
     instances = 0
     faceless = {}  # dicts as ordered sets of object names
     non_finite = {}
+    restricted = {}  # objects with some ray visibility off, a holdout or a shadow catcher
     non_finite_instances = 0
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES or not inst.show_self:
             continue
         # UVs only for objects whose materials have a texture: a scene without textures carries none.
+        if any(not getattr(obj, f"visible_{kind}", True) for kind in OBJECT_VISIBILITY) or any(
+            getattr(obj, flag, False) for flag in ("is_holdout", "is_shadow_catcher")
+        ):
+            restricted[obj.name] = None
         uv_map = materials.uv_map_of(obj, warnings)
         local = local_mesh(obj, uv_map)
         unique[_mesh_key(obj)] = None
@@ -148,6 +158,11 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         warnings.append(
             f"left out {non_finite_instances} {'object' if non_finite_instances == 1 else 'objects'} with "
             f"{NON_FINITE_REASON}: {name_list(non_finite)}"
+        )
+    if restricted:
+        warnings.append(
+            "not modelled, left out: object ray visibility, holdout and shadow catcher (rendered as seen by "
+            f"every ray): {name_list(restricted)}"
         )
     left_out = {"faceless": tuple(faceless), "non_finite": tuple(non_finite)}
     if not parts_indices:
