@@ -198,16 +198,7 @@ def test_emission_shader_is_exported_as_an_emitter_and_its_sampling_setting_is_r
     """A material whose surface is an Emission shader emits Color * Strength and reflects
     nothing; Cycles' Emission Sampling None keeps it from being sampled as a light."""
     plane_under_light()
-    material = bpy.data.materials.new("Lamp")
-    if material.node_tree is None:  # Blender < 5 creates materials without nodes
-        material.use_nodes = True
-    tree = material.node_tree
-    for node in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
-        tree.nodes.remove(node)
-    emission = tree.nodes.new("ShaderNodeEmission")
-    emission.inputs["Color"].default_value = (1.0, 0.5, 0.25, 1.0)
-    emission.inputs["Strength"].default_value = 4.0
-    tree.links.new(emission.outputs["Emission"], next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL").inputs[0])
+    material = blender_scenes._emission_material("Lamp", (1.0, 0.5, 0.25), 4.0)
     bpy.data.objects["Plane"].data.materials[0] = material
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert not [w for w in exported.warnings if "'Lamp'" in w], exported.warnings

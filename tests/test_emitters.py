@@ -109,30 +109,42 @@ def test_an_emitter_is_counted_once_whether_sampled_or_hit():
     assert error_s < 0.2 * error_u  # the shadow rays find the small emitter, the bounces seldom do
 
 
-def _under_a_large_emitter(roughness, sampled, transmission=0.0, ior=1.5):
-    """A sheet (metal, or glass) under a 12 x 12 emitter, seen from between them (the
-    camera looks down from below the emitter, which it does not see)."""
-    sheet, panel = _quad(0.0, 3.0, 0.0), _quad(4.0, 6.0, 0.0)
-    vertices, indices = merge([sheet, panel])
+def _render_quads(quads, base_colors, emission, sampled, size, camera_z, **options):
+    """Quads, each of a material of its own (a base colour, an emission), seen looking down
+    from camera_z, with no lights in a black world; the emitters sampled as lights or not."""
+    vertices, indices = merge(quads)
     job = make_job(
         vertices,
         indices,
-        16,
-        16,
-        camera=ortho_down_camera(center=(0.0, 0.0, 3.0), half_size=1.0),
+        size,
+        size,
+        camera=ortho_down_camera(center=(0.0, 0.0, camera_z), half_size=1.0),
         lights=[],
-        base_colors=[(0.9, 0.9, 0.9), (0.0, 0.0, 0.0)],
-        triangle_material=np.array([0, 0, 1, 1], np.uint32),
+        base_colors=base_colors,
+        triangle_material=np.repeat(np.arange(len(quads), dtype=np.uint32), 2),
+        emission=f32(emission),
+        emission_sampling=[sampled] * len(quads),
+        world_color=(0.0, 0.0, 0.0),
+        **{"samples": 64, **options},
+    )
+    return render_image(job, size, size)[0][..., :3]
+
+
+def _under_a_large_emitter(roughness, sampled, transmission=0.0, ior=1.5):
+    """A sheet (metal, or glass) under a 12 x 12 emitter, seen from between them (the
+    camera looks down from below the emitter, which it does not see)."""
+    return _render_quads(
+        [_quad(0.0, 3.0, 0.0), _quad(4.0, 6.0, 0.0)],
+        [(0.9, 0.9, 0.9), (0.0, 0.0, 0.0)],
+        [(0.0, 0.0, 0.0), (1.0, 1.0, 1.0)],
+        sampled,
+        16,
+        3.0,
         metallic=f32([0.0 if transmission else 1.0, 0.0]),
         transmission=f32([transmission, 0.0]),
         ior=f32([ior, 1.45]),
         roughness=f32([roughness, 0.0]),
-        emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0)]),
-        emission_sampling=[sampled, sampled],
-        world_color=(0.0, 0.0, 0.0),
-        samples=64,
     )
-    return render_image(job, 16, 16)[0][..., :3]
 
 
 @pytest.mark.parametrize("roughness", [0.05, 0.2, 0.4])
@@ -151,29 +163,21 @@ def test_a_narrow_lobe_under_a_large_emitter_is_weighted_toward_its_own_rays(rou
 def test_rough_glass_of_ior_near_1_shows_the_emitter_behind_it(ior):
     """Below 1e-4 from IOR 1 rough glass refracts straight on (a delta, which light
     sampling cannot see): that ray sees the emitter as an ideal refraction does."""
-    sheet, panel = _quad(0.0, 3.0, 0.0), _quad(-2.0, 6.0, 0.0)
-    vertices, indices = merge([sheet, panel])
-    images = []
-    for sampled in (True, False):
-        job = make_job(
-            vertices,
-            indices,
+    images = [
+        _render_quads(
+            [_quad(0.0, 3.0, 0.0), _quad(-2.0, 6.0, 0.0)],
+            [(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
+            [(0.0, 0.0, 0.0), (2.0, 2.0, 2.0)],
+            sampled,
             8,
-            8,
-            camera=ortho_down_camera(center=(0.0, 0.0, 3.0), half_size=1.0),
-            lights=[],
-            base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
-            triangle_material=np.array([0, 0, 1, 1], np.uint32),
+            3.0,
             transmission=f32([1.0, 0.0]),
             ior=f32([ior, 1.45]),
             roughness=f32([0.5, 0.0]),
-            emission=f32([(0.0, 0.0, 0.0), (2.0, 2.0, 2.0)]),
-            emission_sampling=[sampled, sampled],
-            world_color=(0.0, 0.0, 0.0),
-            samples=64,
             max_depth=2,
         )
-        images.append(render_image(job, 8, 8)[0][..., :3])
+        for sampled in (True, False)
+    ]
     assert images[0].mean() > 1.9
     assert images[0].mean() == pytest.approx(images[1].mean(), rel=2e-3)
 
@@ -183,30 +187,17 @@ def test_bent_shading_normals_keep_the_sampled_emitter_s_light():
     surface is mirrored back above it, so the bounce's density is not cos / pi there. The
     emitter sample weighs the diffuse part by the bounce's own density, so sampled and
     unsampled emitters still give the same light (before, 2.5 % darker at 30 degrees)."""
-    sheet, top, side = _quad(0.0, 3.0, 0.0), _quad(4.0, 6.0, 0.0), _quad(0.5, 1.0, 2.5)
-    vertices, indices = merge([sheet, top, side])
+    quads = [_quad(0.0, 3.0, 0.0), _quad(4.0, 6.0, 0.0), _quad(0.5, 1.0, 2.5)]
     normals = np.tile(f32([0.0, 0.0, 1.0]), (18, 1))
     normals[:6] = (math.sin(math.radians(40.0)), 0.0, math.cos(math.radians(40.0)))
 
     def render(sampled, seed):
-        job = make_job(
-            vertices,
-            indices,
-            16,
-            16,
-            camera=ortho_down_camera(center=(0.0, 0.0, 2.0), half_size=1.0),
-            lights=[],
-            base_colors=[(0.9, 0.8, 0.7), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)],
-            triangle_material=np.array([0, 0, 1, 1, 2, 2], np.uint32),
-            corner_normals=normals,
-            emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (3.0, 2.0, 1.0)]),
-            emission_sampling=[sampled] * 3,
-            world_color=(0.0, 0.0, 0.0),
-            samples=64,
-            seed=seed,
-            gi_bounces=1,
+        base_colors = [(0.9, 0.8, 0.7), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
+        emission = [(0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (3.0, 2.0, 1.0)]
+        image = _render_quads(
+            quads, base_colors, emission, sampled, 16, 2.0, corner_normals=normals, seed=seed, gi_bounces=1
         )
-        return render_image(job, 16, 16)[0][..., :3].mean()
+        return image.mean()
 
     sampled, unsampled = [render(True, k) for k in range(6)], [render(False, k) for k in range(6)]
     mean_s, error_s = mean_and_standard_error(sampled)

@@ -149,18 +149,7 @@ def _emission_material(name, colour, strength, shader):
         bsdf.inputs["Emission Color"].default_value = (*colour, 1.0)
         bsdf.inputs["Emission Strength"].default_value = strength
         return material
-    material = bpy.data.materials.new(name)
-    if material.node_tree is None:  # Blender < 5 creates materials without nodes
-        material.use_nodes = True
-    tree = material.node_tree
-    for node in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
-        tree.nodes.remove(node)
-    emission = tree.nodes.new("ShaderNodeEmission")
-    emission.inputs["Color"].default_value = (*colour, 1.0)
-    emission.inputs["Strength"].default_value = strength
-    output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tree.links.new(emission.outputs["Emission"], output.inputs["Surface"])
-    return material
+    return blender_scenes._emission_material(name, colour, strength)
 
 
 @pytest.mark.parametrize(

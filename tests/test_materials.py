@@ -79,13 +79,12 @@ def fresnel_dielectric(cos_i, eta):
     return np.where(sin2_t >= 1.0, 1.0, 0.5 * (rs * rs + rp * rp))
 
 
-def single_scatter_albedo(roughness, mu, eta=None, n=1500, f0=None):
-    """Energy a GGX surface (alpha = roughness^2) returns for light from cosine mu: metal
-    with F = 1 (or, given `f0`, Schlick's Fresnel from F0: Tandem's and Cycles' metal, F82-tint
-    with a white tint), or with `eta` (n_incident / n_transmitted) glass, reflected plus refracted.
-    A midpoint quadrature over microfacet normals distributed as D(h) cos(h) (uniform in
-    u = alpha^-2 tan^2 / (1 + alpha^-2 tan^2), so narrow lobes are resolved too) of
-    (wi.h) / (mu cos h) * [F G2(wi, wo_r) + (1 - F) G2(wi, wo_t)]."""
+def _microfacet_grid(roughness, mu, n):
+    """The quadrature grid of single_scatter_albedo: n x n microfacet normals distributed
+    as D(h) cos(h) (uniform in u = alpha^-2 tan^2 / (1 + alpha^-2 tan^2), so narrow lobes are
+    resolved too, and in phi), seen from wi at cosine mu; returns alpha^2, the normals h,
+    wi, their cosines to wi and the weight (wi.h) / (mu cos h) that turns a mean over the
+    grid into one over normals seen from wi (0 where h faces away)."""
     alpha2 = roughness**4
     u = (np.arange(n) + 0.5) / n
     phi = (np.arange(n) + 0.5) / n * 2 * math.pi
@@ -96,8 +95,17 @@ def single_scatter_albedo(roughness, mu, eta=None, n=1500, f0=None):
     h = np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=-1)
     wi = np.array([math.sqrt(1.0 - mu * mu), 0.0, mu])
     cos_hi = h @ wi
-    visible = cos_hi > 0
-    weight = np.where(visible, cos_hi / (mu * cos_h), 0.0)
+    return alpha2, h, wi, cos_hi, np.where(cos_hi > 0, cos_hi / (mu * cos_h), 0.0)
+
+
+def single_scatter_albedo(roughness, mu, eta=None, n=1500, f0=None):
+    """Energy a GGX surface (alpha = roughness^2) returns for light from cosine mu: metal
+    with F = 1 (or, given `f0`, Schlick's Fresnel from F0: Tandem's and Cycles' metal, F82-tint
+    with a white tint), or with `eta` (n_incident / n_transmitted) glass, reflected plus refracted.
+    A midpoint quadrature over microfacet normals distributed as D(h) cos(h) (uniform in
+    u = alpha^-2 tan^2 / (1 + alpha^-2 tan^2), so narrow lobes are resolved too) of
+    (wi.h) / (mu cos h) * [F G2(wi, wo_r) + (1 - F) G2(wi, wo_t)]."""
+    alpha2, h, wi, cos_hi, weight = _microfacet_grid(roughness, mu, n)
     lambda_i = ggx_lambda(alpha2, mu)
 
     def g2(cos_o):
@@ -243,17 +251,8 @@ def layer_interpolation_mean(roughness, mu, ior, n=1500):
     between its F0 and 1, counting 0 where the reflection leaves below the surface.
     Midpoint quadrature over normals distributed as D(h) cos(h) (as single_scatter_albedo),
     weighted to the visible-normal density G1(wi) (wi.h) D(h) / mu."""
-    alpha2 = roughness**4
-    u = (np.arange(n) + 0.5) / n
-    phi = (np.arange(n) + 0.5) / n * 2 * math.pi
-    u, phi = np.meshgrid(u, phi, indexing="ij")
-    tan2 = alpha2 * u / (1.0 - u)
-    cos_h = 1.0 / np.sqrt(1.0 + tan2)
-    sin_h = np.sqrt(tan2) * cos_h
-    h = np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=-1)
-    wi = np.array([math.sqrt(1.0 - mu * mu), 0.0, mu])
-    cos_hi = h @ wi
-    density = np.where(cos_hi > 0, cos_hi / (mu * cos_h), 0.0) / (1.0 + ggx_lambda(alpha2, mu))
+    alpha2, h, wi, cos_hi, weight = _microfacet_grid(roughness, mu, n)
+    density = weight / (1.0 + ggx_lambda(alpha2, mu))
     above = (2.0 * cos_hi[..., None] * h - wi)[..., 2] > 0
     f0 = ((ior - 1.0) / (ior + 1.0)) ** 2
     s = np.clip((fresnel_dielectric(np.abs(cos_hi), 1.0 / ior) - f0) / (1.0 - f0), 0.0, 1.0)

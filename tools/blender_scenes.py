@@ -44,6 +44,22 @@ def _principled(
     return material
 
 
+def _emission_material(name, color, strength):
+    """A material whose surface is an Emission shader of `color` (RGB) and `strength`."""
+    material = bpy.data.materials.new(name)
+    if material.node_tree is None:  # Blender < 5 creates materials without nodes
+        material.use_nodes = True
+    tree = material.node_tree
+    for node in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
+        tree.nodes.remove(node)
+    emission = tree.nodes.new("ShaderNodeEmission")
+    emission.inputs["Color"].default_value = (*color, 1.0)
+    emission.inputs["Strength"].default_value = strength
+    output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    tree.links.new(emission.outputs["Emission"], output.inputs["Surface"])
+    return material
+
+
 def _add_mesh_object(name, vertices, faces, material):
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(vertices, [], faces)

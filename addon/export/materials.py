@@ -69,6 +69,14 @@ def _emission_sampled(material):
     return getattr(cycles, "emission_sampling", "AUTO") != "NONE"
 
 
+def _emitted(material, colour, strength, warnings):
+    """The radiance Color * Strength, with negative parts (which Tandem does not model) at 0."""
+    colour, strength = [float(c) for c in colour[:3]], float(strength)
+    if strength < 0.0 or min(colour) < 0.0:
+        warnings.append(f"material '{material.name}': negative emission is not modelled, clamped to 0")
+    return tuple(max(c, 0.0) * max(strength, 0.0) for c in colour)
+
+
 def _emission_surface(material, node, warnings):
     """An Emission shader: light of Color * Strength, nothing reflected."""
     linked = [name for name in ("Color", "Strength") if node.inputs[name].is_linked]
@@ -77,13 +85,9 @@ def _emission_surface(material, node, warnings):
             f"material '{material.name}': only unlinked Emission inputs are read so far; using the "
             f"unlinked values of {', '.join(linked)}"
         )
-    raw_strength, raw_colour = float(node.inputs["Strength"].default_value), node.inputs["Color"].default_value[:3]
-    if raw_strength < 0.0 or min(float(c) for c in raw_colour) < 0.0:
-        warnings.append(f"material '{material.name}': negative emission is not modelled, clamped to 0")
-    strength = max(raw_strength, 0.0)
     return SurfaceModel(
         base_color=(0.0, 0.0, 0.0),
-        emission=tuple(max(float(c), 0.0) * strength for c in raw_colour),
+        emission=_emitted(material, *(node.inputs[name].default_value for name in ("Color", "Strength")), warnings),
         emission_sampled=_emission_sampled(material),
     )
 
@@ -180,10 +184,6 @@ def surface_of(material, warnings, textures=None):
             f"material '{material.name}': only an Image Texture on the Base Color is read so far; using the "
             f"unlinked values of {', '.join(linked)}"
         )
-    raw_strength, raw_colour = float(values["Emission Strength"]), [float(c) for c in values["Emission Color"][:3]]
-    if raw_strength < 0.0 or min(raw_colour) < 0.0:
-        warnings.append(f"material '{material.name}': negative emission is not modelled, clamped to 0")
-    strength = max(raw_strength, 0.0)
     return SurfaceModel(
         base_color=base_color,
         base_color_texture=texture,
@@ -196,7 +196,7 @@ def surface_of(material, warnings, textures=None):
         multiscatter=multiscatter,
         specular_ior_level=max(float(values["Specular IOR Level"]), 0.0),
         specular_tint=tuple(max(c, 0.0) for c in specular_tint),
-        emission=tuple(max(c, 0.0) * strength for c in raw_colour),
+        emission=_emitted(material, values["Emission Color"], values["Emission Strength"], warnings),
         emission_sampled=_emission_sampled(material),
     )
 

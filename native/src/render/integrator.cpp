@@ -287,7 +287,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         if (m.is_emissive()) {
             // An emitter the ray's vertex also sampled as a light: weighted against that sample.
             float weight = 1.0f;
-            if (path.emitters_sampled && m.is_sampled_emitter()) {
+            if (path.bsdf_pdf > 0.0f && m.is_sampled_emitter()) {
                 const float light_pdf = emitters_.density(scene_, prim, wave.rays[i], hit.t);
                 if (light_pdf > 0.0f) weight = path.bsdf_pdf / (path.bsdf_pdf + light_pdf);
             }
@@ -302,6 +302,8 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
         const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
         const Vec3f base = shading_.base_color(m, prim, hit.u, hit.v);
+        RoughLobes lobes;
+        if (rough) lobes = RoughLobes::at(m, base, normalize(d), n, ns, !from_back);
         if (diffuse) {
             ShadePoint point;
             point.origin = offset_ray_origin(p, n);
@@ -310,11 +312,12 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.weight = path.throughput * base * m.diffuse_weight();
             if (m.has_specular_layer()) {
                 // Darkened by what its specular layer reflects, seen along the ray, to the
-                // normal the layer's lobe takes (RoughLobes::at).
+                // normal the layer's lobe takes (RoughLobes::at), with the lobe's
+                // multiscatter compensation where it has one (only rough lobes do).
                 const Vec3f wi = -normalize(d);
                 const Vec3f layer_normal = dot(ns, wi) > 0.0f ? ns : n;
-                point.weight = point.weight * m.specular_layer().base_weight(m.roughness, dot(layer_normal, wi),
-                                                                              m.is_multiscatter_specular_layer());
+                const Vec3f* scale = m.is_multiscatter_specular_layer() ? &lobes.layer_scale : nullptr;
+                point.weight = point.weight * m.specular_layer().base_weight(m.roughness, dot(layer_normal, wi), scale);
             }
             point.path = path;
             point.path.key = shading_key(m, path);
@@ -324,7 +327,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         if (rough) {
             GlossyPoint point;
             point.position = p;
-            point.lobes = RoughLobes::at(m, base, normalize(d), n, ns, !from_back);
+            point.lobes = lobes;
             point.path = path;
             point.path.key = shading_key(m, path);
             point.coherent = wave.coherent[i];
@@ -459,18 +462,17 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
         c.throughput = path.throughput * weight;
         if (child == kRefractionChild && lobes.refracts_straight()) {
             // A delta, which light sampling never meets: it sees emitters and lights as an ideal refraction.
-            c.emitters_sampled = 0;
+            c.bsdf_pdf = 0.0f;
             c.lights_seen = LightsSeen::Transmission;
         } else {
-            c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the glossy point drew its emitter sample
+            // The glossy point drew emitter and light samples, against which what it sees is weighted.
             c.bsdf_pdf = lobes.pdf(dir);
-            // and its light samples, against which the lights it sees are weighted
             c.lights_seen = child == kReflectionChild ? LightsSeen::SampledGlossy : LightsSeen::SampledTransmission;
         }
         ray = {offset_ray_origin(p, child == kReflectionChild ? ng : -ng), dir, 0.0f, kInfinity};
         return max_component(c.throughput) > 0.0f;
     }
-    c.emitters_sampled = 0;  // an ideal reflection or refraction: its vertex samples no emitter or light
+    c.bsdf_pdf = 0.0f;  // an ideal reflection or refraction: its vertex samples no emitter or light
     c.lights_seen = child == kReflectionChild ? LightsSeen::Glossy : LightsSeen::Transmission;
     const float eta = entering ? 1.0f / m.ior : m.ior;
     const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
@@ -650,8 +652,6 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const double at = std::min(static_cast<double>(p1) + static_cast<double>(p2) * kPickLow, 1.0 - kPickLow * kPickLow);
         return emitters_.sample(scene_, origin, at, u1, u2, sample);
     };
-    const bool bounces = plan_.has(RayType::DiffuseBounce);
-    auto glossy_child = [&](const PathVertex& path) { return spawns_rough_children(path); };
     for (const ShadePoint& point : s.points) {
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
@@ -662,15 +662,15 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         // a drawn direction below the surface, its mirror image's too), so that this sample
         // and the ray estimate the same light and their weights sum to 1.
         const float diffuse = cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
-        const bool gi_child = bounces && point.path.diffuse_depth < settings_.gi_bounces;
-        const float diffuse_weight = gi_child ? light_weight(sample.inverse_density, diffuse) : 1.0f;
+        const float diffuse_weight = spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
         Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
         if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
             if (max_component(f) > 0.0f) {
                 const float weight =
-                    glossy_child(glossy.path) ? light_weight(sample.inverse_density, glossy.lobes.pdf(wo)) : 1.0f;
+                    spawns_rough_children(glossy.path) ? light_weight(sample.inverse_density, glossy.lobes.pdf(wo))
+                                                       : 1.0f;
                 radiance += glossy.path.throughput * f * sample.radiance *
                             (dot(glossy.lobes.n, wo) * sample.inverse_density * weight);
             }
@@ -696,7 +696,8 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         if (!light_detail::faces(ns, ng, wo)) continue;
         const Vec3f f = lobes.eval(wo);
         if (!(max_component(f) > 0.0f)) continue;
-        const float weight = glossy_child(point.path) ? light_weight(sample.inverse_density, lobes.pdf(wo)) : 1.0f;
+        const float weight =
+            spawns_rough_children(point.path) ? light_weight(sample.inverse_density, lobes.pdf(wo)) : 1.0f;
         const Vec3f radiance =
             point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density * weight);
         if (!(max_component(radiance) > 0.0f)) continue;
@@ -704,9 +705,14 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
     }
 }
 
-// Whether a rough point's path goes on by a sampled reflection or refraction.
+// Whether a rough point's path goes on by a sampled reflection or refraction (make_child).
 bool Integrator::spawns_rough_children(const PathVertex& path) const {
     return plan_.has(RayType::Secondary) && path.specular_depth < settings_.max_depth;
+}
+
+// Whether a diffuse point's path goes on by a GI bounce (spawn_bounces).
+bool Integrator::spawns_bounce(const PathVertex& path) const {
+    return plan_.has(RayType::DiffuseBounce) && path.diffuse_depth < settings_.gi_bounces;
 }
 
 // The balance heuristic's weight of a light sample in direction wo at a rough point
@@ -817,9 +823,8 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
 // One cosine-weighted GI ray per diffuse point that has bounces left; its throughput is
 // the point's albedo weight (the cosine and 1/pi cancel against the sampling density).
 void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index, TileScratch& s) const {
-    if (!plan_.has(RayType::DiffuseBounce)) return;
     for (const ShadePoint& point : s.points) {
-        if (point.path.diffuse_depth >= settings_.gi_bounces) continue;
+        if (!spawns_bounce(point.path)) continue;
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::DiffuseBounce));
         float u1, u2;
@@ -830,7 +835,6 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
         const Vec3f dir = cosine_hemisphere(u1, u2, point.shading_normal, point.normal);
-        c.emitters_sampled = emitters_.empty() ? 0 : 1;  // the diffuse point drew its emitter sample
         c.bsdf_pdf = cosine_hemisphere_pdf(point.shading_normal, point.normal, normalize(dir));
         c.lights_seen = LightsSeen::None;  // and sampled the lights
         s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);

@@ -54,11 +54,13 @@ struct PathVertex {
     // A camera-line path that has not yet met the surface its depth and normal passes come
     // from (add_line_passes).
     std::uint8_t passes_pending = 0;
-    // The vertex this ray left drew a sample on the emitters (emitters.h): an emitter the
-    // ray hits adds its light weighted against that sample's (multiple importance sampling,
-    // the balance heuristic), with bsdf_pdf the density per solid angle with which the
-    // vertex sampled the ray's direction (which weighs the lights it sees too, LightsSeen).
-    std::uint8_t emitters_sampled = 0;
+    // The density per solid angle with which the vertex this ray left sampled its
+    // direction, where that vertex also lit itself by light and emitter samples (a diffuse
+    // or rough point): an emitter the ray hits adds its light weighted against that
+    // vertex's emitter sample (multiple importance sampling, the balance heuristic;
+    // emitters.h), and so do the lights it sees (LightsSeen). 0: the vertex sampled
+    // nothing (a camera ray, an ideal reflection or refraction), what the ray sees counts
+    // with its full weight.
     float bsdf_pdf = 0.0f;
     LightsSeen lights_seen = LightsSeen::None;
 };
@@ -182,6 +184,7 @@ private:
     void light_by_emitters(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum,
                            TileScratch& s) const;
     bool spawns_rough_children(const PathVertex& path) const;
+    bool spawns_bounce(const PathVertex& path) const;
     float glossy_light_weight(const Light& light, const LightSample& sample, const Vec3f& origin,
                               const GlossyPoint& point, const Vec3f& wo, bool seen) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,

@@ -99,15 +99,16 @@ struct SpecularLayer {
 
     // The weight left to the base below the layer seen from a direction at cosine `mu` to
     // the shading normal: 1 minus the largest channel of the layer's estimated albedo
-    // f0 + (1 - f0) S (Cycles' bsdf_microfacet_estimate_albedo), which with Multiscatter
-    // GGX carries the lobe's Fresnel darkening, scale * E, but not its energy gain 1 / E
-    // (Cycles' closure weight holds the one and not the other).
-    float base_weight(float roughness, float mu, bool multiscatter) const {
+    // f0 + (1 - f0) S (Cycles' bsdf_microfacet_estimate_albedo). With Multiscatter GGX
+    // (`multiscatter_scale`: the lobe's factor at (roughness, mu), RoughLobes::layer_scale;
+    // null without it) the albedo carries the lobe's Fresnel darkening, scale * E, but not
+    // its energy gain 1 / E (Cycles' closure weight holds the one and not the other).
+    float base_weight(float roughness, float mu, const Vec3f* multiscatter_scale) const {
         const float s = GgxSpecularLayerTable::get().mean_interpolation(roughness, mu, eta);
         Vec3f albedo = f0 + (Vec3f(1.0f) - f0) * s;
-        if (multiscatter) {
+        if (multiscatter_scale) {
             const float e = GgxAlbedoTable::get().directional(roughness, mu);
-            if (e > 0.0f) albedo = albedo * multiscatter_scale(roughness, mu) * e;
+            if (e > 0.0f) albedo = albedo * *multiscatter_scale * e;
         }
         const float left = 1.0f - max_component(albedo);
         return left > 0.0f ? std::min(left, 1.0f) : 0.0f;
