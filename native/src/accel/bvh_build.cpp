@@ -451,6 +451,29 @@ bool centroids_coincide(const Box4& centroids) {
     return !(std::max(e[0], std::max(e[1], e[2])) > 0.0f);
 }
 
+double half_area_in_double(const BvhNode& node) {
+    double e[3];
+    for (int a = 0; a < 3; ++a) e[a] = std::max(0.0, static_cast<double>(node.upper[a]) - node.lower[a]);
+    return e[0] * e[1] + e[1] * e[2] + e[2] * e[0];
+}
+
+// The SAH cost of a tree (BvhTopology::sah_cost) summed node by node: each node's cost
+// weighted by its area, divided by the root's at the end; a root without area weights
+// every node 1 (children lie inside their parent, so none of them has area either).
+struct SahCostSum {
+    double area_weighted = 0.0, unweighted = 0.0;
+
+    void add(const BvhNode& node, float cost) {
+        area_weighted += half_area_in_double(node) * cost;
+        unweighted += cost;
+    }
+    double cost(const BvhNode& root) const {
+        if (root.bounds().empty()) return 0.0;
+        const double root_area = half_area_in_double(root);
+        return root_area > 0.0 ? area_weighted / root_area : unweighted;
+    }
+};
+
 // The builder's settings, clamped, and the SAH termination test.
 struct BuildParams {
     int bins;
@@ -490,10 +513,16 @@ struct BuildParams {
 };
 
 // Fills the flattened node array in depth-first order (children adjacent, the left
-// subtree first) and keeps the leaf statistics.
+// subtree first) and keeps the leaf statistics and the tree's SAH cost, summed as each node
+// is decided while its box is still in the cache (a pass over the finished array read it
+// back from memory: 3 % of conference's build).
 struct NodeWriter {
     BvhTopology topo;
     double leaf_depth_sum = 0.0;
+    float traversal_cost, intersection_cost;
+    SahCostSum sah;
+
+    NodeWriter(float traversal, float intersection) : traversal_cost(traversal), intersection_cost(intersection) {}
 
     void make_leaf(std::uint32_t node, std::uint32_t first, std::uint32_t count, std::uint32_t depth) {
         topo.nodes[node].first = first;
@@ -501,6 +530,7 @@ struct NodeWriter {
         ++topo.leaves;
         leaf_depth_sum += depth;
         topo.max_depth = std::max(topo.max_depth, depth);
+        sah.add(topo.nodes[node], intersection_cost * static_cast<float>(count));
     }
     // Returns the left child's index; the right child's is one more.
     std::uint32_t make_children(std::uint32_t node, const Box4& left_bounds, const Box4& right_bounds) {
@@ -511,6 +541,7 @@ struct NodeWriter {
         store_box(right_bounds, topo.nodes[left + 1]);
         topo.nodes[node].first = left;
         topo.nodes[node].count = 0;
+        sah.add(topo.nodes[node], traversal_cost);
         return left;
     }
 };
@@ -717,7 +748,11 @@ private:
 class BvhBuilder {
 public:
     BvhBuilder(std::vector<PrimRef>& refs, const BvhBuildConfig& config)
-        : refs_(refs.data()), params_(config), cancel_(config.cancel), small_(params_, out_) {}
+        : refs_(refs.data()),
+          params_(config),
+          cancel_(config.cancel),
+          out_(config.traversal_cost, config.intersection_cost),
+          small_(params_, out_) {}
 
     BvhTopology build(std::uint32_t count, const Box4& bounds, const Box4& centroids) {
         reserve_with_huge_pages(out_.topo.nodes, 2 * static_cast<std::size_t>(count) - 1);
@@ -741,6 +776,7 @@ public:
         }
         BvhTopology& topo = out_.topo;
         topo.mean_leaf_depth = topo.leaves ? out_.leaf_depth_sum / static_cast<double>(topo.leaves) : 0.0;
+        topo.sah_cost = out_.sah.cost(topo.nodes[0]);
         return std::move(topo);
     }
 
@@ -810,10 +846,17 @@ struct PrimRefArray {
 
     explicit PrimRefArray(std::size_t count) { reserve_with_huge_pages(refs, count); }
     void add(const BBox& box, std::uint32_t prim) {
-        refs.push_back({{box.lower.x, box.lower.y, box.lower.z}, prim, {box.upper.x, box.upper.y, box.upper.z}});
-        // From the box, not read back from the reference just stored: a vector load of
-        // data written as scalars waits for the stores to drain (no store forwarding).
-        const vfloat4 lo(box.lower.x, box.lower.y, box.lower.z, 0.0f), hi(box.upper.x, box.upper.y, box.upper.z, 0.0f);
+        add(vfloat4(box.lower.x, box.lower.y, box.lower.z, 0.0f), vfloat4(box.upper.x, box.upper.y, box.upper.z, 0.0f),
+            prim);
+    }
+    // A box whose lane 3 is 0 in both corners.
+    void add(vfloat4 lo, vfloat4 hi, std::uint32_t prim) {
+        float corners[8];
+        lo.store(corners);
+        hi.store(corners + 4);
+        PrimRef& ref = refs.emplace_back();
+        std::memcpy(&ref, corners, sizeof ref);  // the layout of PrimRef; lane 3 of `hi` is its `zero`
+        ref.prim = prim;
         bounds.grow(lo, hi);
         centroids.grow(centroid_of(lo, hi));
     }
@@ -846,25 +889,7 @@ void gather_leaf_triangles(std::span<const Vec3f> vertices, std::span<const std:
     }
 }
 
-double half_area_in_double(const BvhNode& node) {
-    double e[3];
-    for (int a = 0; a < 3; ++a) e[a] = std::max(0.0, static_cast<double>(node.upper[a]) - node.lower[a]);
-    return e[0] * e[1] + e[1] * e[2] + e[2] * e[0];
-}
-
 }  // namespace
-
-double bvh_sah_cost(std::span<const BvhNode> nodes, float traversal_cost, float intersection_cost) {
-    if (nodes.empty() || nodes[0].bounds().empty()) return 0.0;
-    const double root_area = half_area_in_double(nodes[0]);
-    double cost = 0.0;
-    for (const BvhNode& node : nodes) {
-        // Children lie inside their parent, so a root without area has none below it either.
-        const double weight = root_area > 0.0 ? half_area_in_double(node) / root_area : 1.0;
-        cost += weight * (node.is_leaf() ? intersection_cost * node.count : traversal_cost);
-    }
-    return cost;
-}
 
 BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildConfig& config) {
     PrimRefArray input(prim_boxes.size());
@@ -882,12 +907,12 @@ Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> in
     // Reserved and appended rather than sized: no pass that zeroes the arrays before they
     // are written.
     PrimRefArray input(tri_count);
+    const auto vertex = [&](std::size_t k) { return vfloat4::load3(&vertices[indices[k]].x); };
     for (std::size_t i = 0; i < tri_count; ++i) {
-        BBox box;
-        box.grow(vertices[indices[3 * i + 0]]);
-        box.grow(vertices[indices[3 * i + 1]]);
-        box.grow(vertices[indices[3 * i + 2]]);
-        input.add(box, static_cast<std::uint32_t>(i));
+        // BBox::grow's min/max, in the same operand order, on whole vertices at once.
+        const vfloat4 p0 = vertex(3 * i), p1 = vertex(3 * i + 1), p2 = vertex(3 * i + 2);
+        input.add(vmin(vmin(vmin(vfloat4(kInfinity), p0), p1), p2), vmax(vmax(vmax(vfloat4(-kInfinity), p0), p1), p2),
+                  static_cast<std::uint32_t>(i));
     }
     BvhTopology topo = build_over_refs(input, config);
     const std::vector<PrimRef>& refs = input.refs;
@@ -907,7 +932,7 @@ Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> in
     s.max_depth = topo.max_depth;
     s.mean_leaf_depth = topo.mean_leaf_depth;
     s.mean_tris_per_leaf = topo.leaves ? static_cast<double>(tri_count) / static_cast<double>(topo.leaves) : 0.0;
-    s.sah_cost = bvh_sah_cost(bvh.nodes, config.traversal_cost, config.intersection_cost);
+    s.sah_cost = topo.sah_cost;
     return bvh;
 }
 

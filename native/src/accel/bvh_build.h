@@ -44,6 +44,12 @@ struct BvhTopology {
     std::uint32_t max_depth = 0;
     double mean_leaf_depth = 0.0;
     std::uint64_t leaves = 0;
+    // The tree's SAH cost: traversal_cost per interior node and intersection_cost per leaf
+    // triangle, each weighted by its box's surface area relative to the root's (the
+    // probability that a random ray through the root visits it). Areas are taken in double
+    // so that boxes spanning most of the float range neither overflow nor give NaN; a root
+    // without area (every triangle on one point or line) weights every node by 1.
+    double sah_cost = 0.0;
 };
 
 BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildConfig& config = {});
@@ -52,13 +58,6 @@ BvhTopology build_bvh_topology(std::span<const BBox> prim_boxes, const BvhBuildC
 // leaf triangles. Records the build time and sizes in Bvh::stats.
 Bvh build_bvh(std::span<const Vec3f> vertices, std::span<const std::uint32_t> indices,
               const BvhBuildConfig& config = {});
-
-// The SAH cost of a built tree: traversal_cost per interior node and intersection_cost per
-// leaf triangle, each weighted by its box's surface area relative to the root's (the
-// probability that a random ray through the root visits it). Areas are taken in double so
-// that boxes spanning most of the float range neither overflow nor give NaN; a root without
-// area (every triangle on one point or line) weights every node by 1.
-double bvh_sah_cost(std::span<const BvhNode> nodes, float traversal_cost, float intersection_cost);
 
 // Upper bound on BvhBuildConfig::max_leaf_size: kernels keep per-leaf scratch on the stack.
 constexpr std::uint32_t kMaxLeafTriangles = 32;

@@ -77,6 +77,11 @@ struct vfloat4 {
     TANDEM_SIMD_INLINE vfloat4(float s) : m(_mm_set1_ps(s)) {}  // NOLINT: broadcast is the natural conversion
     TANDEM_SIMD_INLINE vfloat4(float a, float b, float c, float d) : m(_mm_setr_ps(a, b, c, d)) {}
     TANDEM_SIMD_INLINE static vfloat4 load(const float* p) { return vfloat4(_mm_loadu_ps(p)); }
+    // (p[0], p[1], p[2], 0), reading exactly three floats (a Vec3f at the end of its array).
+    TANDEM_SIMD_INLINE static vfloat4 load3(const float* p) {
+        const __m128 xy = _mm_castsi128_ps(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p)));
+        return vfloat4(_mm_movelh_ps(xy, _mm_load_ss(p + 2)));
+    }
     TANDEM_SIMD_INLINE void store(float* p) const { _mm_storeu_ps(p, m); }
     TANDEM_SIMD_INLINE float operator[](int i) const {
         alignas(16) float v[4];
@@ -171,6 +176,7 @@ struct vfloat4 {
     vfloat4(float s) : v{s, s, s, s} {}  // NOLINT
     vfloat4(float a, float b, float c, float d) : v{a, b, c, d} {}
     static vfloat4 load(const float* p) { return {p[0], p[1], p[2], p[3]}; }
+    static vfloat4 load3(const float* p) { return {p[0], p[1], p[2], 0.0f}; }
     void store(float* p) const {
         for (int i = 0; i < 4; ++i) p[i] = v[i];
     }
