@@ -211,6 +211,19 @@ def test_emission_shader_is_exported_as_an_emitter_and_its_sampling_setting_is_r
     assert not arrays["emission_sampling"][index]
 
 
+def test_bump_map_correction_is_exported_per_material():
+    """Cycles' Bump Map Correction (on by default) goes to the native materials as it is set."""
+    plane_under_light()
+    material = bpy.data.objects["Plane"].data.materials[0]
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    index = exported.materials.names.index(material.name)
+    assert exported.materials.arrays()["bump_map_correction"][index]
+    material.cycles.use_bump_map_correction = False
+    arrays = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).materials.arrays()
+    # The default material (index 0) keeps Cycles' default.
+    assert not arrays["bump_map_correction"][index] and arrays["bump_map_correction"][0]
+
+
 def test_object_ray_visibility_is_reported_as_not_modelled():
     plane_under_light()
     assert not [w for w in export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).warnings if "visibility" in w]

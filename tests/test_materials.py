@@ -988,3 +988,44 @@ def test_roughness_and_alpha_outside_0_1_raise_value_error(name, value):
     vertices, indices = grid(2)
     with pytest.raises(ValueError, match=name):
         make_job(vertices, indices, 8, 8, **{name: value if name == "pass_alpha_threshold" else f32([value])})
+
+
+def _schlick(f0, cos):
+    return np.asarray(f0) + (1.0 - np.asarray(f0)) * (1.0 - cos) ** 5
+
+
+@pytest.mark.parametrize("correction", [True, False])
+def test_a_mirror_with_bent_normals_reflects_about_the_corrected_normal(correction):
+    """A mirror seen straight down, its shading normals bent 60 degrees from the facet's:
+    their mirror image of the view points 30 degrees into the surface. With Bump Map
+    Correction (Cycles' default) the lobes take the normal in the same plane turned just
+    far enough that the reflection leaves at cosine t = min(0.9 * 1, 0.01) = 0.01 to the
+    facet's normal (solved here independently: the half angle of arccos t), so the pixel
+    shows the world times Schlick's Fresnel at that normal; without it, the mirror image
+    about the bent normal, which enters the surface, gives way to the facet's, at the bent
+    normal's cosine 0.5."""
+    vertices, indices = grid(2, size=4.0)
+    bent = np.array([math.sin(math.radians(60.0)), 0.0, math.cos(math.radians(60.0))], np.float32)
+    orange, world = (0.9, 0.5, 0.2), np.array([0.25, 0.5, 1.0])
+    job = make_job(
+        vertices,
+        indices,
+        8,
+        8,
+        lights=[],
+        albedo=orange,
+        metallic=f32([1.0]),
+        world_color=tuple(world),
+        corner_normals=np.tile(bent, (3 * len(indices), 1)),
+        bump_map_correction=[correction],
+        samples=1,
+    )
+    rgb = render_image(job, 8, 8)[0][..., :3]
+    cos = math.cos(0.5 * math.acos(0.01)) if correction else 0.5
+    assert np.allclose(rgb, world * _schlick(orange, cos), rtol=2e-5), (rgb[0, 0], world * _schlick(orange, cos))
+
+
+def test_bump_map_correction_must_be_booleans():
+    vertices, indices = grid(2, size=4.0)
+    with pytest.raises(ValueError, match="bump_map_correction"):
+        make_job(vertices, indices, 8, 8, bump_map_correction=np.array([0.5], np.float32))

@@ -250,3 +250,49 @@ def test_film_alpha_through_an_alpha_plane_matches_cycles(tmp_path):
     assert abs(cycles[over_sky][:, 3].mean() - 0.5) < 0.005 and np.allclose(cycles[over_sky][:, 3], 0.5, atol=0.05)
     m = MEASURED.compare("film alpha", tandem[..., :3], cycles[..., :3])
     assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+
+
+# A low-poly sphere shaded smooth: near its outline the interpolated normals lean far
+# from the facets', so the mirror image of the view about them points into the surface.
+LOW_POLY_SEGMENTS = 12
+SPHERE_WORLD = (0.3, 0.3, 0.3)
+ORANGE = (0.9, 0.5, 0.2)
+
+
+@pytest.mark.parametrize(
+    ("case", "color", "metallic", "roughness", "level"),
+    [
+        ("mirror", ORANGE, 1.0, 0.0, 0.0),
+        ("rough metal", ORANGE, 1.0, 0.3, 0.0),
+        # Black, so that the layer is the whole surface: over a lit base, Cycles' choice of
+        # one closure per bounce would tint the layer's reflection of the world by the base
+        # (_emissive_walls).
+        ("black plastic", (0.0, 0.0, 0.0), 0.0, 0.3, 0.5),
+    ],
+)
+def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness, level, tmp_path):
+    """Cycles' Bump Map Correction (on by default) turns the specular lobes' normal toward
+    the facet's where it would reflect the view into the surface. A 12-segment sphere shaded
+    smooth in a grey world: an orange mirror (which reflects only the world), orange rough
+    metal and black plastic lit by an area light. The means are taken over the sphere's
+    pixels, whose outline is where the correction acts."""
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.6)
+    material = blender_scenes._principled(
+        "Sphere", color, metallic=metallic, roughness=roughness, specular_ior_level=level
+    )
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=LOW_POLY_SEGMENTS, ring_count=LOW_POLY_SEGMENTS // 2, radius=1.0)
+    sphere = bpy.context.active_object
+    sphere.data.materials.append(material)
+    blender_scenes.shade_smooth(sphere)
+    blender_scenes._set_world(SPHERE_WORLD)
+    # Reflected, not lighting the base: Tandem's world lights surfaces only through AO and GI rays.
+    bpy.context.scene.world.cycles_visibility.diffuse = False
+    if roughness > 0.0:
+        helpers.add_light("AREA", (2.0, 1.0, 3.0), (-0.3, 0.6, 0.0), glossy=True, energy=300.0, size=1.0)
+    tandem, cycles = helpers.render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1
+    )
+    on_sphere = np.abs(cycles - np.array(SPHERE_WORLD)).max(axis=-1) > 1e-3
+    assert on_sphere.mean() > 0.3  # the sphere fills the middle of the view
+    m = MEASURED.compare(f"low-poly {case}", tandem, cycles, on_sphere)
+    assert m["mean_error"] < 0.005, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"

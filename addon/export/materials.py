@@ -42,6 +42,8 @@ class SurfaceModel:
     specular_tint: tuple = (1.0, 1.0, 1.0)
     emission: tuple = (0.0, 0.0, 0.0)  # radiance: Emission Color * Emission Strength
     emission_sampled: bool = True  # its triangles are sampled as lights (Cycles' Emission Sampling)
+    # Cycles' Bump Map Correction: the specular lobes' normal turned where it reflects too low.
+    bump_map_correction: bool = True
     base_color_texture: int = -1  # index into the texture table, or -1
     uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
 
@@ -67,6 +69,12 @@ def _emission_sampled(material):
     # depsgraph update (changing it tags nothing for re-evaluation).
     cycles = getattr(getattr(material, "original", material), "cycles", None)
     return getattr(cycles, "emission_sampling", "AUTO") != "NONE"
+
+
+def _bump_map_correction(material):
+    """Cycles' per-material Bump Map Correction (on by default), read like Emission Sampling."""
+    cycles = getattr(getattr(material, "original", material), "cycles", None)
+    return bool(getattr(cycles, "use_bump_map_correction", True))
 
 
 def _emitted(material, colour, strength, warnings):
@@ -198,6 +206,7 @@ def surface_of(material, warnings, textures=None):
         specular_tint=tuple(max(c, 0.0) for c in specular_tint),
         emission=_emitted(material, values["Emission Color"], values["Emission Strength"], warnings),
         emission_sampled=_emission_sampled(material),
+        bump_map_correction=_bump_map_correction(material),
     )
 
 
@@ -260,6 +269,7 @@ class MaterialTable:
             "specular_ior_level": column("specular_ior_level"),
             "specular_tint": column("specular_tint", 3),
             "emission_sampling": np.array([s.emission_sampled for s in self.surfaces], dtype=bool),
+            "bump_map_correction": np.array([s.bump_map_correction for s in self.surfaces], dtype=bool),
         }
         if self.has_textures:
             arrays["textures"] = self.textures.entries

@@ -240,6 +240,7 @@ struct MaterialInputs {
     nb::handle metallic, transmission, ior, roughness, alpha, emission, multiscatter;
     nb::handle specular_ior_level, specular_tint;  // the specular layer over the base
     nb::handle emission_sampling;                  // emissive triangles sampled as lights
+    nb::handle bump_map_correction;                // specular lobes' normal turned where it reflects too low
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
 };
 
@@ -279,6 +280,10 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
     if (!in.emission_sampling.is_none()) {
         const std::vector<std::uint8_t> on = bool_per_row(in.emission_sampling, "emission_sampling", count);
         for (std::size_t m = 0; m < count; ++m) materials[m].emission_sampled = on[m] != 0;
+    }
+    if (!in.bump_map_correction.is_none()) {
+        const std::vector<std::uint8_t> on = bool_per_row(in.bump_map_correction, "bump_map_correction", count);
+        for (std::size_t m = 0; m < count; ++m) materials[m].bump_map_correction = on[m] != 0;
     }
     per_material(in.ior, "ior", [](Material& mat, float ior, std::size_t m) {
         // Blender's IOR sockets accept [1, 1000]; below 1 or non-finite is not a medium.
@@ -936,7 +941,7 @@ NB_MODULE(tandem_core, m) {
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
-                std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                nb::handle bump_map_correction, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
@@ -945,7 +950,7 @@ NB_MODULE(tandem_core, m) {
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
-                      specular_tint, emission_sampling, textures, base_color_texture, corner_uvs},
+                      specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs},
                      triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -958,7 +963,7 @@ NB_MODULE(tandem_core, m) {
              "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
              "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
-             "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "bump_map_correction"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -970,7 +975,9 @@ NB_MODULE(tandem_core, m) {
              "GGX), specular_ior_level (Principled Specular IOR Level of the dielectric layer over the base, F0 = "
              "F0(ior) * 2 * level; default 0: no layer; Blender's 0.5) (M,), specular_tint (M, 3), "
              "emission (M, 3) and emission_sampling (bools, default all: emissive triangles sampled as lights, "
-             "Cycles' Emission Sampling; off: only rays that hit them see them) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
+             "Cycles' Emission Sampling; off: only rays that hit them see them) (M,), bump_map_correction (bools, default all: "
+             "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
+             "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
              "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "

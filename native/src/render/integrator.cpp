@@ -315,7 +315,8 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
                 // normal the layer's lobe takes (RoughLobes::at), with the lobe's
                 // multiscatter compensation where it has one (only rough lobes do).
                 const Vec3f wi = -normalize(d);
-                const Vec3f layer_normal = dot(ns, wi) > 0.0f ? ns : n;
+                const Vec3f specular = m.specular_normal(n, wi, ns);
+                const Vec3f layer_normal = dot(specular, wi) > 0.0f ? specular : n;
                 const Vec3f* scale = m.is_multiscatter_specular_layer() ? &lobes.layer_scale : nullptr;
                 point.weight = point.weight * m.specular_layer().base_weight(m.roughness, dot(layer_normal, wi), scale);
             }
@@ -445,12 +446,12 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const Vec3f ng_outward = normalize(scene_.geometric_normal(prim));
     const bool entering = dot(d, ng_outward) < 0.0f;
     const Vec3f ng = entering ? ng_outward : -ng_outward;  // faces the ray
-    const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, ng);
+    const Vec3f ns_interpolated = shading_.shading_normal(prim, hit.u, hit.v, ng);
     const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
     const Vec3f tint = shading_.base_color(m, prim, hit.u, hit.v);
     if (m.is_rough()) {
         // One GGX normal per hit, from the vertex's own stream, for both children.
-        const RoughLobes lobes = RoughLobes::at(m, tint, d, ng, ns, entering);
+        const RoughLobes lobes = RoughLobes::at(m, tint, d, ng, ns_interpolated, entering);
         const SampleStream stream(settings_.seed, image_pixel(tile, path.pixel),
                                   stream_key(shading_key(m, path), SampleUse::MicrofacetNormal));
         float u1, u2;
@@ -474,6 +475,8 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     }
     c.bsdf_pdf = 0.0f;  // an ideal reflection or refraction: its vertex samples no emitter or light
     c.lights_seen = child == kReflectionChild ? LightsSeen::Glossy : LightsSeen::Transmission;
+    // Ideal lobes are specular lobes: they take the material's specular normal.
+    const Vec3f ns = m.specular_normal(ng, -d, ns_interpolated);
     const float eta = entering ? 1.0f / m.ior : m.ior;
     const float cos_i = std::clamp(-dot(d, ns), 0.0f, 1.0f);
     const float fresnel = m.glass_weight() > 0.0f ? fresnel_dielectric(cos_i, eta) : 0.0f;

@@ -38,14 +38,16 @@ struct RoughLobes {
     float g1_i = 1.0f;    // Smith's G1 of wi, for pdf
 
     // The lobes of material `m` (rough: Material::is_rough) at a hit of a ray with unit
-    // direction `d`; `ng` and `ns` face the ray, `base` is the base colour there. A shading
-    // normal that wi lies below (possible with interpolated normals) gives way to ng.
+    // direction `d`; `ng` and `ns` face the ray, `base` is the base colour there. The lobes
+    // take the material's specular normal (Material::specular_normal); one that wi still
+    // lies below (bump map correction off) gives way to ng.
     static RoughLobes at(const Material& m, const Vec3f& base, const Vec3f& d, const Vec3f& ng, const Vec3f& ns,
                          bool entering) {
         RoughLobes lobes;
         lobes.wi = -d;
         lobes.ng = ng;
-        lobes.n = dot(ns, lobes.wi) > 0.0f ? ns : ng;
+        const Vec3f specular = m.specular_normal(ng, lobes.wi, ns);
+        lobes.n = dot(specular, lobes.wi) > 0.0f ? specular : ng;
         lobes.alpha = ggx_alpha(m.roughness);
         lobes.alpha2 = lobes.alpha * lobes.alpha;
         lobes.metal = m.metal_weight();

@@ -58,6 +58,35 @@ inline float cosine_hemisphere_pdf(const Vec3f& n, const Vec3f& ng, const Vec3f&
 // Mirror direction of `d` about the unit normal `n`.
 inline Vec3f reflect(const Vec3f& d, const Vec3f& n) { return d - n * (2.0f * dot(d, n)); }
 
+// The normal the specular lobes take at a shading normal `n` (unit; bent by interpolation
+// or a map) where the mirror image of the view direction `wi` (unit, above the geometric
+// normal `ng`) would leave the surface too low: `n` turned toward `ng`, in their common
+// plane, just far enough that the mirror image of wi makes a cosine of
+// t = min(0.9 wi.ng, 0.01) with ng, as Cycles does (its Bump Map Correction, on by
+// default: ensure_valid_specular_reflection). Unchanged where the mirror image already
+// clears t. In the frame z = ng, x = n's part across ng, the turned normal (x, z) with
+// x^2 + z^2 = 1 must satisfy 2 (wi.n') z - wi_z = t; squaring gives a quadratic in z^2,
+// 4 a z^4 - 2 b z^2 + c = 0 with a = wi_x^2 + wi_z^2, b = 2 (a + wi_z t), c = (t + wi_z)^2,
+// of whose two roots the sign of wi_x picks the one that solves the unsquared equation.
+inline Vec3f valid_specular_normal(const Vec3f& ng, const Vec3f& wi, const Vec3f& n) {
+    const float wi_z = dot(wi, ng);
+    // Reflections may always leave at least as low as the view arrives (Cycles' threshold).
+    const float threshold = std::min(0.9f * wi_z, 0.01f);
+    const Vec3f mirrored = n * (2.0f * dot(n, wi)) - wi;
+    if (dot(mirrored, ng) >= threshold) return n;
+    const Vec3f across = n - ng * dot(n, ng);
+    const float across_length = std::sqrt(dot(across, across));
+    const Vec3f x = across_length > 0.0f ? across / across_length : n;
+    const float wi_x = dot(wi, x);
+    const float a = wi_x * wi_x + wi_z * wi_z;
+    if (!(a > 0.0f)) return n;  // wi along ng's plane and across n's turn: nothing to solve
+    const float b = 2.0f * (a + wi_z * threshold);
+    const float c = (threshold + wi_z) * (threshold + wi_z);
+    const float root = std::sqrt(std::max(0.0f, b * b - 4.0f * a * c));
+    const float z2 = 0.25f * (wi_x < 0.0f ? b + root : b - root) / a;
+    return x * std::sqrt(std::max(0.0f, 1.0f - z2)) + ng * std::sqrt(std::max(0.0f, z2));
+}
+
 // Unpolarised Fresnel reflectance of a smooth dielectric boundary, for the cosine of the
 // incident angle (> 0) and eta = n_incident / n_transmitted; 1 under total internal reflection.
 // (In double too, for the albedo tables' quadratures.)

@@ -9,6 +9,7 @@
 #include "../core/vec.h"
 #include "lights.h"
 #include "microfacet.h"
+#include "scatter.h"
 #include "specular_layer.h"
 #include "texture.h"
 
@@ -42,6 +43,10 @@ struct Material {
     // Index into ShadingInputs::textures of an image on the base colour (which then
     // multiplies it), or -1.
     std::int32_t base_color_texture = -1;
+    // Cycles' Bump Map Correction (on by default): the specular lobes take a shading normal
+    // turned toward the geometric one where their mirror image of the view would leave
+    // the surface too low (valid_specular_normal); the diffuse base keeps it as it is.
+    bool bump_map_correction = true;
 
     // Lobe weights. With alpha 1 each is exactly what it was before alpha existed
     // (x * 1.0f == x), so opaque scenes render bit for bit as they did.
@@ -72,6 +77,11 @@ struct Material {
     bool is_multiscatter_specular_layer() const { return multiscatter && is_rough() && has_specular_layer(); }
     bool is_transparent() const { return alpha < 1.0f; }
     bool is_emissive() const { return alpha > 0.0f && max_component(emission) > 0.0f; }
+    // The normal of the specular lobes at shading normal `ns`, geometric normal `ng` (both
+    // facing the ray) and unit view direction `wi`; `ns` itself for flat shading (ns == ng).
+    Vec3f specular_normal(const Vec3f& ng, const Vec3f& wi, const Vec3f& ns) const {
+        return bump_map_correction && !(ns == ng) ? valid_specular_normal(ng, wi, ns) : ns;
+    }
     bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
 
 private:
