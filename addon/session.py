@@ -88,6 +88,7 @@ def render_frame(engine, depsgraph):
         lights=exported.lights.arrays(),
         world_color=exported.world_color,
         corner_normals=exported.mesh.corner_normals,
+        terminator_offset=exported.mesh.terminator_offset,
         corner_uvs=exported.mesh.corner_uvs,
         samples=settings.samples,
         time_limit=settings.time_limit,

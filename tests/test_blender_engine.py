@@ -232,6 +232,21 @@ def test_object_ray_visibility_is_reported_as_not_modelled():
     assert len(notes) == 1 and "'Plane'" in notes[0], notes
 
 
+def test_shadow_terminator_geometry_offset_is_exported_per_triangle():
+    """Each triangle carries its object's Geometry Offset (Cycles' 0.1 by default); the
+    Shading Offset, not modelled, is reported."""
+    plane_under_light()
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    assert exported.mesh.terminator_offset.shape == (exported.mesh.triangle_count,)
+    assert np.allclose(exported.mesh.terminator_offset, 0.1)
+    plane = bpy.data.objects["Plane"]
+    plane.shadow_terminator_geometry_offset = 0.3
+    plane.shadow_terminator_shading_offset = 0.2
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
+    assert np.allclose(exported.mesh.terminator_offset, 0.3)
+    assert [w for w in exported.warnings if "shading offset" in w and "'Plane'" in w], exported.warnings
+
+
 def test_principled_roughness_and_alpha_are_exported_and_linked_ones_warned():
     plane_under_light()
     material = bpy.data.materials["Grey"]

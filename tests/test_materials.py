@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from meshes import grid, merge
+from meshes import grid, merge, uv_sphere
 from render_inputs import make_job, mean_and_standard_error, ortho_down_camera, render_image, render_with_passes
 from test_coupled import SHOWCASE_MATERIALS, perspective_camera, render_showcase
 
@@ -1029,3 +1029,58 @@ def test_bump_map_correction_must_be_booleans():
     vertices, indices = grid(2, size=4.0)
     with pytest.raises(ValueError, match="bump_map_correction"):
         make_job(vertices, indices, 8, 8, bump_map_correction=np.array([0.5], np.float32))
+
+
+def _low_poly_sphere_job(terminator_offset, smooth=True, **kwargs):
+    """A 12-segment sphere lit from the side (its terminator in view from above), shaded with
+    smooth normals (the vertex directions) or its facets' own."""
+    vertices, indices = uv_sphere((0.0, 0.0, 0.0), 1.0, 6, 12)
+    corners = vertices[indices.reshape(-1)]
+    if smooth:
+        normals = corners / np.linalg.norm(corners, axis=1, keepdims=True)
+    else:
+        a, b, c = (corners[k::3] for k in range(3))
+        facets = np.cross(b - a, c - a)
+        normals = np.repeat(facets / np.linalg.norm(facets, axis=1, keepdims=True), 3, axis=0)
+    offsets = (
+        {} if terminator_offset is None else {"terminator_offset": np.full(len(indices), terminator_offset, np.float32)}
+    )
+    return make_job(
+        vertices,
+        indices,
+        48,
+        48,
+        camera=ortho_down_camera(half_size=1.2),
+        lights=[((3.0, 0.0, 0.4), (20.0, 20.0, 20.0))],
+        corner_normals=normals.astype(np.float32),
+        **offsets,
+        **kwargs,
+    )
+
+
+def test_shadow_terminator_offset_lights_what_the_round_surface_sees():
+    """On a coarse smooth-shaded sphere a light just below a facet's plane is above the round
+    surface its normals describe: with a Geometry Offset the shadow ray leaves from that
+    surface and gets past the facet's edge. So the offset only adds light (a convex sphere
+    shadows nothing that its facets let through), near the terminator only, and on flat
+    facets, whose round surface is the facet itself, it changes nothing."""
+    images = {offset: render_image(_low_poly_sphere_job(offset, samples=1), 48, 48)[0] for offset in (None, 0.0, 0.1)}
+    assert np.array_equal(images[None], images[0.0])
+    gained = images[0.1][..., :3] - images[None][..., :3]
+    assert gained.min() >= 0.0 and gained.max() > 0.0
+    changed = np.abs(gained).max(axis=-1) > 0.0
+    lit = images[None][..., :3].max(axis=-1) > 0.0
+    # The terminator's rim: of the lit pixels, the few near the shadow's edge.
+    assert 0 < changed.sum() < 0.25 * lit.sum(), (changed.sum(), lit.sum())
+    flat = {
+        offset: render_image(_low_poly_sphere_job(offset, smooth=False, samples=1), 48, 48)[0] for offset in (None, 0.1)
+    }
+    assert np.array_equal(flat[None], flat[0.1])
+
+
+@pytest.mark.parametrize("bad", ["too few", "above 1"])
+def test_terminator_offset_must_be_one_factor_per_triangle(bad):
+    vertices, indices = grid(2, size=4.0)
+    offsets = np.full(3 if bad == "too few" else len(indices), 0.1 if bad == "too few" else 1.5, np.float32)
+    with pytest.raises(ValueError, match="terminator_offset"):
+        make_job(vertices, indices, 8, 8, terminator_offset=offsets)

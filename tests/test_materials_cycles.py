@@ -253,7 +253,9 @@ def test_film_alpha_through_an_alpha_plane_matches_cycles(tmp_path):
 
 
 # A low-poly sphere shaded smooth: near its outline the interpolated normals lean far
-# from the facets', so the mirror image of the view about them points into the surface.
+# from the facets', so the mirror image of the view about them points into the surface, and
+# near its terminator a light lies above the round surface they describe but below the
+# neighbouring facets.
 LOW_POLY_SEGMENTS = 12
 SPHERE_WORLD = (0.3, 0.3, 0.3)
 ORANGE = (0.9, 0.5, 0.2)
@@ -268,14 +270,19 @@ ORANGE = (0.9, 0.5, 0.2)
         # one closure per bounce would tint the layer's reflection of the world by the base
         # (_emissive_walls).
         ("black plastic", (0.0, 0.0, 0.0), 0.0, 0.3, 0.5),
+        ("lambert", ORANGE, 0.0, 0.0, 0.0),
     ],
 )
 def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness, level, tmp_path):
-    """Cycles' Bump Map Correction (on by default) turns the specular lobes' normal toward
-    the facet's where it would reflect the view into the surface. A 12-segment sphere shaded
-    smooth in a grey world: an orange mirror (which reflects only the world), orange rough
-    metal and black plastic lit by an area light. The means are taken over the sphere's
-    pixels, whose outline is where the correction acts."""
+    """Two Cycles corrections of coarse smooth-shaded meshes, both on by default. Bump Map
+    Correction turns the specular lobes' normal toward the facet's where it would reflect
+    the view into the surface (before it was modelled, over the sphere: mirror 4.2 %, rough
+    metal 0.7 %, black plastic 2.1 % off). The shadow terminator's Geometry Offset (0.1)
+    starts shadow rays that leave close to a facet's plane from the round surface the
+    normals describe (before: Lambert 0.55 % off, the outline of its shadow following the
+    facets). A 12-segment sphere in a grey world: an orange mirror (which reflects only the
+    world), orange rough metal, black plastic and an orange Lambert surface lit by an area
+    light beside it. The means are taken over the sphere's pixels."""
     scene = helpers.comparison_scene(SIZE, ortho_scale=2.6)
     material = blender_scenes._principled(
         "Sphere", color, metallic=metallic, roughness=roughness, specular_ior_level=level
@@ -287,7 +294,7 @@ def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness,
     blender_scenes._set_world(SPHERE_WORLD)
     # Reflected, not lighting the base: Tandem's world lights surfaces only through AO and GI rays.
     bpy.context.scene.world.cycles_visibility.diffuse = False
-    if roughness > 0.0:
+    if case != "mirror":
         helpers.add_light("AREA", (2.0, 1.0, 3.0), (-0.3, 0.6, 0.0), glossy=True, energy=300.0, size=1.0)
     tandem, cycles = helpers.render_tandem_and_cycles(
         scene, tmp_path, SAMPLES, SAMPLES, max_bounces=1, glossy_bounces=1
@@ -295,4 +302,5 @@ def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness,
     on_sphere = np.abs(cycles - np.array(SPHERE_WORLD)).max(axis=-1) > 1e-3
     assert on_sphere.mean() > 0.3  # the sphere fills the middle of the view
     m = MEASURED.compare(f"low-poly {case}", tandem, cycles, on_sphere)
-    assert m["mean_error"] < 0.005, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["mean_error"] < 0.002, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["p95"] < 0.01, m

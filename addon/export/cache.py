@@ -126,7 +126,9 @@ def instance_signature(depsgraph):
             continue
         matrix = np.array(inst.matrix_world, dtype=np.float64).tobytes()
         persistent = tuple(inst.persistent_id) if inst.is_instance else ()
-        rows.append((obj.name_full, persistent, matrix, _mesh_key(obj)))
+        # The shadow terminator offset goes with each triangle into the assembly.
+        offset = getattr(obj, "shadow_terminator_geometry_offset", 0.1)
+        rows.append((obj.name_full, persistent, matrix, _mesh_key(obj), offset))
     return tuple(rows)
 
 
@@ -275,6 +277,7 @@ class ExportCache:
             **self.materials.arrays(),
             "triangle_material": self.mesh.triangle_material,
             "corner_normals": self.mesh.corner_normals,
+            "terminator_offset": self.mesh.terminator_offset,
             "corner_uvs": self.mesh.corner_uvs,
             "lights": self.lights.arrays(),
             "world_color": self.world_color,

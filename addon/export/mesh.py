@@ -29,6 +29,8 @@ class MeshExport:
     indices: np.ndarray  # (M, 3) uint32
     triangle_material: np.ndarray  # (M,) uint32 into the material table
     corner_normals: np.ndarray  # (3M, 3) float32, world space (Blender's smooth/flat/custom normals)
+    # (M,) float32: each triangle's object's shadow terminator Geometry Offset
+    terminator_offset: np.ndarray
     instances: int
     unique_meshes: int
     faceless: tuple = ()  # names of visible mesh objects with no faces (only vertices or edges)
@@ -42,7 +44,14 @@ class MeshExport:
     @property
     def nbytes(self):
         """Memory of the exported arrays handed to the native core."""
-        arrays = (self.vertices, self.indices, self.triangle_material, self.corner_normals, self.corner_uvs)
+        arrays = (
+            self.vertices,
+            self.indices,
+            self.triangle_material,
+            self.corner_normals,
+            self.terminator_offset,
+            self.corner_uvs,
+        )
         return sum(a.nbytes for a in arrays if a is not None)
 
 
@@ -110,7 +119,7 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
             return cache[key]
 
     unique = {}  # the evaluated meshes used: one shared by instances counts once
-    parts_vertices, parts_indices, parts_material, parts_normals, parts_uvs = [], [], [], [], []
+    parts_vertices, parts_indices, parts_material, parts_normals, parts_uvs, parts_offset = [], [], [], [], [], []
     vertex_offset = 0
     instances = 0
     faceless = {}  # dicts as ordered sets of object names
@@ -151,6 +160,7 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         parts_vertices.append(world)
         parts_indices.append(local.triangles + np.uint32(vertex_offset))
         parts_material.append(slot_to_material[slot])
+        parts_offset.append(np.full(len(local.triangles), terminator_offset(obj, warnings), np.float32))
         parts_uvs.append(local.corner_uvs)
         vertex_offset += world.shape[0]
         instances += 1
@@ -167,7 +177,10 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
     left_out = {"faceless": tuple(faceless), "non_finite": tuple(non_finite)}
     if not parts_indices:
         empty = np.zeros((0, 3), dtype=np.float32)
-        return MeshExport(empty, np.zeros((0, 3), np.uint32), np.zeros(0, np.uint32), empty, 0, 0, **left_out)
+        no_triangles = np.zeros(0, np.float32)
+        return MeshExport(
+            empty, np.zeros((0, 3), np.uint32), np.zeros(0, np.uint32), empty, no_triangles, 0, 0, **left_out
+        )
     corner_uvs = None
     if any(uvs is not None for uvs in parts_uvs):
         corner_uvs = np.concatenate(
@@ -181,11 +194,22 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         np.concatenate(parts_indices),
         np.concatenate(parts_material).astype(np.uint32),
         np.concatenate(parts_normals),
+        np.concatenate(parts_offset),
         instances,
         len(unique),
         **left_out,
         corner_uvs=corner_uvs,
     )
+
+
+def terminator_offset(obj, warnings):
+    """Cycles' shadow terminator Geometry Offset of `obj` (0.1 by default), in [0, 1]; its
+    Shading Offset, which Tandem does not model, is reported where set."""
+    if getattr(obj, "shadow_terminator_shading_offset", 0.0) > 0.0:
+        note = f"object '{obj.name}': not modelled, left out: shadow terminator shading offset"
+        if note not in warnings:
+            warnings.append(note)
+    return min(max(float(getattr(obj, "shadow_terminator_geometry_offset", 0.1)), 0.0), 1.0)
 
 
 def name_list(names, shown=5):

@@ -613,7 +613,7 @@ void read_region(nb::handle obj, RenderSettings& settings) {
 RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::uint32_t height,
                               const nb::dict& camera, nb::handle base_colors, const MaterialInputs& material_inputs,
                               nb::handle triangle_material, nb::handle lights, nb::handle world_color,
-                              nb::handle corner_normals,
+                              nb::handle corner_normals, nb::handle terminator_offset,
                               std::uint32_t samples, std::uint32_t seed, unsigned threads, std::uint32_t tile_size,
                               bool transparent_background, const TraceOptions& trace_options, nb::handle passes,
                               float pass_alpha_threshold, nb::handle region) {
@@ -658,6 +658,15 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
         shading.corner_normals.resize(corners);
         for (std::size_t c = 0; c < corners; ++c) {
             shading.corner_normals[c] = {normals[3 * c], normals[3 * c + 1], normals[3 * c + 2]};
+        }
+    }
+    if (!terminator_offset.is_none()) {
+        const std::size_t triangles = scene.scene->triangle_count();
+        shading.terminator_offset = float_per_row(terminator_offset, "terminator_offset", triangles);
+        for (std::size_t t = 0; t < triangles; ++t) {
+            // Blender's Geometry Offset is a factor in [0, 1].
+            const float cutoff = shading.terminator_offset[t];
+            if (!(cutoff >= 0.0f && cutoff <= 1.0f)) fail("terminator_offset[" + std::to_string(t) + "] must lie in [0, 1]");
         }
     }
 
@@ -937,7 +946,8 @@ NB_MODULE(tandem_core, m) {
         .def("__init__",
              [](RenderJob* self, const PyScene& scene, std::uint32_t width, std::uint32_t height, const nb::dict& camera,
                 nb::handle base_colors, nb::handle triangle_material, nb::handle lights, nb::handle world_color,
-                nb::handle corner_normals, nb::handle metallic, nb::handle transmission, nb::handle ior,
+                nb::handle corner_normals, nb::handle terminator_offset, nb::handle metallic, nb::handle transmission,
+                nb::handle ior,
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
@@ -951,14 +961,14 @@ NB_MODULE(tandem_core, m) {
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
                       specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs},
-                     triangle_material, lights, world_color, corner_normals, samples, seed, threads, tile_size, transparent_background,
+                     triangle_material, lights, world_color, corner_normals, terminator_offset, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
                  new (self) RenderJob(std::move(args.scene), std::move(args.shading), args.camera, args.settings);
              },
              "scene"_a, "width"_a, "height"_a, "camera"_a, "base_colors"_a, "triangle_material"_a,
              "lights"_a, "world_color"_a,
-             "corner_normals"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
+             "corner_normals"_a = nb::none(), "terminator_offset"_a = nb::none(), "metallic"_a = nb::none(), "transmission"_a = nb::none(),
              "ior"_a = nb::none(), "roughness"_a = nb::none(), "alpha"_a = nb::none(), "emission"_a = nb::none(),
              "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
@@ -978,7 +988,9 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Emission Sampling; off: only rays that hit them see them) (M,), bump_map_correction (bools, default all: "
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
-             "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
+             "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
+             "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "
+             "facet's plane start from the round surface its corner_normals describe; default none). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "
              "W/(m^2 sr) (area), and optional 'direction', 'axis_u', 'radius', 'sphere', 'spot_size', 'spot_blend', "
              "'angle', 'size' (L, 2), 'ellipse', 'cast_shadow', and 'diffuse', 'glossy', 'transmission' (bools, default true: "

@@ -9,6 +9,7 @@
 #include "rough_lobes.h"
 #include "sampler.h"
 #include "scatter.h"
+#include "terminator.h"
 
 namespace tandem {
 namespace {
@@ -306,6 +307,8 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         if (rough) lobes = RoughLobes::at(m, base, normalize(d), n, ns, !from_back);
         if (diffuse) {
             ShadePoint point;
+            point.position = p;
+            point.spot = {prim, hit.u, hit.v};
             point.origin = offset_ray_origin(p, n);
             point.normal = n;
             point.shading_normal = ns;
@@ -328,6 +331,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         if (rough) {
             GlossyPoint point;
             point.position = p;
+            point.spot = {prim, hit.u, hit.v};
             point.lobes = lobes;
             point.path = path;
             point.path.key = shading_key(m, path);
@@ -543,7 +547,10 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             float u1, u2;
             sample_point(point.path, u1, u2);
             LightSample sample;
-            if (!sample_light(light, point.origin, point.shading_normal, point.normal, u1, u2, sample)) continue;
+            if (!sample_light(light, point.origin, point.shading_normal, facing_lights(point.spot, point.normal, point.shading_normal),
+                              u1, u2, sample)) {
+                continue;
+            }
             Vec3f radiance(0.0f);
             if (light.lights_diffuse) radiance = point.weight * light.emission * (kInvPi * sample.scale);
             if (glossy_part) {
@@ -557,8 +564,8 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 }
             }
             if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
-            add_shadow_ray({point.origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
-                           accum, light.cast_shadow, s);
+            add_shadow_ray(shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_light, sample.tmax),
+                           point.coherent, point.path, radiance, accum, light.cast_shadow, s);
         }
         for (const GlossyPoint& point : s.glossy_points) {
             float u1, u2;
@@ -572,7 +579,8 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 const Vec3f ng = side == 0 ? lobes.ng : -lobes.ng;
                 const Vec3f origin = offset_ray_origin(point.position, ng);
                 LightSample sample;
-                if (!sample_light(light, origin, ns, ng, u1, u2, sample)) continue;
+                const Vec3f facing = side == 0 ? facing_lights(point.spot, ng, ns) : ng;
+                if (!sample_light(light, origin, ns, facing, u1, u2, sample)) continue;
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const Vec3f wo = normalize(sample.to_light);
                 const Vec3f f = lobes.eval(wo, opaque_lobes, glass_lobe);
@@ -581,8 +589,8 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 const bool seen = side == 0 ? light.lights_glossy : light.lights_transmission;
                 const float weight = glossy_light_weight(light, sample, origin, point, wo, seen);
                 const Vec3f radiance = point.path.throughput * f * light.emission * (sample.scale * weight);
-                add_shadow_ray({origin, sample.to_light, 0.0f, sample.tmax}, point.coherent, point.path, radiance,
-                               accum, light.cast_shadow, s);
+                add_shadow_ray(shadow_ray(point.spot, point.position, origin, ng, sample.to_light, sample.tmax),
+                               point.coherent, point.path, radiance, accum, light.cast_shadow, s);
             }
         }
     }
@@ -659,15 +667,21 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
         const Vec3f wo = normalize(sample.to_emitter);
-        if (!(dot(point.normal, wo) > 0.0f)) continue;  // no light through the surface
+        // No light through the surface, except below the facet and above a smooth-shaded
+        // point's normal, where the terminator lift lets a shadow ray through (facing_lights).
+        const bool below = !(dot(point.normal, wo) > 0.0f);
+        if (below && !(dot(facing_lights(point.spot, point.normal, point.shading_normal), wo) > 0.0f)) continue;
         // The diffuse part as its GI ray sees it: the BSDF times the cosine is the density
         // of cosine_hemisphere's directions (cos / pi, and where a bent shading normal puts
         // a drawn direction below the surface, its mirror image's too), so that this sample
-        // and the ray estimate the same light and their weights sum to 1.
-        const float diffuse = cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
-        const float diffuse_weight = spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
+        // and the ray estimate the same light and their weights sum to 1. No GI ray leaves
+        // below the facet: there the sample alone counts, at the BSDF's cos / pi.
+        const float diffuse = below ? dot(point.shading_normal, wo) * std::numbers::inv_pi_v<float>
+                                    : cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
+        const float diffuse_weight =
+            !below && spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
         Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
-        if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
+        if (!below && point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
             if (max_component(f) > 0.0f) {
@@ -679,8 +693,8 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
             }
         }
         if (!(max_component(radiance) > 0.0f)) continue;
-        add_shadow_ray({point.origin, sample.to_emitter, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance,
-                       accum, true, s);
+        add_shadow_ray(shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_emitter, kShadowRayEnd),
+                       point.coherent, point.path, radiance, accum, true, s);
     }
     for (const GlossyPoint& point : s.glossy_points) {
         const RoughLobes& lobes = point.lobes;
@@ -704,8 +718,45 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const Vec3f radiance =
             point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density * weight);
         if (!(max_component(radiance) > 0.0f)) continue;
-        add_shadow_ray({origin, to, 0.0f, kShadowRayEnd}, point.coherent, point.path, radiance, accum, true, s);
+        add_shadow_ray(shadow_ray(point.spot, point.position, origin, ng, to, kShadowRayEnd), point.coherent, point.path,
+                       radiance, accum, true, s);
     }
+}
+
+// The normal above which a light must lie to light a point of `spot` (geometric normal
+// `ng`, normal of the lobe `ns`, on the side the ray came from): `ng`, or, on a triangle with
+// a shadow terminator offset, `ns` (a light just below the facet and above the round surface
+// its normals describe reaches the point by a shadow ray from that surface, as in Cycles,
+// which tests lights against the shading normal alone).
+Vec3f Integrator::facing_lights(const SurfaceSpot& spot, const Vec3f& ng, const Vec3f& ns) const {
+    return shading_.terminator_cutoff(spot.prim) > 0.0f ? ns : ng;
+}
+
+// A shadow ray from surface point `position` of `spot`, offset to `origin` on the side of
+// geometric normal `ng` that it leaves, along `to` (to the light point, reached at t = 1, or
+// a direction for a distant light, whose tmax is infinite). Near the shadow terminator of
+// a smooth-shaded triangle (terminator.h) it starts from the point lifted toward the round
+// surface instead, aimed at the same light point; the light's sample, drawn at `origin`,
+// stays as it is, as in Cycles.
+Ray Integrator::shadow_ray(const SurfaceSpot& spot, const Vec3f& position, const Vec3f& origin, const Vec3f& ng,
+                           const Vec3f& to, float tmax) const {
+    const float cutoff = shading_.terminator_cutoff(spot.prim);
+    if (cutoff > 0.0f) {
+        const Vec3f ns = shading_.shading_normal(spot.prim, spot.u, spot.v, ng);
+        const float amount = terminator_lift_amount(cutoff, ns, ng, normalize(to));
+        if (amount > 0.0f) {
+            const std::size_t first = 3 * static_cast<std::size_t>(spot.prim);
+            const auto indices = scene_.indices();
+            const auto vertices = scene_.vertices();
+            const Vec3f corners[3] = {vertices[indices[first]], vertices[indices[first + 1]], vertices[indices[first + 2]]};
+            const Vec3f normals[3] = {shading_.corner_normals[first], shading_.corner_normals[first + 1],
+                                      shading_.corner_normals[first + 2]};
+            const Vec3f lift = smooth_surface_lift(corners, normals, spot.u, spot.v, ng);
+            const Vec3f start = offset_ray_origin(position + lift * amount, ng);
+            return {start, tmax == kInfinity ? to : to + (origin - start), 0.0f, tmax};
+        }
+    }
+    return {origin, to, 0.0f, tmax};
 }
 
 // Whether a rough point's path goes on by a sampled reflection or refraction (make_child).

@@ -106,17 +106,19 @@ struct RoughLobes {
     // no normal sends it there (or the refraction is a delta). The visible normals' density
     // D_vis(h) = G1(wi) (wi.h) D(h) / cos_i, times the Jacobian of h to wo: 1 / (4 wo.h)
     // for reflection, eta_t^2 |wo.h| / (wi.h + eta_t wo.h)^2 for refraction (Walter et al.
-    // 2007, eqs. 14 and 17).
+    // 2007, eqs. 14 and 17). 0 on the wrong side of the geometric normal, which the children
+    // never take (a light sample there is lit by light sampling alone).
     float pdf(const Vec3f& wo) const {
         const float cos_i = dot(n, wi);
         if (!(cos_i > 0.0f)) return 0.0f;
         const float g1 = g1_i;
         if (dot(n, wo) > 0.0f) {
+            if (!(dot(ng, wo) > 0.0f)) return 0.0f;  // reflect_about loses what leaves below the surface
             const Vec3f h = normalize(wi + wo);
             if (!(dot(h, wi) > 0.0f)) return 0.0f;
             return g1 * ggx_distribution(alpha2, dot(n, h)) / (4.0f * cos_i);
         }
-        if (!(glass > 0.0f) || refracts_straight()) return 0.0f;
+        if (!(glass > 0.0f) || refracts_straight() || !(dot(ng, wo) < 0.0f)) return 0.0f;  // as refract_about
         const float eta_t = 1.0f / eta_i;
         const Vec3f half = -(wi + wo * eta_t);
         const float len2 = dot(half, half);

@@ -107,6 +107,13 @@ struct ShadingInputs {
     // UV at the 3 corners of every triangle (u, v pairs), or empty: only given when a
     // material has a texture (a scene without textures carries no UVs).
     std::vector<float> corner_uvs;
+    // Per triangle, its object's shadow terminator Geometry Offset (terminator.h; Cycles'
+    // default 0.1), or empty: 0, no lift, as for flat shading.
+    std::vector<float> terminator_offset;
+
+    float terminator_cutoff(std::uint32_t prim) const {
+        return terminator_offset.empty() || corner_normals.empty() ? 0.0f : terminator_offset[prim];
+    }
 
     // Derives each material's kept values from its inputs (Material::prepare).
     void prepare() {
