@@ -233,13 +233,16 @@ def test_object_ray_visibility_is_reported_as_not_modelled():
 
 
 def test_shadow_terminator_geometry_offset_is_exported_per_triangle():
-    """Each triangle carries its object's Geometry Offset (Cycles' 0.1 by default); the
-    Shading Offset, not modelled, is reported."""
+    """Each smooth triangle carries its object's Geometry Offset (Cycles' 0.1 by default), a
+    flat one none (as Cycles: its round surface is its own plane); the Shading Offset, not
+    modelled, is reported."""
     plane_under_light()
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert exported.mesh.terminator_offset.shape == (exported.mesh.triangle_count,)
-    assert np.allclose(exported.mesh.terminator_offset, 0.1)
+    assert not exported.mesh.terminator_offset.any()  # the plane is flat
     plane = bpy.data.objects["Plane"]
+    blender_scenes.shade_smooth(plane)
+    assert np.allclose(export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32).mesh.terminator_offset, 0.1)
     plane.shadow_terminator_geometry_offset = 0.3
     plane.shadow_terminator_shading_offset = 0.2
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from meshes import grid, merge, uv_sphere
+from meshes import box, grid, merge, uv_sphere
 from render_inputs import make_job, mean_and_standard_error, ortho_down_camera, render_image, render_with_passes
 from test_coupled import SHOWCASE_MATERIALS, perspective_camera, render_showcase
 
@@ -1076,6 +1076,65 @@ def test_shadow_terminator_offset_lights_what_the_round_surface_sees():
         offset: render_image(_low_poly_sphere_job(offset, smooth=False, samples=1), 48, 48)[0] for offset in (None, 0.1)
     }
     assert np.array_equal(flat[None], flat[0.1])
+
+
+def test_shadow_terminator_offset_keeps_a_white_furnace_at_the_albedo():
+    """A coarse smooth sphere of albedo 0.8 inside a uniformly emitting sphere: every point
+    sees radiance 1 all around, so it shows 0.8 with or without the terminator lift (an
+    emitter's light below a facet must not be counted besides its mirror image's share)."""
+    inner_v, inner_i = uv_sphere((0.0, 0.0, 0.0), 1.0, 6, 12)
+    outer_v, outer_i = uv_sphere((0.0, 0.0, 0.0), 20.0, 16, 32)
+    vertices = np.concatenate([inner_v, outer_v]).astype(np.float32)
+    indices = np.concatenate([inner_i, outer_i[:, ::-1] + len(inner_v)]).astype(np.uint32)
+    corners = vertices[indices.reshape(-1)]
+    normals = corners / np.linalg.norm(corners, axis=1, keepdims=True)
+    inner = len(inner_i)
+    normals[3 * inner :] *= -1.0  # the enclosure faces in
+    material = np.concatenate([np.zeros(inner), np.ones(len(outer_i))]).astype(np.uint32)
+    centres = (np.arange(32) + 0.5) / 32 * 2.4 - 1.2
+    on_sphere = np.hypot(*np.meshgrid(centres, centres)) < 0.9
+    means = []
+    for offset in (0.0, 0.1):
+        job = make_job(
+            vertices,
+            indices,
+            32,
+            32,
+            camera=ortho_down_camera(half_size=1.2),
+            base_colors=[(0.8, 0.8, 0.8), (0.0, 0.0, 0.0)],
+            triangle_material=material,
+            lights=[],
+            emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0)]),
+            world_color=(0.0, 0.0, 0.0),
+            corner_normals=normals.astype(np.float32),
+            terminator_offset=np.concatenate([np.full(inner, offset), np.zeros(len(outer_i))]).astype(np.float32),
+            samples=64,
+        )
+        means.append(render_image(job, 32, 32)[0][..., :3][on_sphere].mean())
+    # Sampling noise about 0.2 %; counted twice, the light below the facets added 0.8 %.
+    assert abs(means[0] / 0.8 - 1.0) < 0.005 and abs(means[1] / means[0] - 1.0) < 0.001, means
+
+
+def test_shadow_terminator_offset_with_non_finite_corner_normals_keeps_shadows():
+    """Corner normals given through the API may be NaN (shading falls back to the facet's):
+    the lift is then left out too, and a wall's shadow on the floor stays dark."""
+    floor_v, floor_i = grid(8, size=2.0)
+    vertices, indices = merge([(floor_v, floor_i), box((0.5, -2.0, 0.0), (0.6, 2.0, 0.5))])
+    normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (3 * len(indices), 1))
+    normals[: 3 * len(floor_i)] = np.nan
+    job = make_job(
+        vertices,
+        indices,
+        32,
+        32,
+        lights=[((20.0, 0.0, 0.5), (4000.0, 4000.0, 4000.0))],
+        corner_normals=normals,
+        terminator_offset=np.full(len(indices), 0.1, np.float32),
+        world_color=(0.0, 0.0, 0.0),
+    )
+    rgb = render_image(job, 32, 32)[0][..., :3]
+    x = ((np.arange(32) + 0.5) / 32 * 4.0 - 2.0)[None, :].repeat(32, axis=0)
+    assert np.all(rgb[x < 0.3] == 0.0) and rgb[x > 0.8].min() > 0.0
 
 
 @pytest.mark.parametrize("bad", ["too few", "above 1"])

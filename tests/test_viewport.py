@@ -370,6 +370,23 @@ def test_light_and_world_changes_reexport_only_themselves(recorder):
     assert session.native_scene is old_scene
 
 
+def test_a_shadow_terminator_offset_edit_reassembles_without_rereading(recorder):
+    """The Geometry Offset goes with each smooth triangle: an object's edit (which Blender
+    sends with no flag set) reassembles from the cached meshes, on the same native scene."""
+    scene_with_cube()
+    cube = bpy.data.objects["Cube"]
+    blender_scenes.shade_smooth(cube)  # the twin shares its mesh
+    session = ViewportSession()
+    rec = session_recorder(recorder, session)
+    before = counters(session)
+    assert np.allclose(np.unique(session.cache.mesh.terminator_offset), [0.0, 0.1])  # the flat plane, the cubes
+    rec.edit(lambda: setattr(cube, "shadow_terminator_geometry_offset", 0.5))
+    after = counters(session)
+    assert after["mesh_reads"] == before["mesh_reads"] and after["assemblies"] == before["assemblies"] + 1
+    assert after["scene_builds"] == before["scene_builds"]
+    assert np.allclose(np.unique(session.cache.mesh.terminator_offset), [0.0, 0.1, 0.5])
+
+
 def test_hiding_and_showing_an_object_reassembles_without_rereading(recorder):
     scene_with_cube()
     session = ViewportSession()

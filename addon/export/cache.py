@@ -126,9 +126,9 @@ def instance_signature(depsgraph):
             continue
         matrix = np.array(inst.matrix_world, dtype=np.float64).tobytes()
         persistent = tuple(inst.persistent_id) if inst.is_instance else ()
-        # The shadow terminator offset goes with each triangle into the assembly.
-        offset = getattr(obj, "shadow_terminator_geometry_offset", 0.1)
-        rows.append((obj.name_full, persistent, matrix, _mesh_key(obj), offset))
+        # The shadow terminator offsets go into the assembly (with each triangle, or as a warning).
+        offsets = tuple(getattr(obj, f"shadow_terminator_{kind}_offset", 0.0) for kind in ("geometry", "shading"))
+        rows.append((obj.name_full, persistent, matrix, _mesh_key(obj), offsets))
     return tuple(rows)
 
 

@@ -111,6 +111,10 @@ def classify_updates(updates):
                     changes.geometry.add(_name(block))
                 if transform:
                     changes.transforms.add(_name(block))
+                if not (transform or geometry or shading):
+                    # An object setting without a flag of its own (its shadow terminator
+                    # offset, say): compared through the instances' signature.
+                    changes.scene = True
             elif transform or geometry:
                 # Empties and other parents: instancers move their instances, which get
                 # no update of their own.

@@ -20,6 +20,7 @@ class LocalMesh:
     triangles: np.ndarray  # (T, 3) uint32
     slot_index: np.ndarray  # (T,) material slot of each triangle
     corner_normals: np.ndarray  # (3T, 3) float32: shading normal at each triangle corner
+    smooth: np.ndarray  # (T,) bool: the triangle's face is shaded smooth
     corner_uvs: np.ndarray | None = None  # (3T, 2) float32 when a texture needs them
 
 
@@ -29,7 +30,7 @@ class MeshExport:
     indices: np.ndarray  # (M, 3) uint32
     triangle_material: np.ndarray  # (M,) uint32 into the material table
     corner_normals: np.ndarray  # (3M, 3) float32, world space (Blender's smooth/flat/custom normals)
-    # (M,) float32: each triangle's object's shadow terminator Geometry Offset
+    # (M,) float32: each smooth triangle's object's shadow terminator Geometry Offset (0: flat)
     terminator_offset: np.ndarray
     instances: int
     unique_meshes: int
@@ -80,6 +81,8 @@ def _read_local_mesh(obj, uv_map=None, warnings=None):
         mesh.loop_triangles.foreach_get("vertices", triangles)
         slots = np.empty(tri_count, dtype=np.int32)
         mesh.loop_triangles.foreach_get("material_index", slots)
+        smooth = np.empty(tri_count, dtype=bool)
+        mesh.loop_triangles.foreach_get("use_smooth", smooth)
         # Corner normals carry smooth shading, flat faces, sharp edges and custom normals.
         corners = np.empty(tri_count * 3, dtype=np.int32)
         mesh.loop_triangles.foreach_get("loops", corners)
@@ -90,7 +93,7 @@ def _read_local_mesh(obj, uv_map=None, warnings=None):
     finally:
         obj.to_mesh_clear()
     triangles = triangles.reshape(-1, 3).astype(np.uint32)
-    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, uvs)
+    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs)
 
 
 def _mesh_key(obj):
@@ -160,7 +163,8 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         parts_vertices.append(world)
         parts_indices.append(local.triangles + np.uint32(vertex_offset))
         parts_material.append(slot_to_material[slot])
-        parts_offset.append(np.full(len(local.triangles), terminator_offset(obj, warnings), np.float32))
+        # Smooth faces only, as Cycles: a flat face's round surface is its own plane.
+        parts_offset.append(np.where(local.smooth, np.float32(terminator_offset(obj, warnings)), np.float32(0.0)))
         parts_uvs.append(local.corner_uvs)
         vertex_offset += world.shape[0]
         instances += 1

@@ -667,21 +667,17 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
         const Vec3f wo = normalize(sample.to_emitter);
-        // No light through the surface, except below the facet and above a smooth-shaded
-        // point's normal, where the terminator lift lets a shadow ray through (facing_lights).
-        const bool below = !(dot(point.normal, wo) > 0.0f);
-        if (below && !(dot(facing_lights(point.spot, point.normal, point.shading_normal), wo) > 0.0f)) continue;
+        // No light through the surface. (Unlike a light's, an emitter's light below the facet
+        // is not taken here: the density below counts it already, at its mirror image.)
+        if (!(dot(point.normal, wo) > 0.0f)) continue;
         // The diffuse part as its GI ray sees it: the BSDF times the cosine is the density
         // of cosine_hemisphere's directions (cos / pi, and where a bent shading normal puts
         // a drawn direction below the surface, its mirror image's too), so that this sample
-        // and the ray estimate the same light and their weights sum to 1. No GI ray leaves
-        // below the facet: there the sample alone counts, at the BSDF's cos / pi.
-        const float diffuse = below ? dot(point.shading_normal, wo) * std::numbers::inv_pi_v<float>
-                                    : cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
-        const float diffuse_weight =
-            !below && spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
+        // and the ray estimate the same light and their weights sum to 1.
+        const float diffuse = cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
+        const float diffuse_weight = spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
         Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
-        if (!below && point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
+        if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
             if (max_component(f) > 0.0f) {
@@ -752,8 +748,10 @@ Ray Integrator::shadow_ray(const SurfaceSpot& spot, const Vec3f& position, const
             const Vec3f normals[3] = {shading_.corner_normals[first], shading_.corner_normals[first + 1],
                                       shading_.corner_normals[first + 2]};
             const Vec3f lift = smooth_surface_lift(corners, normals, spot.u, spot.v, ng);
-            const Vec3f start = offset_ray_origin(position + lift * amount, ng);
-            return {start, tmax == kInfinity ? to : to + (origin - start), 0.0f, tmax};
+            if (all_finite(lift)) {  // corner normals given through the API may not be
+                const Vec3f start = offset_ray_origin(position + lift * amount, ng);
+                return {start, tmax == kInfinity ? to : to + (origin - start), 0.0f, tmax};
+            }
         }
     }
     return {origin, to, 0.0f, tmax};
