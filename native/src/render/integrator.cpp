@@ -547,10 +547,8 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             float u1, u2;
             sample_point(point.path, u1, u2);
             LightSample sample;
-            if (!sample_light(light, point.origin, point.shading_normal, facing_lights(point.spot, point.normal, point.shading_normal),
-                              u1, u2, sample)) {
-                continue;
-            }
+            const Vec3f facing = facing_lights(point.spot, point.normal, point.shading_normal);
+            if (!sample_light(light, point.origin, point.shading_normal, facing, u1, u2, sample)) continue;
             Vec3f radiance(0.0f);
             if (light.lights_diffuse) radiance = point.weight * light.emission * (kInvPi * sample.scale);
             if (glossy_part) {
@@ -564,8 +562,9 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 }
             }
             if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
-            add_shadow_ray(shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_light, sample.tmax),
-                           point.coherent, point.path, radiance, accum, light.cast_shadow, s);
+            const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_light,
+                                       sample.tmax);
+            add_shadow_ray(ray, point.coherent, point.path, radiance, accum, light.cast_shadow, s);
         }
         for (const GlossyPoint& point : s.glossy_points) {
             float u1, u2;
@@ -689,8 +688,9 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
             }
         }
         if (!(max_component(radiance) > 0.0f)) continue;
-        add_shadow_ray(shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_emitter, kShadowRayEnd),
-                       point.coherent, point.path, radiance, accum, true, s);
+        const Ray ray =
+            shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_emitter, kShadowRayEnd);
+        add_shadow_ray(ray, point.coherent, point.path, radiance, accum, true, s);
     }
     for (const GlossyPoint& point : s.glossy_points) {
         const RoughLobes& lobes = point.lobes;
@@ -714,8 +714,8 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const Vec3f radiance =
             point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density * weight);
         if (!(max_component(radiance) > 0.0f)) continue;
-        add_shadow_ray(shadow_ray(point.spot, point.position, origin, ng, to, kShadowRayEnd), point.coherent, point.path,
-                       radiance, accum, true, s);
+        const Ray ray = shadow_ray(point.spot, point.position, origin, ng, to, kShadowRayEnd);
+        add_shadow_ray(ray, point.coherent, point.path, radiance, accum, true, s);
     }
 }
 
@@ -744,7 +744,8 @@ Ray Integrator::shadow_ray(const SurfaceSpot& spot, const Vec3f& position, const
             const std::size_t first = 3 * static_cast<std::size_t>(spot.prim);
             const auto indices = scene_.indices();
             const auto vertices = scene_.vertices();
-            const Vec3f corners[3] = {vertices[indices[first]], vertices[indices[first + 1]], vertices[indices[first + 2]]};
+            const Vec3f corners[3] = {vertices[indices[first]], vertices[indices[first + 1]],
+                                      vertices[indices[first + 2]]};
             const Vec3f normals[3] = {shading_.corner_normals[first], shading_.corner_normals[first + 1],
                                       shading_.corner_normals[first + 2]};
             const Vec3f lift = smooth_surface_lift(corners, normals, spot.u, spot.v, ng);
