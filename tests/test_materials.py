@@ -1078,10 +1078,14 @@ def test_shadow_terminator_offset_lights_what_the_round_surface_sees():
     assert np.array_equal(flat[None], flat[0.1])
 
 
-def test_shadow_terminator_offset_keeps_a_white_furnace_at_the_albedo():
-    """A coarse smooth sphere of albedo 0.8 inside a uniformly emitting sphere: every point
-    sees radiance 1 all around, so it shows 0.8 with or without the terminator lift (an
-    emitter's light below a facet must not be counted besides its mirror image's share)."""
+def test_emitters_light_a_coarse_smooth_sphere_alike_sampled_or_found_by_its_bounces():
+    """A coarse smooth sphere of albedo 0.8 inside a uniformly emitting sphere, no lights.
+    Its GI bounces, cosine-weighted about the bent normals, go on through the surface where
+    they fall below a facet (as Cycles' do: into the closed sphere, where nothing emits, so
+    the mean is a little under 0.8), and its emitter samples there trace their shadow rays
+    through it too: so the emitters sampled and weighed against the bounces, or found by the
+    bounces alone, give the same light, with or without the shadow terminator offset (an
+    emitter's light below a facet counted twice once made it 0.8 % brighter)."""
     inner_v, inner_i = uv_sphere((0.0, 0.0, 0.0), 1.0, 6, 12)
     outer_v, outer_i = uv_sphere((0.0, 0.0, 0.0), 20.0, 16, 32)
     vertices = np.concatenate([inner_v, outer_v]).astype(np.float32)
@@ -1093,8 +1097,8 @@ def test_shadow_terminator_offset_keeps_a_white_furnace_at_the_albedo():
     material = np.concatenate([np.zeros(inner), np.ones(len(outer_i))]).astype(np.uint32)
     centres = (np.arange(32) + 0.5) / 32 * 2.4 - 1.2
     on_sphere = np.hypot(*np.meshgrid(centres, centres)) < 0.9
-    means = []
-    for offset in (0.0, 0.1):
+
+    def mean(offset, sampled):
         job = make_job(
             vertices,
             indices,
@@ -1105,14 +1109,19 @@ def test_shadow_terminator_offset_keeps_a_white_furnace_at_the_albedo():
             triangle_material=material,
             lights=[],
             emission=f32([(0.0, 0.0, 0.0), (1.0, 1.0, 1.0)]),
+            emission_sampling=[sampled, sampled],
             world_color=(0.0, 0.0, 0.0),
             corner_normals=normals.astype(np.float32),
             terminator_offset=np.concatenate([np.full(inner, offset), np.zeros(len(outer_i))]).astype(np.float32),
+            gi_bounces=1,
             samples=64,
         )
-        means.append(render_image(job, 32, 32)[0][..., :3][on_sphere].mean())
-    # Sampling noise about 0.2 %; counted twice, the light below the facets added 0.8 %.
-    assert abs(means[0] / 0.8 - 1.0) < 0.005 and abs(means[1] / means[0] - 1.0) < 0.001, means
+        return render_image(job, 32, 32)[0][..., :3][on_sphere].mean()
+
+    sampled, found, lifted = mean(0.0, True), mean(0.0, False), mean(0.1, True)
+    # Sampling noise about 0.2 %.
+    assert abs(sampled / found - 1.0) < 0.004 and abs(lifted / sampled - 1.0) < 0.002, (sampled, found, lifted)
+    assert 0.78 < sampled < 0.8, sampled
 
 
 def test_shadow_terminator_offset_with_non_finite_corner_normals_keeps_shadows():

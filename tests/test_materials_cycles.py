@@ -261,6 +261,19 @@ SPHERE_WORLD = (0.3, 0.3, 0.3)
 ORANGE = (0.9, 0.5, 0.2)
 
 
+def _low_poly_sphere(color, metallic=0.0, roughness=0.0, level=0.0):
+    """A 12-segment UV sphere shaded smooth, of one Principled material, in the comparison view."""
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.6)
+    material = blender_scenes._principled(
+        "Sphere", color, metallic=metallic, roughness=roughness, specular_ior_level=level
+    )
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=LOW_POLY_SEGMENTS, ring_count=LOW_POLY_SEGMENTS // 2, radius=1.0)
+    sphere = bpy.context.active_object
+    sphere.data.materials.append(material)
+    blender_scenes.shade_smooth(sphere)
+    return scene
+
+
 @pytest.mark.parametrize(
     ("case", "color", "metallic", "roughness", "level"),
     [
@@ -283,14 +296,7 @@ def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness,
     facets). A 12-segment sphere in a grey world: an orange mirror (which reflects only the
     world), orange rough metal, black plastic and an orange Lambert surface lit by an area
     light beside it. The means are taken over the sphere's pixels."""
-    scene = helpers.comparison_scene(SIZE, ortho_scale=2.6)
-    material = blender_scenes._principled(
-        "Sphere", color, metallic=metallic, roughness=roughness, specular_ior_level=level
-    )
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=LOW_POLY_SEGMENTS, ring_count=LOW_POLY_SEGMENTS // 2, radius=1.0)
-    sphere = bpy.context.active_object
-    sphere.data.materials.append(material)
-    blender_scenes.shade_smooth(sphere)
+    scene = _low_poly_sphere(color, metallic, roughness, level)
     blender_scenes._set_world(SPHERE_WORLD)
     # Reflected, not lighting the base: Tandem's world lights surfaces only through AO and GI rays.
     bpy.context.scene.world.cycles_visibility.diffuse = False
@@ -304,3 +310,19 @@ def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness,
     m = MEASURED.compare(f"low-poly {case}", tandem, cycles, on_sphere)
     assert m["mean_error"] < 0.002, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
     assert m["p95"] < 0.01, m
+
+
+def test_smooth_low_poly_sphere_lit_by_the_world_through_a_bounce_matches_cycles(tmp_path):
+    """Diffuse bounces are drawn about the shading normal; where a coarse mesh's bent normal
+    puts one below the facet it goes on through the surface, as in Cycles (into the
+    sphere, where it finds no light). An orange Lambert sphere lit by a grey world through
+    one bounce (mirrored back above the facet instead, such bounces made it 0.84 % brighter
+    than Cycles)."""
+    scene = _low_poly_sphere(ORANGE)
+    blender_scenes._set_world(SPHERE_WORLD)
+    tandem, cycles = helpers.render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, max_depth=1, gi_bounces=1, max_bounces=1
+    )
+    on_sphere = np.abs(cycles - np.array(SPHERE_WORLD)).max(axis=-1) > 1e-3
+    m = MEASURED.compare("low-poly world bounce", tandem, cycles, on_sphere)
+    assert m["mean_error"] < 0.002, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"

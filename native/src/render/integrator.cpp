@@ -666,16 +666,21 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
         const Vec3f wo = normalize(sample.to_emitter);
-        // No light through the surface. (Unlike a light's, an emitter's light below the facet
-        // is not taken here: the density below counts it already, at its mirror image.)
-        if (!(dot(point.normal, wo) > 0.0f)) continue;
-        // The diffuse part as its GI ray sees it: the BSDF times the cosine is the density
-        // of cosine_hemisphere's directions (cos / pi, and where a bent shading normal puts
-        // a drawn direction below the surface, its mirror image's too), so that this sample
-        // and the ray estimate the same light and their weights sum to 1.
-        const float diffuse = cosine_hemisphere_pdf(point.shading_normal, point.normal, wo);
+        // The diffuse part: the BSDF times the cosine, cos / pi, which is also the density of
+        // the point's GI ray, so that this sample and the ray estimate the same light and
+        // their weights sum to 1. Below the facet and above a bent shading normal the GI ray
+        // goes on through the surface (spawn_bounces), and so does this sample's shadow ray.
+        const float diffuse = cosine_about_pdf(point.shading_normal, wo);
+        if (!(diffuse > 0.0f)) continue;
+        const bool through = !(dot(point.normal, wo) > 0.0f);
         const float diffuse_weight = spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
         Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
+        if (through) {
+            const Vec3f start = offset_ray_origin(point.position, -point.normal);
+            add_shadow_ray({start, sample.to_emitter + (point.origin - start), 0.0f, kShadowRayEnd}, point.coherent,
+                           point.path, radiance, accum, true, s);
+            continue;
+        }
         if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
@@ -887,10 +892,17 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.throughput = point.weight;
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
-        const Vec3f dir = cosine_hemisphere(u1, u2, point.shading_normal, point.normal);
-        c.bsdf_pdf = cosine_hemisphere_pdf(point.shading_normal, point.normal, normalize(dir));
+        // Cosine-weighted about the shading normal, as Cycles' diffuse BSDF samples it. Where
+        // a bent normal puts the direction below the facet the bounce goes on through the
+        // surface, as Cycles' does (it skips the triangle it leaves): mirrored back above it
+        // instead, a coarse smooth sphere lit by the world through one bounce came out 0.84 %
+        // brighter than in Cycles.
+        const Vec3f dir = cosine_about(u1, u2, point.shading_normal);
+        c.bsdf_pdf = cosine_about_pdf(point.shading_normal, dir);
         c.lights_seen = LightsSeen::None;  // and sampled the lights
-        s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);
+        const bool through = !(dot(dir, point.normal) > 0.0f);
+        const Vec3f origin = through ? offset_ray_origin(point.position, -point.normal) : point.origin;
+        s.next_bounce.push({origin, dir, 0.0f, kInfinity}, c);
     }
 }
 

@@ -33,26 +33,30 @@ inline void concentric_disk(float u1, float u2, float& x, float& y) {
 }
 
 // Cosine-weighted direction around the unit normal `n` from (u1, u2) in [0, 1)^2
-// (Malley's method: uniform on the disk, projected up). A direction that the shading
-// normal puts below the geometric surface (normal `ng`, same side as n) is mirrored
-// back above it, so AO and GI rays never start into the surface they leave.
-inline Vec3f cosine_hemisphere(float u1, float u2, const Vec3f& n, const Vec3f& ng) {
+// (Malley's method: uniform on the disk, projected up), density cos / pi (cosine_about_pdf).
+// Where `n` is a bent shading normal the direction may lie below the geometric surface: a
+// diffuse bounce goes on through it there, as Cycles' does.
+inline Vec3f cosine_about(float u1, float u2, const Vec3f& n) {
     const float r = std::sqrt(u1);
     const float phi = 2.0f * std::numbers::pi_v<float> * u2;
     const float z = std::sqrt(std::max(0.0f, 1.0f - u1));
     Vec3f t, b;
     orthonormal_basis(n, t, b);
-    Vec3f d = t * (r * std::cos(phi)) + b * (r * std::sin(phi)) + n * z;
+    return t * (r * std::cos(phi)) + b * (r * std::sin(phi)) + n * z;
+}
+
+inline float cosine_about_pdf(const Vec3f& n, const Vec3f& d) {
+    return std::max(0.0f, dot(n, d)) * std::numbers::inv_pi_v<float>;
+}
+
+// cosine_about, with a direction that the shading normal puts below the geometric surface
+// (normal `ng`, same side as n) mirrored back above it, so that AO rays, which stand for
+// the sky above the surface, never start into the surface they leave.
+inline Vec3f cosine_hemisphere(float u1, float u2, const Vec3f& n, const Vec3f& ng) {
+    Vec3f d = cosine_about(u1, u2, n);
     const float below = dot(d, ng);
     if (below <= 0.0f) d = d - ng * (2.0f * below);
     return d;
-}
-
-// The density per solid angle of cosine_hemisphere's unit direction d (above ng): d drawn
-// as it is, or drawn as its mirror image below the surface and mirrored back.
-inline float cosine_hemisphere_pdf(const Vec3f& n, const Vec3f& ng, const Vec3f& d) {
-    const Vec3f mirrored = d - ng * (2.0f * dot(d, ng));
-    return (std::max(0.0f, dot(n, d)) + std::max(0.0f, dot(n, mirrored))) * std::numbers::inv_pi_v<float>;
 }
 
 // Mirror direction of `d` about the unit normal `n`.
