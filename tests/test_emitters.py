@@ -228,3 +228,39 @@ def test_emitters_render_the_same_for_any_strategy_thread_count_and_tile_size():
 def test_emission_sampling_must_be_booleans():
     with pytest.raises(ValueError, match="emission_sampling"):
         make_job(*SHEET, 8, 8, emission_sampling=np.array([0.5], np.float32))
+
+
+def test_no_emitter_light_comes_through_a_sheet_with_bent_normals():
+    """An open sheet whose shading normals lean 60 degrees from its facets, between an
+    emitter beside it above and one below it, with one GI bounce. A quarter of the bounces
+    drawn about the bent normals fall below the sheet: they end there, as in Cycles, and
+    the emitter samples there light nothing either, so none of the light below (blue) gets
+    through, sampled or found by bounces; the light above (red) is the same both ways."""
+    sheet_v, sheet_i = _quad(0.0, 2.0, 0.0)
+    above_v, above_i = _quad(1.0, 1.0, 4.0)  # beside the view, which the sheet fills
+    below_v, below_i = _quad(-1.0, 5.0, 0.0)
+    vertices, indices = merge([(sheet_v, sheet_i), (above_v, above_i[:, ::-1]), (below_v, below_i)])
+    tilt = math.radians(60.0)
+    normals = np.tile(f32([(math.sin(tilt), 0.0, math.cos(tilt))]), (3 * len(indices), 1))
+    red = []
+    for sampled in (True, False):
+        job = make_job(
+            vertices,
+            indices,
+            16,
+            16,
+            camera=ortho_down_camera(half_size=1.0),
+            lights=[],
+            base_colors=[(0.8, 0.8, 0.8), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)],
+            triangle_material=np.repeat(np.arange(3, dtype=np.uint32), 2),
+            emission=f32([(0.0, 0.0, 0.0), (4.0, 0.0, 0.0), (0.0, 0.0, 1.0)]),
+            emission_sampling=[sampled] * 3,
+            corner_normals=normals,
+            world_color=(0.0, 0.0, 0.0),
+            gi_bounces=1,
+            samples=256,
+        )
+        rgb = render_image(job, 16, 16)[0][..., :3]
+        assert not rgb[..., 2].any(), sampled
+        red.append(rgb[..., 0].mean())
+    assert red[1] > 0.0 and abs(red[0] / red[1] - 1.0) < 0.03, red

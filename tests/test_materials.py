@@ -1080,12 +1080,11 @@ def test_shadow_terminator_offset_lights_what_the_round_surface_sees():
 
 def test_emitters_light_a_coarse_smooth_sphere_alike_sampled_or_found_by_its_bounces():
     """A coarse smooth sphere of albedo 0.8 inside a uniformly emitting sphere, no lights.
-    Its GI bounces, cosine-weighted about the bent normals, go on through the surface where
-    they fall below a facet (as Cycles' do: into the closed sphere, where nothing emits, so
-    the mean is a little under 0.8), and its emitter samples there trace their shadow rays
-    through it too: so the emitters sampled and weighed against the bounces, or found by the
-    bounces alone, give the same light, with or without the shadow terminator offset (an
-    emitter's light below a facet counted twice once made it 0.8 % brighter)."""
+    Its GI bounces, cosine-weighted about the bent normals, end where they fall below a
+    facet (as in Cycles, so the mean is a little under 0.8), and its emitter samples there
+    light nothing either: so the emitters sampled and weighed against the bounces, or found
+    by the bounces alone, give the same light, with or without the shadow terminator offset
+    (an emitter's light below a facet counted twice once made it 0.8 % brighter)."""
     inner_v, inner_i = uv_sphere((0.0, 0.0, 0.0), 1.0, 6, 12)
     outer_v, outer_i = uv_sphere((0.0, 0.0, 0.0), 20.0, 16, 32)
     vertices = np.concatenate([inner_v, outer_v]).astype(np.float32)

@@ -314,10 +314,9 @@ def test_smooth_low_poly_sphere_matches_cycles(case, color, metallic, roughness,
 
 def test_smooth_low_poly_sphere_lit_by_the_world_through_a_bounce_matches_cycles(tmp_path):
     """Diffuse bounces are drawn about the shading normal; where a coarse mesh's bent normal
-    puts one below the facet it goes on through the surface, as in Cycles (into the
-    sphere, where it finds no light). An orange Lambert sphere lit by a grey world through
-    one bounce (mirrored back above the facet instead, such bounces made it 0.84 % brighter
-    than Cycles)."""
+    puts one below the facet it ends, as in Cycles. An orange Lambert sphere lit by a grey
+    world through one bounce (mirrored back above the facet instead, such bounces made it
+    0.84 % brighter than Cycles)."""
     scene = _low_poly_sphere(ORANGE)
     blender_scenes._set_world(SPHERE_WORLD)
     tandem, cycles = helpers.render_tandem_and_cycles(

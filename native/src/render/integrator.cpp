@@ -666,21 +666,15 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         EmitterSample sample;
         if (!draw(point.path, point.origin, sample)) continue;
         const Vec3f wo = normalize(sample.to_emitter);
+        // No light through the surface: below the facet neither this sample nor the point's
+        // GI ray, which ends there (spawn_bounces), takes any.
+        if (!(dot(point.normal, wo) > 0.0f)) continue;
         // The diffuse part: the BSDF times the cosine, cos / pi, which is also the density of
         // the point's GI ray, so that this sample and the ray estimate the same light and
-        // their weights sum to 1. Below the facet and above a bent shading normal the GI ray
-        // goes on through the surface (spawn_bounces), and so does this sample's shadow ray.
+        // their weights sum to 1.
         const float diffuse = cosine_about_pdf(point.shading_normal, wo);
-        if (!(diffuse > 0.0f)) continue;
-        const bool through = !(dot(point.normal, wo) > 0.0f);
         const float diffuse_weight = spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
         Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
-        if (through) {
-            const Vec3f start = offset_ray_origin(point.position, -point.normal);
-            add_shadow_ray({start, sample.to_emitter + (point.origin - start), 0.0f, kShadowRayEnd}, point.coherent,
-                           point.path, radiance, accum, true, s);
-            continue;
-        }
         if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
@@ -892,17 +886,15 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         c.throughput = point.weight;
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
-        // Cosine-weighted about the shading normal, as Cycles' diffuse BSDF samples it. Where
-        // a bent normal puts the direction below the facet the bounce goes on through the
-        // surface, as Cycles' does (it skips the triangle it leaves): mirrored back above it
-        // instead, a coarse smooth sphere lit by the world through one bounce came out 0.84 %
-        // brighter than in Cycles.
+        // Cosine-weighted about the shading normal, as Cycles' diffuse BSDF samples it, and,
+        // as there, a direction that a bent normal puts below the facet ends the path (its
+        // light is lost). Mirrored back above the facet instead, a coarse smooth sphere lit
+        // by the world through one bounce came out 0.84 % brighter than in Cycles.
         const Vec3f dir = cosine_about(u1, u2, point.shading_normal);
-        c.bsdf_pdf = cosine_about_pdf(point.shading_normal, dir);
+        if (!(dot(dir, point.normal) > 0.0f)) continue;
+        c.bsdf_pdf = cosine_about_pdf(point.shading_normal, normalize(dir));
         c.lights_seen = LightsSeen::None;  // and sampled the lights
-        const bool through = !(dot(dir, point.normal) > 0.0f);
-        const Vec3f origin = through ? offset_ray_origin(point.position, -point.normal) : point.origin;
-        s.next_bounce.push({origin, dir, 0.0f, kInfinity}, c);
+        s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);
     }
 }
 

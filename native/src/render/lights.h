@@ -185,7 +185,9 @@ inline bool sample_light(const Light& light, const Vec3f& origin, const Vec3f& n
                 if (spot) out.scale *= spot_mask(light, -dir);
             } else {
                 // Inside: every direction sees the sphere; cosine-weighted, so cos / pdf = pi.
-                dir = cosine_hemisphere(u1, u2, ns, ng);
+                // Below the surface (a bent normal's) no light comes, as for the other lights.
+                dir = cosine_about(u1, u2, ns);
+                if (!faces(ns, ng, dir)) return false;
                 const float proj = dot(dir, to_centre);
                 t = proj + std::sqrt(std::max(0.0f, r2 - d2 + proj * proj));
                 out.scale = 1.0f / r2;

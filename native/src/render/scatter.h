@@ -35,7 +35,7 @@ inline void concentric_disk(float u1, float u2, float& x, float& y) {
 // Cosine-weighted direction around the unit normal `n` from (u1, u2) in [0, 1)^2
 // (Malley's method: uniform on the disk, projected up), density cos / pi (cosine_about_pdf).
 // Where `n` is a bent shading normal the direction may lie below the geometric surface: a
-// diffuse bounce goes on through it there, as Cycles' does.
+// diffuse bounce ends there, as in Cycles.
 inline Vec3f cosine_about(float u1, float u2, const Vec3f& n) {
     const float r = std::sqrt(u1);
     const float phi = 2.0f * std::numbers::pi_v<float> * u2;
