@@ -76,8 +76,12 @@ void bundle_order(std::uint32_t w, std::uint32_t h, std::vector<std::uint32_t>& 
     }
 }
 
-// The balance heuristic's weight of a light sample of density 1 / inverse_density against
-// a BSDF sample of density bsdf_pdf for the same direction.
+// The balance heuristic: the weight of a sample of density `own` against one of density
+// `other` drawn by the other strategy for the same direction.
+float balance_weight(float own, float other) { return own / (own + other); }
+
+// The same for a light sample of density 1 / inverse_density (what the emitter table gives)
+// against a BSDF sample of density bsdf_pdf.
 float light_weight(float inverse_density, float bsdf_pdf) { return 1.0f / (1.0f + bsdf_pdf * inverse_density); }
 
 void add_rgb(std::vector<float>& accum, std::uint32_t pixel, const Vec3f& c) {
@@ -290,7 +294,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             float weight = 1.0f;
             if (path.bsdf_pdf > 0.0f && m.is_sampled_emitter()) {
                 const float light_pdf = emitters_.density(scene_, prim, wave.rays[i], hit.t);
-                if (light_pdf > 0.0f) weight = path.bsdf_pdf / (path.bsdf_pdf + light_pdf);
+                if (light_pdf > 0.0f) weight = balance_weight(path.bsdf_pdf, light_pdf);
             }
             if (weight > 0.0f) add_rgb(accum, path.pixel, path.throughput * (m.emitted() * weight));
         }
@@ -318,8 +322,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
                 // normal the layer's lobe takes (RoughLobes::at), with the lobe's
                 // multiscatter compensation where it has one (only rough lobes do).
                 const Vec3f wi = -normalize(d);
-                const Vec3f specular = m.specular_normal(n, wi, ns);
-                const Vec3f layer_normal = dot(specular, wi) > 0.0f ? specular : n;
+                const Vec3f layer_normal = rough ? lobes.n : m.specular_lobe_normal(n, wi, ns);
                 const Vec3f* scale = m.is_multiscatter_specular_layer() ? &lobes.layer_scale : nullptr;
                 point.weight = point.weight * m.specular_layer().base_weight(m.roughness, dot(layer_normal, wi), scale);
             }
@@ -332,6 +335,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             GlossyPoint point;
             point.position = p;
             point.spot = {prim, hit.u, hit.v};
+            point.shading_normal = ns;
             point.lobes = lobes;
             point.path = path;
             point.path.key = shading_key(m, path);
@@ -562,8 +566,8 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 }
             }
             if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
-            const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_light,
-                                       sample.tmax);
+            const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, point.shading_normal,
+                                       sample.to_light, sample.tmax);
             add_shadow_ray(ray, point.coherent, point.path, radiance, accum, light.cast_shadow, s);
         }
         for (const GlossyPoint& point : s.glossy_points) {
@@ -588,8 +592,10 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 const bool seen = side == 0 ? light.lights_glossy : light.lights_transmission;
                 const float weight = glossy_light_weight(light, sample, origin, point, wo, seen);
                 const Vec3f radiance = point.path.throughput * f * light.emission * (sample.scale * weight);
-                add_shadow_ray(shadow_ray(point.spot, point.position, origin, ng, sample.to_light, sample.tmax),
-                               point.coherent, point.path, radiance, accum, light.cast_shadow, s);
+                const Vec3f interpolated = side == 0 ? point.shading_normal : -point.shading_normal;
+                const Ray ray = shadow_ray(point.spot, point.position, origin, ng, interpolated, sample.to_light,
+                                           sample.tmax);
+                add_shadow_ray(ray, point.coherent, point.path, radiance, accum, light.cast_shadow, s);
             }
         }
     }
@@ -635,7 +641,7 @@ void Integrator::add_seen_lights(const Ray& ray, const Hit& hit, const PathVerte
             // Where light sampling draws no density (a sphere from inside), it alone counts the light.
             const float light_density = light_pdf(light, ray.origin, ray.dir / length_dir, t_seen * length_dir);
             if (!(light_density > 0.0f)) continue;
-            weight = path.bsdf_pdf / (path.bsdf_pdf + light_density);
+            weight = balance_weight(path.bsdf_pdf, light_density);
         }
         add_rgb(accum, path.pixel, path.throughput * (radiance * weight));
     }
@@ -687,8 +693,8 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
             }
         }
         if (!(max_component(radiance) > 0.0f)) continue;
-        const Ray ray =
-            shadow_ray(point.spot, point.position, point.origin, point.normal, sample.to_emitter, kShadowRayEnd);
+        const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, point.shading_normal,
+                                   sample.to_emitter, kShadowRayEnd);
         add_shadow_ray(ray, point.coherent, point.path, radiance, accum, true, s);
     }
     for (const GlossyPoint& point : s.glossy_points) {
@@ -713,7 +719,8 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const Vec3f radiance =
             point.path.throughput * f * sample.radiance * (dot(ns, wo) * sample.inverse_density * weight);
         if (!(max_component(radiance) > 0.0f)) continue;
-        const Ray ray = shadow_ray(point.spot, point.position, origin, ng, to, kShadowRayEnd);
+        const Ray ray = shadow_ray(point.spot, point.position, origin, ng,
+                                   above ? point.shading_normal : -point.shading_normal, to, kShadowRayEnd);
         add_shadow_ray(ray, point.coherent, point.path, radiance, accum, true, s);
     }
 }
@@ -728,16 +735,16 @@ Vec3f Integrator::facing_lights(const SurfaceSpot& spot, const Vec3f& ng, const 
 }
 
 // A shadow ray from surface point `position` of `spot`, offset to `origin` on the side of
-// geometric normal `ng` that it leaves, along `to` (to the light point, reached at t = 1, or
+// geometric normal `ng` that it leaves (where the interpolated shading normal is `ns`),
+// along `to` (to the light point, reached at t = 1, or
 // a direction for a distant light, whose tmax is infinite). Near the shadow terminator of
 // a smooth-shaded triangle (terminator.h) it starts from the point lifted toward the round
 // surface instead, aimed at the same light point; the light's sample, drawn at `origin`,
 // stays as it is, as in Cycles.
 Ray Integrator::shadow_ray(const SurfaceSpot& spot, const Vec3f& position, const Vec3f& origin, const Vec3f& ng,
-                           const Vec3f& to, float tmax) const {
+                           const Vec3f& ns, const Vec3f& to, float tmax) const {
     const float cutoff = shading_.terminator_cutoff(spot.prim);
     if (cutoff > 0.0f) {
-        const Vec3f ns = shading_.shading_normal(spot.prim, spot.u, spot.v, ng);
         const float amount = terminator_lift_amount(cutoff, ns, ng, normalize(to));
         if (amount > 0.0f) {
             const std::size_t first = 3 * static_cast<std::size_t>(spot.prim);
@@ -777,7 +784,7 @@ float Integrator::glossy_light_weight(const Light& light, const LightSample& sam
     const float distance = light.type == LightType::Sun ? 1.0f : length(sample.to_light);
     const float light_density = light_pdf(light, origin, wo, distance);
     if (!(light_density > 0.0f)) return 1.0f;
-    return light_density / (light_density + point.lobes.pdf(wo));
+    return balance_weight(light_density, point.lobes.pdf(wo));
 }
 
 // Queues a shadow ray that adds `radiance` if it reaches the light, or adds it at once for

@@ -83,16 +83,17 @@ struct Wave {
     std::size_t size() const { return rays.size(); }
 };
 
-// A rough metal or glass point to light: each light is sampled on the side it lies on.
 // Where on its triangle a shading point lies (for its shadow rays' terminator lift).
 struct SurfaceSpot {
     std::uint32_t prim = 0;
     float u = 0.0f, v = 0.0f;  // barycentrics (of vertices 1 and 2)
 };
 
+// A rough metal or glass point to light: each light is sampled on the side it lies on.
 struct GlossyPoint {
     Vec3f position;  // on the surface (shadow rays start offset to the light's side)
     SurfaceSpot spot;
+    Vec3f shading_normal;  // interpolated, on the side the ray came from (the lobes' may be turned)
     RoughLobes lobes;
     PathVertex path;
     std::uint8_t coherent = 0;  // the ray that found it was coherent
@@ -195,8 +196,8 @@ private:
     bool spawns_rough_children(const PathVertex& path) const;
     bool spawns_bounce(const PathVertex& path) const;
     Vec3f facing_lights(const SurfaceSpot& spot, const Vec3f& ng, const Vec3f& ns) const;
-    Ray shadow_ray(const SurfaceSpot& spot, const Vec3f& position, const Vec3f& origin, const Vec3f& ng, const Vec3f& to,
-                   float tmax) const;
+    Ray shadow_ray(const SurfaceSpot& spot, const Vec3f& position, const Vec3f& origin, const Vec3f& ng, const Vec3f& ns,
+                   const Vec3f& to, float tmax) const;
     float glossy_light_weight(const Light& light, const LightSample& sample, const Vec3f& origin,
                               const GlossyPoint& point, const Vec3f& wo, bool seen) const;
     void add_shadow_ray(const Ray& ray, std::uint8_t coherent, const PathVertex& path, const Vec3f& radiance,

@@ -46,8 +46,7 @@ struct RoughLobes {
         RoughLobes lobes;
         lobes.wi = -d;
         lobes.ng = ng;
-        const Vec3f specular = m.specular_normal(ng, lobes.wi, ns);
-        lobes.n = dot(specular, lobes.wi) > 0.0f ? specular : ng;
+        lobes.n = m.specular_lobe_normal(ng, lobes.wi, ns);
         lobes.alpha = ggx_alpha(m.roughness);
         lobes.alpha2 = lobes.alpha * lobes.alpha;
         lobes.metal = m.metal_weight();

@@ -82,6 +82,12 @@ struct Material {
     Vec3f specular_normal(const Vec3f& ng, const Vec3f& wi, const Vec3f& ns) const {
         return bump_map_correction && !(ns == ng) ? valid_specular_normal(ng, wi, ns) : ns;
     }
+    // That normal where wi lies above it, else `ng` (bump map correction off, or a normal
+    // that leans past the view): what the rough lobes and the layer's darkening take.
+    Vec3f specular_lobe_normal(const Vec3f& ng, const Vec3f& wi, const Vec3f& ns) const {
+        const Vec3f n = specular_normal(ng, wi, ns);
+        return dot(n, wi) > 0.0f ? n : ng;
+    }
     bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
 
 private:
