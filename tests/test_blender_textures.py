@@ -185,3 +185,96 @@ def test_material_without_a_principled_bsdf_uses_its_viewport_colour_metallic_an
     assert surface.base_color == pytest.approx((0.2, 0.4, 0.6)) and surface.metallic == pytest.approx(0.7)
     assert surface.roughness == pytest.approx(0.35) and surface.alpha == 1.0
     assert not warnings
+
+
+def _factor_image(name, values, alpha=None):
+    """A float Non-Color image of the given grey values (height, width), with an alpha
+    channel of `alpha` (same shape; 1 where None)."""
+    height, width = values.shape
+    image = bpy.data.images.new(name, width, height, float_buffer=True, alpha=alpha is not None)
+    image.colorspace_settings.name = "Non-Color"
+    pixels = np.ones((height, width, 4), np.float32)
+    pixels[..., :3] = values[..., None]
+    if alpha is not None:
+        pixels[..., 3] = alpha
+    image.pixels.foreach_set(pixels.reshape(-1))
+    image.pack()
+    return image
+
+
+def _link_image(material, image, input_name, output="Color"):
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    node = tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    tree.links.new(node.outputs[output], bsdf.inputs[input_name])
+    return node
+
+
+def _compare(tandem, cycles, label):
+    means = tandem.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
+    relative = np.abs(tandem - cycles).sum(axis=-1) / np.maximum(cycles.sum(axis=-1), 1e-3)
+    print(
+        f"\n{label} vs Cycles: channel means off by {100 * np.abs(means - 1).max():.2f} %, per pixel "
+        f"median {100 * np.median(relative):.2f} %, p95 {100 * np.percentile(relative, 95):.2f} %"
+    )
+    return means, relative
+
+
+def test_roughness_and_metallic_textures_match_cycles(tmp_path):
+    """An orange plane whose Metallic ramps from 0 to 1 across it and whose Roughness
+    ramps from 0.15 to 0.9 along it (float Non-Color images), under a point light: the
+    highlight's width and the metal's share follow the images as in Cycles."""
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(bsdf.inputs["Base Color"].links):
+        material.node_tree.links.remove(link)
+    bsdf.inputs["Base Color"].default_value = (0.9, 0.45, 0.15, 1.0)
+    bsdf.distribution = "GGX"
+    ramp = np.linspace(0.0, 1.0, 16, dtype=np.float32)
+    _link_image(material, _factor_image("Metal ramp", np.tile(ramp, (4, 1))), "Metallic")
+    rough = np.linspace(0.15, 0.9, 16, dtype=np.float32)
+    _link_image(material, _factor_image("Rough ramp", np.tile(rough[:, None], (1, 4))), "Roughness")
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, "roughness + metallic textures")
+    assert np.abs(means - 1).max() < 0.02, means
+    assert np.median(relative) < 0.03 and np.percentile(relative, 95) < 0.08
+    # The images matter: with their mean values as constants the plane renders otherwise.
+    for link in list(bsdf.inputs["Metallic"].links) + list(bsdf.inputs["Roughness"].links):
+        material.node_tree.links.remove(link)
+    bsdf.inputs["Metallic"].default_value = 0.5
+    bsdf.inputs["Roughness"].default_value = 0.525
+    scene.render.engine = "TANDEM"
+    constant = render_to_pixels(scene, tmp_path / "constant.exr")[..., :3].astype(np.float64)
+    changed = np.abs(constant - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.1
+
+
+def test_alpha_from_an_image_s_alpha_output_matches_cycles(tmp_path):
+    """A white sheet above the textured plane takes its Alpha from an RGBA image's Alpha
+    output (a ramp from 0 to 1, the colour channels elsewhere): the plane shows through
+    by 1 - alpha, and the sheet's shadow on it is transparent alike, as in Cycles."""
+    scene = _textured_plane(_float_image(np.random.default_rng(5), 6, 6))
+    sheet = blender_scenes._principled("Sheet", (0.9, 0.9, 0.9))
+    blender_scenes._add_mesh_object(
+        "Sheet", [(-1.5, -1.5, 0.8), (1.5, -1.5, 0.8), (1.5, 1.5, 0.8), (-1.5, 1.5, 0.8)], [(0, 1, 2, 3)], sheet
+    )
+    obj = bpy.data.objects["Sheet"]
+    uv = obj.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
+    ramp = np.tile(np.linspace(0.0, 1.0, 8, dtype=np.float32), (8, 1))
+    _link_image(sheet, _factor_image("Veil", np.full((8, 8), 0.3, np.float32), alpha=ramp), "Alpha", "Alpha")
+    tandem = render_to_pixels(scene, tmp_path / "tandem.exr")[..., :3].astype(np.float64)
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    assert not warnings
+    use_cycles(scene, SAMPLES, max_bounces=8, transparent_bounces=8)
+    cycles = render_to_pixels(scene, tmp_path / "cycles.exr")[..., :3].astype(np.float64)
+    means, relative = _compare(tandem, cycles, "alpha texture")
+    assert np.abs(means - 1).max() < 0.02, means
+    assert np.median(relative) < 0.03 and np.percentile(relative, 95) < 0.08
+    # Across the sheet (pixels 6 to 42 of 48) the plane below shows where its alpha is low
+    # (left) and the sheet, nearer the light and brighter, where it is high (right).
+    band = tandem[12:36]
+    assert band[:, 32:40].mean() > 1.5 * band[:, 8:16].mean()

@@ -346,6 +346,42 @@ def test_a_texture_makes_only_its_objects_read_uvs_and_an_image_edit_rereads_no_
     assert session.buffer.image[2, 2, :3] == pytest.approx(corner[::-1], rel=1e-4)
 
 
+def test_an_image_on_roughness_is_read_again_when_painted(recorder):
+    """A texture on a factor input reads UVs and is followed like the Base Color's: an
+    edit of its image reads the material and the image again, and no mesh."""
+    scene_with_cube()
+    plane = bpy.data.objects["Plane"]
+    uv = plane.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
+    image = bpy.data.images.new("Rough", 2, 2, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    image.pixels.foreach_set(np.tile([0.3, 0.3, 0.3, 1.0], 4).astype(np.float32))
+    session = ViewportSession(preview_divider=0)
+    rec = session_recorder(recorder, session)
+    grey = bpy.data.materials["Grey"]
+
+    def add_texture():
+        node = grey.node_tree.nodes.new("ShaderNodeTexImage")
+        node.image = image
+        grey.node_tree.links.new(node.outputs["Color"], bsdf_of(grey).inputs["Roughness"])
+
+    rec.edit(add_texture)
+    inputs = session.cache.job_inputs()
+    index = session.cache.materials.names.index("Grey")
+    assert inputs["factor_textures"]["roughness"][index] == 0 and inputs["base_color_texture"][index] == -1
+    assert inputs["corner_uvs"].shape == (3 * session.cache.mesh.triangle_count, 2)
+    before = counters(session)
+
+    def paint():
+        image.pixels.foreach_set(np.tile([0.7, 0.7, 0.7, 1.0], 4).astype(np.float32))
+        image.update_tag()
+
+    rec.edit(paint)
+    after = counters(session)
+    assert after["mesh_reads"] == before["mesh_reads"] and after["material_reads"] > before["material_reads"]
+    assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], 0.7)
+
+
 def test_light_and_world_changes_reexport_only_themselves(recorder):
     scene = scene_with_cube()
     session = ViewportSession()

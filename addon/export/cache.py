@@ -19,7 +19,7 @@ from . import _nothing_to_render
 from .changes import KINDS
 from .errors import ExportError
 from .lights import LightsExport, export_lights
-from .materials import MaterialTable, _surface_node, surface_of
+from .materials import TEXTURED_FACTORS, MaterialTable, _surface_node, surface_of
 from .mesh import GEOMETRY_TYPES, _mesh_key, _read_local_mesh, export_meshes
 from .world import export_world_color
 
@@ -32,7 +32,7 @@ class CachedMaterialTable(MaterialTable):
     def __init__(self):
         super().__init__([])
         self._notes = {}  # key -> the warnings of that material
-        self._images = {}  # key -> the name of the image its Base Color reads, or None
+        self._images = {}  # key -> the names of the images its textures read
         self.reads = 0  # materials read, in total
 
     @staticmethod
@@ -56,7 +56,7 @@ class CachedMaterialTable(MaterialTable):
         self.surfaces[index] = surface_of(material, notes, self.textures)
         self.names[index] = material.name
         self._notes[key] = notes
-        self._images[key] = _base_color_image(material)
+        self._images[key] = _texture_images(material)
         self.reads += 1
 
     def refresh(self, material):
@@ -72,22 +72,29 @@ class CachedMaterialTable(MaterialTable):
 
     def uses_images(self, names):
         """Whether a material of the table reads one of the images `names`."""
-        return any(image in names for image in self._images.values() if image is not None)
+        return any(image in names for images in self._images.values() for image in images)
 
     @property
     def warnings(self):
         return [note for notes in self._notes.values() for note in notes]
 
 
-def _base_color_image(material):
-    """The name of the image an Image Texture feeds the Base Color of `material` with."""
+def _texture_images(material):
+    """The names of the images Image Textures feed the Base Color and the textured factors
+    of `material` with."""
     node = _surface_node(material)
-    socket = node.inputs["Base Color"] if node is not None and node.type == "BSDF_PRINCIPLED" else None
-    if socket is None or not socket.is_linked:
-        return None
-    source = socket.links[0].from_node
-    image = getattr(source, "image", None) if source.type == "TEX_IMAGE" else None
-    return image.name_full if image is not None else None
+    if node is None or node.type != "BSDF_PRINCIPLED":
+        return set()
+    names = set()
+    for name in ("Base Color", *TEXTURED_FACTORS):
+        socket = node.inputs.get(name)
+        if socket is None or not socket.is_linked:
+            continue
+        source = socket.links[0].from_node
+        image = getattr(source, "image", None) if source.type == "TEX_IMAGE" else None
+        if image is not None:
+            names.add(image.name_full)
+    return names
 
 
 @dataclass

@@ -8,7 +8,9 @@ Roughness 0, GGX lobes above it: single-scatter as Cycles' "GGX" distribution, a
 microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes straight
 through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
-modes). An Emission shader is emission alone. Emissive surfaces are sampled as lights
+modes); one on Roughness, Metallic or Alpha gives that factor at each point (its grey
+value or its colour's luminance, or the image's alpha from the node's Alpha output). An
+Emission shader is emission alone. Emissive surfaces are sampled as lights
 unless the material's Emission Sampling is None. Inputs outside that model are reported
 once per material."""
 
@@ -45,7 +47,11 @@ class SurfaceModel:
     # Cycles' Bump Map Correction: the specular lobes' normal turned where it reflects too low.
     bump_map_correction: bool = True
     base_color_texture: int = -1  # index into the texture table, or -1
-    uv_map: str | None = None  # the UV map the texture reads ("" = the active render map); None: no texture
+    # Textures on the factor inputs (indices into the texture table, or -1).
+    roughness_texture: int = -1
+    metallic_texture: int = -1
+    alpha_texture: int = -1
+    uv_map: str | None = None  # the UV map the textures read ("" = the active render map); None: no texture
 
 
 def _surface_node(material):
@@ -112,7 +118,11 @@ UNMODELLED_INPUTS = (
     ("Thin Film Thickness", 0.0, "thin film"),
     ("Normal", None, "normal input (bump and normal maps)"),
 )
-# Inputs that must be unlinked because Tandem reads their value, not a texture.
+# Inputs an Image Texture may drive: the base colour, and factors by their RenderJob key
+# in factor_textures.
+TEXTURED_FACTORS = {"Roughness": "roughness", "Metallic": "metallic", "Alpha": "alpha"}
+# Inputs that must be unlinked because Tandem reads their value, not a texture (except the
+# Base Color and TEXTURED_FACTORS, which may come from an Image Texture).
 VALUE_INPUTS = (
     "Base Color",
     "Metallic",
@@ -171,12 +181,24 @@ def surface_of(material, warnings, textures=None):
     linked = [name for name in VALUE_INPUTS if node.inputs[name].is_linked]
     values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
     base_color = tuple(values["Base Color"][:3])
-    texture, uv_map = -1, None
-    if "Base Color" in linked and textures is not None:
-        linked.remove("Base Color")  # the texture table says what it cannot read
-        found = textures.base_color_texture(material, node.inputs["Base Color"].links[0], warnings)
+    texture_of = {}  # input name -> texture index
+    uv_maps = []
+    for name in ("Base Color", *TEXTURED_FACTORS):
+        if name not in linked or textures is None:
+            continue
+        linked.remove(name)  # the texture table says what it cannot read
+        found = textures.image_texture(material, name, node.inputs[name].links[0], warnings)
         if found is not None:
-            (texture, uv_map), base_color = found, (1.0, 1.0, 1.0)
+            texture_of[name] = found[0]
+            uv_maps.append(found[1])
+    if len(set(uv_maps)) > 1:
+        warnings.append(
+            f"material '{material.name}': its textures read different UV maps; all use "
+            f"'{uv_maps[0] or 'the active render map'}'"
+        )
+    uv_map = uv_maps[0] if uv_maps else None
+    if "Base Color" in texture_of:
+        base_color = (1.0, 1.0, 1.0)
     metallic = _unit(values["Metallic"])
     transmission = _unit(values["Transmission Weight"])
     roughness = _unit(values["Roughness"])
@@ -189,12 +211,15 @@ def surface_of(material, warnings, textures=None):
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
         warnings.append(
-            f"material '{material.name}': only an Image Texture on the Base Color is read so far; using the "
-            f"unlinked values of {', '.join(linked)}"
+            f"material '{material.name}': only Image Textures on the Base Color, Roughness, Metallic and "
+            f"Alpha are read so far; using the unlinked values of {', '.join(linked)}"
         )
     return SurfaceModel(
         base_color=base_color,
-        base_color_texture=texture,
+        base_color_texture=texture_of.get("Base Color", -1),
+        roughness_texture=texture_of.get("Roughness", -1),
+        metallic_texture=texture_of.get("Metallic", -1),
+        alpha_texture=texture_of.get("Alpha", -1),
         uv_map=uv_map,
         metallic=metallic,
         transmission=transmission,
@@ -248,7 +273,7 @@ class MaterialTable:
 
     @property
     def has_textures(self):
-        return any(s.base_color_texture >= 0 for s in self.surfaces)
+        return any(s.uv_map is not None for s in self.surfaces)
 
     def arrays(self):
         """The RenderJob keyword arguments of the table (textures only when one is used)."""
@@ -274,4 +299,8 @@ class MaterialTable:
         if self.has_textures:
             arrays["textures"] = self.textures.entries
             arrays["base_color_texture"] = np.array([s.base_color_texture for s in self.surfaces], np.int32)
+            arrays["factor_textures"] = {
+                key: np.array([getattr(s, f"{key}_texture") for s in self.surfaces], np.int32)
+                for key in TEXTURED_FACTORS.values()
+            }
         return arrays

@@ -1,6 +1,7 @@
 """Image textures: the pixels of Image Texture nodes as RGB float arrays, one entry per
-image and extension mode, in the form RenderJob's `textures` takes. 8-bit sRGB images are
-handed over encoded and decoded after interpolation, as Cycles does."""
+image, extension mode and output (the node's Color, or its Alpha as a grey image), in the
+form RenderJob's `textures` takes. 8-bit sRGB images are handed over encoded and decoded
+after interpolation, as Cycles does; alpha is never encoded."""
 
 import numpy as np
 
@@ -12,9 +13,10 @@ LINEAR_SPACES = frozenset({"Non-Color", "Linear Rec.709", "Linear", "Linear CIE-
 EXTENSIONS = {"REPEAT": "repeat", "EXTEND": "extend", "CLIP": "clip"}
 
 
-def image_pixels(image, warnings, owner):
+def image_pixels(image, warnings, owner, output="Color"):
     """((H, W, 3) float32 pixels of a Blender image, rows bottom-up, "linear" or "srgb"),
-    or None (with a warning) when the image has no pixels."""
+    or None (with a warning) when the image has no pixels. `output` "Alpha": its alpha
+    channel in all three (1 where the image has none), linear."""
     width, height = image.size
     channels = image.channels
     if width == 0 or height == 0 or channels == 0:
@@ -23,6 +25,12 @@ def image_pixels(image, warnings, owner):
     flat = np.empty(width * height * channels, np.float32)
     image.pixels.foreach_get(flat)
     pixels = flat.reshape(height, width, channels)
+    if output == "Alpha":
+        # Blender's buffers hold alpha in the last channel of RGBA and grey + alpha; an
+        # image whose Alpha mode is None has none to Cycles (its Alpha output is 1).
+        has_alpha = channels in (2, 4) and getattr(image, "alpha_mode", "STRAIGHT") != "NONE"
+        alpha = pixels[..., -1:] if has_alpha else np.ones((height, width, 1), np.float32)
+        return np.ascontiguousarray(np.repeat(alpha, 3, axis=2), dtype=np.float32), "linear"
     # Greyscale (and grey + alpha) images: the first channel in all three.
     rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
     space = image.colorspace_settings.name
@@ -58,17 +66,22 @@ class TextureTable:
         self.entries = []
         self._index = {}
 
-    def base_color_texture(self, material, link, warnings):
-        """(texture index, UV map) of the Image Texture feeding a Base Color link, or None
-        (with a warning) when the link is something else or the image is unusable."""
+    def image_texture(self, material, input_name, link, warnings):
+        """(texture index, UV map) of the Image Texture feeding the link into `input_name`
+        (its Color, or its Alpha output), or None (with a warning) when the link is
+        something else or the image is unusable."""
         owner = f"material '{material.name}'"
         node = link.from_node
         if node.type != "TEX_IMAGE" or node.image is None:
             what = "an empty Image Texture" if node.type == "TEX_IMAGE" else f"a '{node.name}' node"
-            warnings.append(f"{owner}: Base Color comes from {what}, which is not supported; using the unlinked value")
+            warnings.append(
+                f"{owner}: {input_name} comes from {what}, which is not supported; using the unlinked value"
+            )
             return None
-        if link.from_socket.name != "Color":
-            warnings.append(f"{owner}: Base Color reads the texture's {link.from_socket.name}, using its Color")
+        output = link.from_socket.name
+        if output not in ("Color", "Alpha"):
+            warnings.append(f"{owner}: {input_name} reads the texture's {output}, using its Color")
+            output = "Color"
         if node.interpolation != "Linear":
             warnings.append(f"{owner}: texture interpolation '{node.interpolation}' is rendered as 'Linear'")
         if node.projection != "FLAT":
@@ -77,9 +90,9 @@ class TextureTable:
         if extension is None:
             warnings.append(f"{owner}: texture extension '{node.extension}' is rendered as 'Repeat'")
             extension = "repeat"
-        key = (node.image.as_pointer(), extension)
+        key = (node.image.as_pointer(), extension, output)
         if key not in self._index:
-            read = image_pixels(node.image, warnings, owner)
+            read = image_pixels(node.image, warnings, owner, output)
             if read is None:
                 return None
             pixels, encoding = read

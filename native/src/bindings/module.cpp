@@ -242,6 +242,7 @@ struct MaterialInputs {
     nb::handle emission_sampling;                  // emissive triangles sampled as lights
     nb::handle bump_map_correction;                // specular lobes' normal turned where it reflects too low
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
+    nb::handle factor_textures;                           // and on Roughness, Metallic, Alpha
 };
 
 // Options of the tracer proper: strategy and which secondary ray types to trace.
@@ -359,19 +360,47 @@ std::vector<Texture> read_textures(nb::handle list) {
     return textures;
 }
 
+// Per-material texture indices (M,): -1 or an index into shading.textures.
+void read_texture_indices(nb::handle h, const std::string& name, ShadingInputs& shading,
+                          std::int32_t Material::*field) {
+    const std::size_t count = shading.materials.size();
+    const std::vector<float> index = float_per_row(h, name.c_str(), count);
+    for (std::size_t m = 0; m < count; ++m) {
+        const float t = index[m];
+        if (t == -1.0f) continue;
+        if (!(t >= 0.0f && t < static_cast<float>(shading.textures.size())) || t != std::floor(t)) {
+            fail(name + "[" + std::to_string(m) + "] must be -1 or an index into textures (" +
+                 std::to_string(shading.textures.size()) + " given)");
+        }
+        shading.materials[m].*field = static_cast<std::int32_t>(t);
+    }
+}
+
+// The factor inputs an image may drive, by their key in `factor_textures`.
+constexpr std::pair<const char*, std::int32_t Material::*> kFactorTextureInputs[] = {
+    {"roughness", &Material::roughness_texture},
+    {"metallic", &Material::metallic_texture},
+    {"alpha", &Material::alpha_texture},
+};
+
 void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, ShadingInputs& shading) {
     shading.textures = read_textures(in.textures);
-    const std::size_t count = shading.materials.size();
     if (!in.base_color_texture.is_none()) {
-        const std::vector<float> index = float_per_row(in.base_color_texture, "base_color_texture", count);
-        for (std::size_t m = 0; m < count; ++m) {
-            const float t = index[m];
-            if (t == -1.0f) continue;
-            if (!(t >= 0.0f && t < static_cast<float>(shading.textures.size())) || t != std::floor(t)) {
-                fail("base_color_texture[" + std::to_string(m) + "] must be -1 or an index into textures (" +
-                     std::to_string(shading.textures.size()) + " given)");
+        read_texture_indices(in.base_color_texture, "base_color_texture", shading, &Material::base_color_texture);
+    }
+    if (!in.factor_textures.is_none()) {
+        if (!nb::isinstance<nb::dict>(in.factor_textures)) {
+            fail("factor_textures must be a dict of (M,) texture indices keyed 'roughness', 'metallic' or 'alpha'");
+        }
+        for (const auto& [key, value] : nb::borrow<nb::dict>(in.factor_textures)) {
+            const std::string name = nb::isinstance<nb::str>(key) ? nb::cast<std::string>(key) : std::string();
+            const auto input = std::find_if(std::begin(kFactorTextureInputs), std::end(kFactorTextureInputs),
+                                            [&](const auto& entry) { return name == entry.first; });
+            if (input == std::end(kFactorTextureInputs)) {
+                fail("factor_textures keys must be 'roughness', 'metallic' or 'alpha', got " +
+                     nb::cast<std::string>(nb::repr(key)));
             }
-            shading.materials[m].base_color_texture = static_cast<std::int32_t>(t);
+            read_texture_indices(value, "factor_textures['" + name + "']", shading, input->second);
         }
     }
     if (!in.corner_uvs.is_none()) {
@@ -951,7 +980,7 @@ NB_MODULE(tandem_core, m) {
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
-                nb::handle bump_map_correction, std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                nb::handle bump_map_correction, nb::handle factor_textures, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
@@ -960,7 +989,8 @@ NB_MODULE(tandem_core, m) {
                  RenderJobArgs args = render_job_args(
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
-                      specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs},
+                      specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs,
+                      factor_textures},
                      triangle_material, lights, world_color, corner_normals, terminator_offset, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -973,7 +1003,7 @@ NB_MODULE(tandem_core, m) {
              "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
              "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
-             "bump_map_correction"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -988,7 +1018,8 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Emission Sampling; off: only rays that hit them see them) (M,), bump_map_correction (bools, default all: "
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
-             "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none) and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
+             "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
+             "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit) and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "
              "facet's plane start from the round surface its corner_normals describe; default none). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

@@ -9,8 +9,10 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
     std::vector<std::uint8_t> emissive(shading.materials.size(), 0);
     bool any = false;
     for (std::size_t m = 0; m < emissive.size(); ++m) {
-        emissive[m] = shading.materials[m].is_sampled_emitter() ? 1 : 0;
+        const Material& material = shading.materials[m];
+        emissive[m] = shading.holds_somewhere(material, [](const Material& x) { return x.is_sampled_emitter(); });
         any = any || emissive[m];
+        if (emissive[m] && material.alpha_texture >= 0) shading_ = &shading;
     }
     if (!any) return;
     double total = 0.0;
@@ -19,7 +21,8 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
         if (!emissive[m]) continue;
         const auto p = static_cast<std::uint32_t>(prim);
         const float area = 0.5f * length(scene.geometric_normal(p));
-        const Vec3f radiance = shading.materials[m].emitted();
+        const Material& material = shading.materials[m];
+        const Vec3f radiance = material.emission * shading.alpha_high(material);  // Material::emitted at most
         // Power up to a constant (pi, and the two sides): area times the mean channel.
         const double power = static_cast<double>(area) * (radiance.x + radiance.y + radiance.z) / 3.0;
         if (!(power > 0.0) || !std::isfinite(power)) continue;  // no area, or an area past float
@@ -27,6 +30,7 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
         triangles_.push_back(p);
         cumulative_.push_back(total);
         radiance_.push_back(radiance);
+        if (shading_ != nullptr) material_.push_back(m);
         area_density_.push_back(power / area);  // divided by the total below
     }
     for (double& density : area_density_) density /= total;
@@ -52,6 +56,10 @@ bool EmitterTable::sample(const Scene& scene, const Vec3f& origin, double pick, 
     if (!(cos_e > 0.0f)) return false;
     out.to_emitter = to;
     out.radiance = radiance_[i];
+    if (shading_ != nullptr) {
+        const Material& m = shading_->materials[material_[i]];
+        if (m.has_factor_textures()) out.radiance = shading_->material_at(m, prim, r * (1.0f - u2), r * u2).emitted();
+    }
     out.inverse_density = static_cast<float>(cos_e / (d2 * area_density_[i]));
     return std::isfinite(out.inverse_density);
 }

@@ -188,6 +188,7 @@ void Integrator::add_line_passes(const Wave& wave, std::uint32_t sample_index, P
     const bool depth = !passes.depth.empty() && sample_index == 0;
     const bool normal = !passes.normal.empty();
     if (!depth && !normal) return;
+    Material scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const PathVertex& path = wave.paths[i];
         const Hit& hit = wave.hits[i];
@@ -197,7 +198,7 @@ void Integrator::add_line_passes(const Wave& wave, std::uint32_t sample_index, P
             continue;
         }
         const auto prim = static_cast<std::uint32_t>(hit.prim);
-        if (!takes_passes(shading_.materials[shading_.triangle_material[prim]], path)) continue;
+        if (!takes_passes(hit_material(hit, scratch), path)) continue;
         const Ray& ray = wave.rays[i];
         if (depth) passes.depth[path.pixel] = hit.t * dot(ray.dir, -camera_.back);
         if (!normal) continue;
@@ -229,6 +230,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
     if (passes.ao.empty()) return;
     s.ao.clear();
     s.ao_pass_pixel.clear();
+    Material scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const std::uint32_t pixel = wave.paths[i].pixel;
         const Hit& hit = wave.hits[i];
@@ -236,7 +238,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         // runs only at surface hits).
         if (!hit.found()) continue;
         const auto prim = static_cast<std::uint32_t>(hit.prim);
-        const Material& m = shading_.materials[shading_.triangle_material[prim]];
+        const Material& m = hit_material(hit, scratch);
         if (plan_.shading_ao && m.is_diffuse()) continue;
         Vec3f n = normalize(scene_.geometric_normal(prim));
         if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the camera sees
@@ -267,6 +269,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
     // that escapes adds nothing (it would count that light twice).
     const bool bounce_sees_world = !(wave.type == RayType::DiffuseBounce && plan_.shading_ao);
     const bool transparent_film = settings_.transparent_background;
+    Material scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const PathVertex& path = wave.paths[i];
         float* pixel_alpha = &accum[4 * static_cast<std::size_t>(path.pixel) + 3];
@@ -283,7 +286,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             continue;
         }
         const auto prim = static_cast<std::uint32_t>(hit.prim);
-        const Material& m = shading_.materials[shading_.triangle_material[prim]];
+        const Material& m = hit_material(hit, scratch);
         if (path.camera_line) {
             // The surface covers the film by its alpha; where the path may not pass
             // through any more, what lies beyond is lost and the surface covers it all.
@@ -420,10 +423,23 @@ void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_inde
 }
 
 // Whether the homogeneous bundle that ray i belongs to hit a rough material (one
-// material, so any of its rays tells).
+// material, so any of its rays tells). With factor textures its rays may see different
+// values, so the bundle counts as rough: its children are traced as incoherent rays,
+// which finds the same hits.
 bool Integrator::bundle_is_rough(const Wave& wave, std::size_t i) const {
     const auto prim = static_cast<std::uint32_t>(wave.hits[i].prim);
-    return shading_.materials[shading_.triangle_material[prim]].is_rough();
+    const Material& m = shading_.materials[shading_.triangle_material[prim]];
+    return m.has_factor_textures() || m.is_rough();
+}
+
+// The material of a hit: its triangle's, or, where that has factor textures, the values
+// they give at the hit (ShadingInputs::material_at), written to `scratch`.
+const Material& Integrator::hit_material(const Hit& hit, Material& scratch) const {
+    const auto prim = static_cast<std::uint32_t>(hit.prim);
+    const Material& m = shading_.materials[shading_.triangle_material[prim]];
+    if (!m.has_factor_textures()) return m;
+    scratch = shading_.material_at(m, prim, hit.u, hit.v);
+    return scratch;
 }
 
 // Child `child` of ray i of the wave (which hit something), if its material and the
@@ -433,7 +449,8 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const PathVertex& path = wave.paths[i];
     const Hit& hit = wave.hits[i];
     const auto prim = static_cast<std::uint32_t>(hit.prim);
-    const Material& m = shading_.materials[shading_.triangle_material[prim]];
+    Material scratch;
+    const Material& m = hit_material(hit, scratch);
     if (child == kPassThroughChild) {
         // Straight on with the transparent part, 1 - alpha.
         if (!passes_through(m, path)) return false;
@@ -829,11 +846,12 @@ void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratc
         dispatcher.intersect(type, s.through_rays, s.through_coherent, s.through_hits, counts);
         s.next_through_index.clear();
         std::size_t kept = 0;
+        Material scratch;  // the material of a hit with factor textures
         for (std::size_t k = 0; k < s.through_rays.size(); ++k) {
             const std::uint32_t r = s.through_index[k];
             const Hit& hit = s.through_hits[k];
             if (!hit.found()) continue;  // past the last alpha surface: the ray gets through
-            const Material& m = shading_.materials[shading_.triangle_material[static_cast<std::uint32_t>(hit.prim)]];
+            const Material& m = hit_material(hit, scratch);
             if (!m.is_transparent() || batch.crossings[r] == 0) {  // blocked after all
                 batch.through[r] = 0.0f;
                 continue;

@@ -14,16 +14,19 @@ RenderPlan plan_render(const ShadingInputs& shading, const RenderSettings& setti
     bool multiscatter_metal = false, multiscatter_glass = false, layered_diffuse = false;
     for (std::size_t m = 0; m < used.size(); ++m) {
         if (!used[m]) continue;
+        // With factor textures, whether some hit on the material has the property.
         const Material& material = shading.materials[m];
-        diffuse = diffuse || material.is_diffuse();
-        specular = specular || material.is_specular();
-        rough = rough || material.is_rough();
-        transparent = transparent || material.is_transparent();
-        emissive = emissive || material.is_sampled_emitter();
-        multiscatter_metal =
-            multiscatter_metal || material.is_multiscatter_metal() || material.is_multiscatter_specular_layer();
-        layered_diffuse = layered_diffuse || material.is_layered_diffuse();
-        multiscatter_glass = multiscatter_glass || material.is_multiscatter_glass();
+        const auto somewhere = [&](auto&& property) { return shading.holds_somewhere(material, property); };
+        diffuse = diffuse || somewhere([](const Material& x) { return x.is_diffuse(); });
+        specular = specular || somewhere([](const Material& x) { return x.is_specular(); });
+        rough = rough || somewhere([](const Material& x) { return x.is_rough(); });
+        transparent = transparent || somewhere([](const Material& x) { return x.is_transparent(); });
+        emissive = emissive || somewhere([](const Material& x) { return x.is_sampled_emitter(); });
+        multiscatter_metal = multiscatter_metal || somewhere([](const Material& x) {
+                                 return x.is_multiscatter_metal() || x.is_multiscatter_specular_layer();
+                             });
+        layered_diffuse = layered_diffuse || somewhere([](const Material& x) { return x.is_layered_diffuse(); });
+        multiscatter_glass = multiscatter_glass || somewhere([](const Material& x) { return x.is_multiscatter_glass(); });
     }
     bool shadowed_light = false;
     for (const Light& light : shading.lights) shadowed_light = shadowed_light || light.cast_shadow;

@@ -43,6 +43,9 @@ struct Material {
     // Index into ShadingInputs::textures of an image on the base colour (which then
     // multiplies it), or -1.
     std::int32_t base_color_texture = -1;
+    // Images on factor inputs (indices into ShadingInputs::textures, or -1): where one is
+    // given its value at the hit replaces the input's (ShadingInputs::material_at).
+    std::int32_t roughness_texture = -1, metallic_texture = -1, alpha_texture = -1;
     // Cycles' Bump Map Correction (on by default): the specular lobes take a shading normal
     // turned toward the geometric one where their mirror image of the view would leave
     // the surface too low (valid_specular_normal); the diffuse base keeps it as it is.
@@ -89,6 +92,9 @@ struct Material {
         return dot(n, wi) > 0.0f ? n : ng;
     }
     bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
+    // Whether an input is read from an image at each hit (so this material's values and
+    // the predicates above hold only once ShadingInputs::material_at has read them).
+    bool has_factor_textures() const { return roughness_texture >= 0 || metallic_texture >= 0 || alpha_texture >= 0; }
 
 private:
     SpecularLayer layer_;  // prepare()
@@ -121,23 +127,69 @@ struct ShadingInputs {
         return terminator_offset.empty() || corner_normals.empty() ? 0.0f : terminator_offset[prim];
     }
 
-    // Derives each material's kept values from its inputs (Material::prepare).
+    // Derives each material's and texture's kept values from their inputs
+    // (Material::prepare, Texture::prepare).
     void prepare() {
         for (Material& m : materials) m.prepare();
+        for (Texture& t : textures) t.prepare();
+    }
+
+    // The texture coordinates at barycentrics (u, v) of triangle `prim` ((0, 0) without UVs).
+    void texture_uv(std::uint32_t prim, float u, float v, float& tu, float& tv) const {
+        tu = tv = 0.0f;
+        if (corner_uvs.empty()) return;
+        const std::size_t i = 6 * static_cast<std::size_t>(prim);
+        const float w = 1.0f - u - v;
+        tu = corner_uvs[i] * w + corner_uvs[i + 2] * u + corner_uvs[i + 4] * v;
+        tv = corner_uvs[i + 1] * w + corner_uvs[i + 3] * u + corner_uvs[i + 5] * v;
     }
 
     // The base colour of material `m` at barycentrics (u, v) of triangle `prim`.
     Vec3f base_color(const Material& m, std::uint32_t prim, float u, float v) const {
         if (m.base_color_texture < 0) return m.base_color;
-        const Texture& texture = textures[static_cast<std::size_t>(m.base_color_texture)];
-        float tu = 0.0f, tv = 0.0f;
-        if (!corner_uvs.empty()) {
-            const std::size_t i = 6 * static_cast<std::size_t>(prim);
-            const float w = 1.0f - u - v;
-            tu = corner_uvs[i] * w + corner_uvs[i + 2] * u + corner_uvs[i + 4] * v;
-            tv = corner_uvs[i + 1] * w + corner_uvs[i + 3] * u + corner_uvs[i + 5] * v;
+        float tu, tv;
+        texture_uv(prim, u, v, tu, tv);
+        return m.base_color * textures[static_cast<std::size_t>(m.base_color_texture)].sample(tu, tv);
+    }
+
+    // Material `m` with its factor textures read at barycentrics (u, v) of triangle `prim`:
+    // a material of plain values (clamped to [0, 1], as Blender clamps factor sockets),
+    // prepared. `m` must have factor textures.
+    Material material_at(const Material& m, std::uint32_t prim, float u, float v) const {
+        float tu, tv;
+        texture_uv(prim, u, v, tu, tv);
+        return with_factors(m, [&](std::int32_t texture) {
+            return textures[static_cast<std::size_t>(texture)].scalar(tu, tv);
+        });
+    }
+
+    // The largest alpha a hit on `m` can have (what bounds its emission).
+    float alpha_high(const Material& m) const {
+        if (m.alpha_texture < 0) return m.alpha;
+        const float high = textures[static_cast<std::size_t>(m.alpha_texture)].scalar_high;
+        return high >= 0.0f ? std::min(high, 1.0f) : 0.0f;
+    }
+
+    // Whether `pred` holds for material `m` at some hit, for the predicates a render plan
+    // asks (Material::is_diffuse and the rest). Each of those is an "or" of "and"s of
+    // conditions in each of which a factor pulls one way (more alpha and less metallic
+    // make a diffuse base, more metallic a metal lobe, more roughness a rough one), so if
+    // it holds for some values it holds where each factor sits at the bound in favour of
+    // one of its "and"s: trying the corners of the box of the textured factors' bounds
+    // (2^k for k textures) decides it.
+    template <class Pred>
+    bool holds_somewhere(const Material& m, Pred&& pred) const {
+        if (!m.has_factor_textures()) return pred(m);
+        const int textured = (m.roughness_texture >= 0) + (m.metallic_texture >= 0) + (m.alpha_texture >= 0);
+        for (int corner = 0; corner < (1 << textured); ++corner) {
+            int bit = 0;
+            const Material at = with_factors(m, [&](std::int32_t texture) {
+                const Texture& t = textures[static_cast<std::size_t>(texture)];
+                return (corner >> bit++) & 1 ? t.scalar_high : t.scalar_low;
+            });
+            if (pred(at)) return true;
         }
-        return m.base_color * texture.sample(tu, tv);
+        return false;
     }
 
     // The shading normal at barycentrics (u, v), turned to the side of `facing`.
@@ -147,6 +199,25 @@ struct ShadingInputs {
         Vec3f n = normalize(corner_normals[i] * (1.0f - u - v) + corner_normals[i + 1] * u + corner_normals[i + 2] * v);
         if (!all_finite(n) || dot(n, n) == 0.0f) return facing;
         return dot(n, facing) < 0.0f ? -n : n;
+    }
+
+private:
+    // `m` with each textured factor set to value(texture index), in the order roughness,
+    // metallic, alpha; the result has no factor textures and is prepared.
+    template <class Value>
+    static Material with_factors(const Material& m, Value&& value) {
+        Material out = m;
+        const auto read = [&](std::int32_t& texture, float& factor) {
+            if (texture < 0) return;
+            const float x = value(texture);
+            factor = x >= 0.0f ? std::min(x, 1.0f) : 0.0f;  // NaN (a non-finite UV reads black) to 0 too
+            texture = -1;
+        };
+        read(out.roughness_texture, out.roughness);
+        read(out.metallic_texture, out.metallic);
+        read(out.alpha_texture, out.alpha);
+        out.prepare();
+        return out;
     }
 };
 

@@ -1,13 +1,15 @@
-// Image textures on the base colour: RGB texels looked up by UV with Blender's Image
-// Texture node conventions (bilinear "Linear" interpolation, texel centres at
+// Image textures: RGB texels looked up by UV with Blender's Image Texture node conventions (bilinear "Linear" interpolation, texel centres at
 // (i + 0.5) / width, v = 0 at the bottom row; extension Repeat, Extend or Clip).
 // sRGB-encoded images (8-bit sRGB files) are decoded after interpolation, as Cycles does
 // (svm_image.h: interpolate, then color_srgb_to_linear), so its renders and Tandem's agree.
+// On a factor input (Roughness, Metallic, Alpha) a texture gives one number, as Blender
+// converts a colour linked to a float socket: its luminance (scalar()).
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "../core/vec.h"
@@ -20,11 +22,50 @@ enum class TextureExtension : std::uint8_t {
     Clip,    // black outside [0, 1]
 };
 
+// Rec. 709 luminance, Blender's default scene-linear space: what Cycles' colour-to-float
+// conversion takes (linear_rgb_to_gray, OpenColorIO's coefficients for Linear Rec.709).
+constexpr Vec3f kLuminanceWeights{0.2126729f, 0.7151522f, 0.0721750f};
+
 struct Texture {
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
     TextureExtension extension = TextureExtension::Repeat;
     bool srgb = false;  // texels are sRGB-encoded: decode the interpolated value
+    // Set by prepare(): every texel is grey (r == g == b, as a greyscale image or an
+    // image's alpha channel is handed over), so scalar() is the red channel exactly and a
+    // texel of 1 is exactly 1 (luminance weights round to a sum just below it).
+    bool grey = false;
+    // Set by prepare(): bounds on every value scalar() can return (what a render plan
+    // needs to know without looking at each hit).
+    float scalar_low = 0.0f, scalar_high = 0.0f;
+
+    // Derives grey and the scalar bounds from the texels.
+    void prepare() {
+        grey = true;
+        constexpr float kInf = std::numeric_limits<float>::infinity();
+        Vec3f low{kInf, kInf, kInf}, high{-kInf, -kInf, -kInf};
+        for (const Vec3f& t : texels) {
+            grey = grey && t.x == t.y && t.y == t.z;
+            low = vmin(low, t);
+            high = vmax(high, t);
+        }
+        // Interpolation stays within each channel's bounds, the sRGB decoding keeps their
+        // order, and Clip is black outside the image.
+        if (extension == TextureExtension::Clip) {
+            low = vmin(low, Vec3f{0.0f, 0.0f, 0.0f});
+            high = vmax(high, Vec3f{0.0f, 0.0f, 0.0f});
+        }
+        scalar_low = to_scalar(decoded(low));
+        scalar_high = to_scalar(decoded(high));
+    }
+
+    Vec3f decoded(const Vec3f& c) const {
+        return srgb ? Vec3f{srgb_to_linear(c.x), srgb_to_linear(c.y), srgb_to_linear(c.z)} : c;
+    }
+    float to_scalar(const Vec3f& c) const { return grey ? c.x : dot(c, kLuminanceWeights); }
+
+    // The value on a factor input at (u, v).
+    float scalar(float u, float v) const { return to_scalar(sample(u, v)); }
 
     static float srgb_to_linear(float c) {
         return c <= 0.04045f ? c * (1.0f / 12.92f) : std::pow((c + 0.055f) * (1.0f / 1.055f), 2.4f);
@@ -60,17 +101,18 @@ struct Texture {
         const double x0 = std::floor(x), y0 = std::floor(y);
         const auto fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
         const std::int64_t ix = static_cast<std::int64_t>(x0), iy = static_cast<std::int64_t>(y0);
-        Vec3f sum{0.0f, 0.0f, 0.0f};
-        for (int dy = 0; dy < 2; ++dy) {
-            for (int dx = 0; dx < 2; ++dx) {
-                const std::int64_t tx = resolve(ix + dx, width), ty = resolve(iy + dy, height);
-                if (tx < 0 || ty < 0) continue;
-                const float w = (dx ? fx : 1.0f - fx) * (dy ? fy : 1.0f - fy);
-                sum = sum + texel(tx, ty) * w;
-            }
-        }
-        if (srgb) return {srgb_to_linear(sum.x), srgb_to_linear(sum.y), srgb_to_linear(sum.z)};
-        return sum;
+        // A texel Clip leaves out is black.
+        const auto at = [&](std::int64_t dx, std::int64_t dy) {
+            const std::int64_t tx = resolve(ix + dx, width), ty = resolve(iy + dy, height);
+            return tx < 0 || ty < 0 ? Vec3f{0.0f, 0.0f, 0.0f} : texel(tx, ty);
+        };
+        // As steps from one texel toward the next (a + (b - a) f) rather than a weighted
+        // sum, whose weights need not add up to exactly 1 in float: where the texels
+        // agree the value is theirs exactly, so an image of opaque texels on Alpha is
+        // opaque, not 1 - 2^-24.
+        const auto lerp = [](const Vec3f& a, const Vec3f& b, float f) { return a + (b - a) * f; };
+        const Vec3f sum = lerp(lerp(at(0, 0), at(1, 0), fx), lerp(at(0, 1), at(1, 1), fx), fy);
+        return decoded(sum);
     }
 };
 
