@@ -278,3 +278,51 @@ def test_alpha_from_an_image_s_alpha_output_matches_cycles(tmp_path):
     # (left) and the sheet, nearer the light and brighter, where it is high (right).
     band = tandem[12:36]
     assert band[:, 32:40].mean() > 1.5 * band[:, 8:16].mean()
+
+
+def _rgba_image(float_buffer, alpha):
+    """A maker of a 4 x 4 RGBA image (float linear or 8-bit sRGB) of one orange colour and
+    the given alpha."""
+
+    def make():
+        image = bpy.data.images.new("RGBA", 4, 4, float_buffer=float_buffer, alpha=True)
+        pixels = np.ones((4, 4, 4), np.float32)
+        pixels[..., :3] = (0.8, 0.4, 0.2)
+        pixels[..., 3] = alpha
+        image.pixels.foreach_set(pixels.reshape(-1))
+        image.pack()
+        return image
+
+    return make
+
+
+@pytest.mark.parametrize(
+    ("float_buffer", "alpha_used", "tolerance"),
+    [
+        # Cycles keeps 8-bit images premultiplied in 8 bits, which rounds the dark
+        # channels (measured: 0.8 % red, 3.6 % blue at alpha 0.5).
+        (False, False, 0.05),
+        (False, True, 0.05),
+        # Float buffers are premultiplied already: exact (measured 0.0002 %).
+        (True, False, 1e-4),
+        (True, True, 1e-4),
+    ],
+)
+def test_colour_of_an_image_with_alpha_is_associated_as_cycles_does(tmp_path, float_buffer, alpha_used, tolerance):
+    """Cycles gives an image's Color premultiplied by its alpha (8-bit images are straight in
+    Blender's buffer, float ones premultiplied already) unless the node's Alpha output is
+    used, then divided by it again; here the Alpha output feeds the BSDF's Alpha, over a
+    black world. A straight reading was 4.5x too bright (8-bit, Alpha unused) or half as
+    bright (float, Alpha used)."""
+    scene = _textured_plane(_rgba_image(float_buffer, 0.5))
+    if alpha_used:
+        material = bpy.data.materials["Textured"]
+        node = next(n for n in material.node_tree.nodes if n.type == "TEX_IMAGE")
+        bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        material.node_tree.links.new(node.outputs["Alpha"], bsdf.inputs["Alpha"])
+    tandem = render_to_pixels(scene, tmp_path / "tandem.exr")[..., :3].astype(np.float64)
+    use_cycles(scene, SAMPLES, max_bounces=8, transparent_bounces=8)
+    cycles = render_to_pixels(scene, tmp_path / "cycles.exr")[..., :3].astype(np.float64)
+    means = tandem.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
+    print(f"\nRGBA image (float {float_buffer}, Alpha used {alpha_used}) vs Cycles: means {means}")
+    assert np.abs(means - 1).max() < tolerance, means

@@ -1,7 +1,9 @@
 """Image textures: the pixels of Image Texture nodes as RGB float arrays, one entry per
 image, extension mode and output (the node's Color, or its Alpha as a grey image), in the
 form RenderJob's `textures` takes. 8-bit sRGB images are handed over encoded and decoded
-after interpolation, as Cycles does; alpha is never encoded."""
+after interpolation, as Cycles does; alpha is never encoded. The Color of an image with
+alpha is associated with it (premultiplied) as Cycles makes it, unless the node's Alpha
+output is used, which Cycles takes as the sign to give the colour unassociated."""
 
 import numpy as np
 
@@ -10,13 +12,42 @@ import numpy as np
 SRGB_SPACES = frozenset({"sRGB"})
 # Colour spaces whose values are used as they are.
 LINEAR_SPACES = frozenset({"Non-Color", "Linear Rec.709", "Linear", "Linear CIE-XYZ E", "Raw"})
+# Data colour spaces: Cycles associates no alpha with their colour.
+DATA_SPACES = frozenset({"Non-Color"})
 EXTENSIONS = {"REPEAT": "repeat", "EXTEND": "extend", "CLIP": "clip"}
 
 
-def image_pixels(image, warnings, owner, output="Color"):
+def _image_alpha(image, pixels):
+    """The (H, W, 1) alpha of an image's pixels, or None where the image has none to Cycles
+    (no alpha channel, or Alpha mode None)."""
+    if pixels.shape[2] not in (2, 4) or getattr(image, "alpha_mode", "STRAIGHT") == "NONE":
+        return None
+    return pixels[..., -1:]
+
+
+def _colour_as_cycles_gives_it(image, rgb, alpha, alpha_used):
+    """The Color output of an image with `alpha`, as Cycles computes it: it loads images
+    associated (premultiplied; Blender's float buffers already are, its byte buffers are
+    straight and are multiplied in their encoding) and divides the colour by alpha again
+    only where the node's Alpha output is used. Data images and channel-packed alpha are
+    left alone. (Cycles divides after interpolating; per texel here, which differs only
+    across texels of different alpha.)"""
+    if alpha is None or image.colorspace_settings.name in DATA_SPACES:
+        return rgb
+    if getattr(image, "alpha_mode", "STRAIGHT") == "CHANNEL_PACKED":
+        return rgb
+    if image.is_float:
+        if not alpha_used:
+            return rgb
+        return np.where(alpha > 0.0, rgb / np.where(alpha > 0.0, alpha, 1.0), 0.0)
+    return rgb if alpha_used else rgb * alpha
+
+
+def image_pixels(image, warnings, owner, output="Color", alpha_used=False):
     """((H, W, 3) float32 pixels of a Blender image, rows bottom-up, "linear" or "srgb"),
     or None (with a warning) when the image has no pixels. `output` "Alpha": its alpha
-    channel in all three (1 where the image has none), linear."""
+    channel in all three (1 where the image has none), linear; "Color": its colour, as
+    Cycles associates it with alpha, `alpha_used` saying whether the node's Alpha output is."""
     width, height = image.size
     channels = image.channels
     if width == 0 or height == 0 or channels == 0:
@@ -25,14 +56,15 @@ def image_pixels(image, warnings, owner, output="Color"):
     flat = np.empty(width * height * channels, np.float32)
     image.pixels.foreach_get(flat)
     pixels = flat.reshape(height, width, channels)
+    # Blender's buffers hold alpha in the last channel of RGBA and grey + alpha.
+    alpha = _image_alpha(image, pixels)
     if output == "Alpha":
-        # Blender's buffers hold alpha in the last channel of RGBA and grey + alpha; an
-        # image whose Alpha mode is None has none to Cycles (its Alpha output is 1).
-        has_alpha = channels in (2, 4) and getattr(image, "alpha_mode", "STRAIGHT") != "NONE"
-        alpha = pixels[..., -1:] if has_alpha else np.ones((height, width, 1), np.float32)
+        if alpha is None:
+            alpha = np.ones((height, width, 1), np.float32)
         return np.ascontiguousarray(np.repeat(alpha, 3, axis=2), dtype=np.float32), "linear"
     # Greyscale (and grey + alpha) images: the first channel in all three.
     rgb = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
+    rgb = _colour_as_cycles_gives_it(image, rgb, alpha, alpha_used)
     space = image.colorspace_settings.name
     if space not in SRGB_SPACES | LINEAR_SPACES:
         warnings.append(
@@ -90,9 +122,10 @@ class TextureTable:
         if extension is None:
             warnings.append(f"{owner}: texture extension '{node.extension}' is rendered as 'Repeat'")
             extension = "repeat"
-        key = (node.image.as_pointer(), extension, output)
+        alpha_used = output == "Color" and node.outputs["Alpha"].is_linked
+        key = (node.image.as_pointer(), extension, output, alpha_used)
         if key not in self._index:
-            read = image_pixels(node.image, warnings, owner, output)
+            read = image_pixels(node.image, warnings, owner, output, alpha_used)
             if read is None:
                 return None
             pixels, encoding = read
