@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from meshes import merge
 from render_inputs import make_job, mean_and_standard_error, ortho_down_camera, render_image
-from test_coupled import SHOWCASE_MATERIALS, render_showcase, showcase
+from test_coupled import render_showcase, showcase
 from test_emitters import HALF, HEIGHT, SHEET, _quad
 from test_textures import SIZE, SUB, bilinear, quad
 
@@ -34,8 +34,10 @@ def texel_centre_uvs(triangles):
 
 
 # The showcase with rough lobes, a specular layer and a half-transparent box (as in
-# test_materials' ROUGH_AND_ALPHA), metallic as in SHOWCASE_MATERIALS.
+# test_materials' ROUGH_AND_ALPHA), and metallic other than SHOWCASE_MATERIALS' (the
+# textured render leaves those constants, so only the textures can give these).
 ROUGHNESS = [0.0, 0.4, 0.3, 0.3, 0.0]
+METALLIC = [0.0, 0.75, 0.0, 0.5, 0.0]
 ALPHA = [1.0, 1.0, 1.0, 0.5, 1.0]
 SPECULAR_LEVEL = f32([0.5, 0.0, 0.0, 0.5, 0.0])
 
@@ -45,9 +47,13 @@ def test_uniform_factor_textures_render_bit_for_bit_as_their_values():
     had as constants (the inputs left at their defaults): the same image bit for bit,
     every strategy alike, and the same plan."""
     reference, reference_stats = render_showcase(
-        "coupled", roughness=f32(ROUGHNESS), alpha=f32(ALPHA), specular_ior_level=SPECULAR_LEVEL
+        "coupled", roughness=f32(ROUGHNESS), metallic=METALLIC, alpha=f32(ALPHA), specular_ior_level=SPECULAR_LEVEL
     )
-    values = sorted(set(ROUGHNESS + SHOWCASE_MATERIALS["metallic"] + ALPHA))
+    assert not np.array_equal(
+        reference,
+        render_showcase("coupled", roughness=f32(ROUGHNESS), alpha=f32(ALPHA), specular_ior_level=SPECULAR_LEVEL)[0],
+    )
+    values = sorted(set(ROUGHNESS + METALLIC + ALPHA))
     textures = [grey(v) for v in values]
 
     def indices(column):
@@ -55,7 +61,7 @@ def test_uniform_factor_textures_render_bit_for_bit_as_their_values():
 
     factor_textures = {
         "roughness": indices(ROUGHNESS),
-        "metallic": indices(SHOWCASE_MATERIALS["metallic"]),
+        "metallic": indices(METALLIC),
         "alpha": indices(ALPHA),
     }
     triangles = len(showcase()[1])
@@ -151,6 +157,37 @@ def test_the_plan_asks_the_textures_bounds():
     assert shadows not in needed and table not in needed
     not_needed = left_out([1.0, 1.0], [0.0, 0.0])
     assert shadows in not_needed and table in not_needed
+
+
+def test_the_plan_finds_a_property_at_a_mixed_corner_of_the_bounds():
+    """Constants metallic 1 and alpha 0 have no diffuse base, hence no specular layer over
+    one; textures reaching metallic 0 and alpha 1 together (one factor low, the other
+    high) do, and the plan fills the layer's table. A colour texture's bound is its
+    luminance's: roughness from a blue-only image stays below 0.08, so a rough lobe and
+    the metal table need its larger bound."""
+    vertices, indices, uvs = quad()
+
+    def left_out(**options):
+        job = make_job(vertices, indices, width=8, height=8, corner_uvs=uvs, **options)
+        render_image(job, 8, 8)
+        return job.stats()["left_out"]
+
+    layer = "specular layer table: no diffuse base under a specular layer"
+    ramp = {"pixels": np.repeat(f32([0.0, 1.0])[None, :, None], 3, axis=2)}
+    constants = {"metallic": f32([1.0]), "alpha": f32([0.0]), "specular_ior_level": f32([0.5])}
+    assert layer in left_out(**constants)
+    assert layer not in left_out(
+        textures=[ramp],
+        factor_textures={"metallic": np.array([0], np.int32), "alpha": np.array([0], np.int32)},
+        **constants,
+    )
+    table = "metal albedo table: no rough metal or specular layer with Multiscatter GGX"
+    blue = {"pixels": np.broadcast_to(f32([0.0, 0.0, 1.0]), (1, 2, 3)).copy()}  # luminance 0.072
+    metal = {"metallic": f32([1.0]), "multiscatter": [True], "textures": [blue]}
+    assert table not in left_out(factor_textures={"roughness": np.array([0], np.int32)}, **metal)
+    # 0.072^4 = 2.7e-5 is rough; a Non-Color blue of 0.001 (1e-12 after ^4) is not.
+    dim = {"pixels": np.broadcast_to(f32([0.0, 0.0, 0.001]), (1, 2, 3)).copy()}
+    assert table in left_out(factor_textures={"roughness": np.array([0], np.int32)}, **(metal | {"textures": [dim]}))
 
 
 def _emitter_with_alpha_texture(seed, sampled):

@@ -365,7 +365,16 @@ def test_an_image_on_roughness_is_read_again_when_painted(recorder):
         node.image = image
         grey.node_tree.links.new(node.outputs["Color"], bsdf_of(grey).inputs["Roughness"])
 
+    before = counters(session)
     rec.edit(add_texture)
+    # The plane needs UVs now: its mesh alone is read again, as for a Base Color texture.
+    assert {
+        k: v for k, v in delta(before, counters(session)).items() if k not in ("light_exports", "world_exports")
+    } == {
+        "material_reads": 1,
+        "mesh_reads": 1,
+        "assemblies": 1,
+    }
     inputs = session.cache.job_inputs()
     index = session.cache.materials.names.index("Grey")
     assert inputs["factor_textures"]["roughness"][index] == 0 and inputs["base_color_texture"][index] == -1

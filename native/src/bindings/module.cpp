@@ -243,6 +243,7 @@ struct MaterialInputs {
     nb::handle bump_map_correction;                // specular lobes' normal turned where it reflects too low
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
     nb::handle factor_textures;                           // and on Roughness, Metallic, Alpha
+    nb::handle normal_map, corner_tangents;               // tangent-space normal maps
 };
 
 // Options of the tracer proper: strategy and which secondary ray types to trace.
@@ -383,6 +384,55 @@ constexpr std::pair<const char*, std::int32_t Material::*> kFactorTextureInputs[
     {"alpha", &Material::alpha_texture},
 };
 
+// `normal_map`: {"texture": (M,) indices (-1: none), "strength": (M,) optional, default 1}
+// with `corner_tangents` (3T, 4): per corner the tangent and the bitangent's sign (+-1).
+void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingInputs& shading) {
+    if (!nb::isinstance<nb::dict>(in.normal_map)) {
+        fail("normal_map must be a dict with 'texture' (M,) indices and optional 'strength' (M,)");
+    }
+    const nb::dict maps = nb::borrow<nb::dict>(in.normal_map);
+    for (const auto& [key, value] : maps) {
+        const std::string name = nb::isinstance<nb::str>(key) ? nb::cast<std::string>(key) : std::string();
+        if (name != "texture" && name != "strength") {
+            fail("normal_map keys must be 'texture' or 'strength', got " + nb::cast<std::string>(nb::repr(key)));
+        }
+    }
+    if (!maps.contains("texture")) fail("normal_map needs 'texture', (M,) texture indices");
+    read_texture_indices(maps["texture"], "normal_map['texture']", shading, &Material::normal_map_texture);
+    const std::size_t count = shading.materials.size();
+    if (maps.contains("strength")) {
+        const std::vector<float> strength = float_per_row(maps["strength"], "normal_map['strength']", count);
+        for (std::size_t m = 0; m < count; ++m) {
+            // Blender's Strength socket accepts [0, 10].
+            if (!(strength[m] >= 0.0f && strength[m] <= 10.0f)) {
+                fail("normal_map['strength'][" + std::to_string(m) + "] must lie in [0, 10]");
+            }
+            shading.materials[m].normal_map_strength = strength[m];
+        }
+    }
+    const bool mapped = std::any_of(shading.materials.begin(), shading.materials.end(),
+                                    [](const Material& m) { return m.normal_map_texture >= 0; });
+    if (!mapped) return;
+    if (in.corner_tangents.is_none()) fail("a material with a normal map needs corner_tangents (3T, 4)");
+    std::size_t corners = 0;
+    const std::vector<float> rows = float_rows(in.corner_tangents, "corner_tangents", 4, corners);
+    if (corners != 3 * triangles) {
+        fail("corner_tangents must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
+             std::to_string(corners));
+    }
+    shading.corner_tangents.resize(corners);
+    shading.corner_tangent_signs.resize(corners);
+    for (std::size_t c = 0; c < corners; ++c) {
+        const Vec3f t{rows[4 * c], rows[4 * c + 1], rows[4 * c + 2]};
+        const float sign = rows[4 * c + 3];
+        if (!all_finite(t) || !(sign == 1.0f || sign == -1.0f)) {
+            fail("corner_tangents row " + std::to_string(c) + " must be a finite tangent and a sign of +1 or -1");
+        }
+        shading.corner_tangents[c] = t;
+        shading.corner_tangent_signs[c] = sign;
+    }
+}
+
 void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, ShadingInputs& shading) {
     shading.textures = read_textures(in.textures);
     if (!in.base_color_texture.is_none()) {
@@ -403,6 +453,7 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
             read_texture_indices(value, "factor_textures['" + name + "']", shading, input->second);
         }
     }
+    if (!in.normal_map.is_none()) read_normal_maps(in, triangles, shading);
     if (!in.corner_uvs.is_none()) {
         std::size_t corners = 0;
         shading.corner_uvs = float_rows(in.corner_uvs, "corner_uvs", 2, corners);
@@ -980,7 +1031,8 @@ NB_MODULE(tandem_core, m) {
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
-                nb::handle bump_map_correction, nb::handle factor_textures, std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                nb::handle bump_map_correction, nb::handle factor_textures, nb::handle normal_map,
+                nb::handle corner_tangents, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
@@ -990,7 +1042,7 @@ NB_MODULE(tandem_core, m) {
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
                       specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs,
-                      factor_textures},
+                      factor_textures, normal_map, corner_tangents},
                      triangle_material, lights, world_color, corner_normals, terminator_offset, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -1003,7 +1055,8 @@ NB_MODULE(tandem_core, m) {
              "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
              "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
-             "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "normal_map"_a = nb::none(),
+             "corner_tangents"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -1019,7 +1072,9 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
-             "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit) and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
+             "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), normal_map "
+             "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
+             "corner_tangents (3T, 4: tangent, bitangent sign), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "
              "facet's plane start from the round surface its corner_normals describe; default none). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

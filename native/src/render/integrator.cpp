@@ -188,7 +188,7 @@ void Integrator::add_line_passes(const Wave& wave, std::uint32_t sample_index, P
     const bool depth = !passes.depth.empty() && sample_index == 0;
     const bool normal = !passes.normal.empty();
     if (!depth && !normal) return;
-    Material scratch;  // the material of a hit with factor textures
+    std::optional<Material> scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const PathVertex& path = wave.paths[i];
         const Hit& hit = wave.hits[i];
@@ -198,13 +198,15 @@ void Integrator::add_line_passes(const Wave& wave, std::uint32_t sample_index, P
             continue;
         }
         const auto prim = static_cast<std::uint32_t>(hit.prim);
-        if (!takes_passes(hit_material(hit, scratch), path)) continue;
+        const Material& m = hit_material(hit, scratch);
+        if (!takes_passes(m, path)) continue;
         const Ray& ray = wave.rays[i];
         if (depth) passes.depth[path.pixel] = hit.t * dot(ray.dir, -camera_.back);
         if (!normal) continue;
         Vec3f n = normalize(scene_.geometric_normal(prim));
-        if (dot(n, ray.dir) > 0.0f) n = -n;  // the side the camera sees
-        const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
+        const bool from_back = dot(n, ray.dir) > 0.0f;
+        if (from_back) n = -n;  // the side the camera sees
+        const Vec3f ns = shading_.surface_normal(m, prim, hit.u, hit.v, n, from_back);
         float* out = &passes.normal[3 * static_cast<std::size_t>(path.pixel)];
         out[0] += ns.x;
         out[1] += ns.y;
@@ -230,7 +232,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
     if (passes.ao.empty()) return;
     s.ao.clear();
     s.ao_pass_pixel.clear();
-    Material scratch;  // the material of a hit with factor textures
+    std::optional<Material> scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const std::uint32_t pixel = wave.paths[i].pixel;
         const Hit& hit = wave.hits[i];
@@ -241,8 +243,9 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         const Material& m = hit_material(hit, scratch);
         if (plan_.shading_ao && m.is_diffuse()) continue;
         Vec3f n = normalize(scene_.geometric_normal(prim));
-        if (dot(n, wave.rays[i].dir) > 0.0f) n = -n;  // the side the camera sees
-        const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
+        const bool from_back = dot(n, wave.rays[i].dir) > 0.0f;
+        if (from_back) n = -n;  // the side the camera sees
+        const Vec3f ns = shading_.surface_normal(m, prim, hit.u, hit.v, n, from_back);
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
                                   stream_key(shading_key(m, wave.paths[i]), SampleUse::AmbientOcclusion));
@@ -269,7 +272,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
     // that escapes adds nothing (it would count that light twice).
     const bool bounce_sees_world = !(wave.type == RayType::DiffuseBounce && plan_.shading_ao);
     const bool transparent_film = settings_.transparent_background;
-    Material scratch;  // the material of a hit with factor textures
+    std::optional<Material> scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
         const PathVertex& path = wave.paths[i];
         float* pixel_alpha = &accum[4 * static_cast<std::size_t>(path.pixel) + 3];
@@ -307,7 +310,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         Vec3f n = normalize(scene_.geometric_normal(prim));
         const bool from_back = dot(n, d) > 0.0f;
         if (from_back) n = -n;  // the side the ray arrives from
-        const Vec3f ns = shading_.shading_normal(prim, hit.u, hit.v, n);
+        const Vec3f ns = shading_.surface_normal(m, prim, hit.u, hit.v, n, from_back);
         const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
         const Vec3f base = shading_.base_color(m, prim, hit.u, hit.v);
         RoughLobes lobes;
@@ -424,22 +427,21 @@ void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_inde
 
 // Whether the homogeneous bundle that ray i belongs to hit a rough material (one
 // material, so any of its rays tells). With factor textures its rays may see different
-// values, so the bundle counts as rough: its children are traced as incoherent rays,
-// which finds the same hits.
+// values: the bundle counts as rough if any value the textures give makes the material
+// rough, and its children are then traced as incoherent rays (which find the same hits).
 bool Integrator::bundle_is_rough(const Wave& wave, std::size_t i) const {
     const auto prim = static_cast<std::uint32_t>(wave.hits[i].prim);
-    const Material& m = shading_.materials[shading_.triangle_material[prim]];
-    return m.has_factor_textures() || m.is_rough();
+    return shading_.holds_somewhere(shading_.materials[shading_.triangle_material[prim]],
+                                    [](const Material& m) { return m.is_rough(); });
 }
 
 // The material of a hit: its triangle's, or, where that has factor textures, the values
 // they give at the hit (ShadingInputs::material_at), written to `scratch`.
-const Material& Integrator::hit_material(const Hit& hit, Material& scratch) const {
+const Material& Integrator::hit_material(const Hit& hit, std::optional<Material>& scratch) const {
     const auto prim = static_cast<std::uint32_t>(hit.prim);
     const Material& m = shading_.materials[shading_.triangle_material[prim]];
     if (!m.has_factor_textures()) return m;
-    scratch = shading_.material_at(m, prim, hit.u, hit.v);
-    return scratch;
+    return scratch.emplace(shading_.material_at(m, prim, hit.u, hit.v));
 }
 
 // Child `child` of ray i of the wave (which hit something), if its material and the
@@ -449,7 +451,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const PathVertex& path = wave.paths[i];
     const Hit& hit = wave.hits[i];
     const auto prim = static_cast<std::uint32_t>(hit.prim);
-    Material scratch;
+    std::optional<Material> scratch;
     const Material& m = hit_material(hit, scratch);
     if (child == kPassThroughChild) {
         // Straight on with the transparent part, 1 - alpha.
@@ -471,7 +473,7 @@ bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, co
     const Vec3f ng_outward = normalize(scene_.geometric_normal(prim));
     const bool entering = dot(d, ng_outward) < 0.0f;
     const Vec3f ng = entering ? ng_outward : -ng_outward;  // faces the ray
-    const Vec3f ns_interpolated = shading_.shading_normal(prim, hit.u, hit.v, ng);
+    const Vec3f ns_interpolated = shading_.surface_normal(m, prim, hit.u, hit.v, ng, !entering);
     const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
     const Vec3f tint = shading_.base_color(m, prim, hit.u, hit.v);
     if (m.is_rough()) {
@@ -846,7 +848,7 @@ void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratc
         dispatcher.intersect(type, s.through_rays, s.through_coherent, s.through_hits, counts);
         s.next_through_index.clear();
         std::size_t kept = 0;
-        Material scratch;  // the material of a hit with factor textures
+        std::optional<Material> scratch;  // the material of a hit with factor textures
         for (std::size_t k = 0; k < s.through_rays.size(); ++k) {
             const std::uint32_t r = s.through_index[k];
             const Hit& hit = s.through_hits[k];

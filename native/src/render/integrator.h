@@ -14,6 +14,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "../core/ray.h"
@@ -188,7 +189,7 @@ private:
                     std::uint32_t child, Ray& ray, PathVertex& path) const;
     bool bundle_is_homogeneous(const Wave& wave, std::uint32_t start) const;
     bool bundle_is_rough(const Wave& wave, std::size_t i) const;
-    const Material& hit_material(const Hit& hit, Material& scratch) const;
+    const Material& hit_material(const Hit& hit, std::optional<Material>& scratch) const;
     void light_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                       RayDispatcher& dispatcher, RayCounts& counts) const;
     void add_seen_lights(const Ray& ray, const Hit& hit, const PathVertex& path, std::vector<float>& accum) const;

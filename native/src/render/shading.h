@@ -9,6 +9,7 @@
 #include "../core/vec.h"
 #include "lights.h"
 #include "microfacet.h"
+#include "normal_map.h"
 #include "scatter.h"
 #include "specular_layer.h"
 #include "texture.h"
@@ -46,6 +47,10 @@ struct Material {
     // Images on factor inputs (indices into ShadingInputs::textures, or -1): where one is
     // given its value at the hit replaces the input's (ShadingInputs::material_at).
     std::int32_t roughness_texture = -1, metallic_texture = -1, alpha_texture = -1;
+    // A tangent-space Normal Map node on the Normal input (normal_map.h): the image it
+    // reads (an index into ShadingInputs::textures, or -1) and its Strength.
+    std::int32_t normal_map_texture = -1;
+    float normal_map_strength = 1.0f;
     // Cycles' Bump Map Correction (on by default): the specular lobes take a shading normal
     // turned toward the geometric one where their mirror image of the view would leave
     // the surface too low (valid_specular_normal); the diffuse base keeps it as it is.
@@ -119,6 +124,11 @@ struct ShadingInputs {
     // UV at the 3 corners of every triangle (u, v pairs), or empty: only given when a
     // material has a texture (a scene without textures carries no UVs).
     std::vector<float> corner_uvs;
+    // Tangents at the 3 corners of every triangle (MikkTSpace, of the UV map its normal map
+    // reads; unit length in the object's frame, turned with it) and the bitangent's sign
+    // there (+-1), or empty: only given when a material has a normal map.
+    std::vector<Vec3f> corner_tangents;
+    std::vector<float> corner_tangent_signs;
     // Per triangle, its object's shadow terminator Geometry Offset (terminator.h; Cycles'
     // default 0.1), or empty: 0, no lift, as for flat shading.
     std::vector<float> terminator_offset;
@@ -127,11 +137,20 @@ struct ShadingInputs {
         return terminator_offset.empty() || corner_normals.empty() ? 0.0f : terminator_offset[prim];
     }
 
-    // Derives each material's and texture's kept values from their inputs
-    // (Material::prepare, Texture::prepare).
+    // Derives each material's kept values from its inputs (Material::prepare), and the
+    // bounds of each texture a factor reads (Texture::prepare: a pass over its texels,
+    // which a texture only on the base colour does not need).
     void prepare() {
-        for (Material& m : materials) m.prepare();
-        for (Texture& t : textures) t.prepare();
+        std::vector<bool> on_a_factor(textures.size(), false);
+        for (Material& m : materials) {
+            m.prepare();
+            for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.alpha_texture}) {
+                if (t >= 0) on_a_factor[static_cast<std::size_t>(t)] = true;
+            }
+        }
+        for (std::size_t t = 0; t < textures.size(); ++t) {
+            if (on_a_factor[t]) textures[t].prepare();
+        }
     }
 
     // The texture coordinates at barycentrics (u, v) of triangle `prim` ((0, 0) without UVs).
@@ -190,6 +209,31 @@ struct ShadingInputs {
             if (pred(at)) return true;
         }
         return false;
+    }
+
+    // The shading normal of material `m` at barycentrics (u, v) of triangle `prim`, where
+    // `facing` is the unit geometric normal on the side the ray came from, `backfacing`
+    // whether that is the triangle's back: the interpolated normal turned to that side
+    // (shading_normal), or where `m` has a normal map, the map's normal about it, turned
+    // as the triangle is (Cycles: negated on back faces, not per direction).
+    Vec3f surface_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
+                         bool backfacing) const {
+        if (m.normal_map_texture < 0 || corner_tangents.empty()) return shading_normal(prim, u, v, facing);
+        const std::size_t i = 3 * static_cast<std::size_t>(prim);
+        const float w = 1.0f - u - v;
+        // As Cycles: the unnormalized interpolations, in the triangle's own orientation.
+        const Vec3f tangent = corner_tangents[i] * w + corner_tangents[i + 1] * u + corner_tangents[i + 2] * v;
+        const float sign = corner_tangent_signs[i] * w + corner_tangent_signs[i + 1] * u + corner_tangent_signs[i + 2] * v;
+        const Vec3f outward = backfacing ? -facing : facing;
+        const Vec3f normal = corner_normals.empty()
+                                 ? outward
+                                 : corner_normals[i] * w + corner_normals[i + 1] * u + corner_normals[i + 2] * v;
+        float tu, tv;
+        texture_uv(prim, u, v, tu, tv);
+        const Vec3f color = textures[static_cast<std::size_t>(m.normal_map_texture)].sample(tu, tv);
+        const Vec3f n = tangent_space_normal(color, m.normal_map_strength, tangent, sign, normal);
+        if (!all_finite(n) || dot(n, n) == 0.0f) return shading_normal(prim, u, v, facing);
+        return backfacing ? -n : n;
     }
 
     // The shading normal at barycentrics (u, v), turned to the side of `facing`.

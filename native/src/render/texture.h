@@ -87,7 +87,10 @@ struct Texture {
     }
 
     Vec3f sample(float u, float v) const {
-        if (texels.empty() || !std::isfinite(u) || !std::isfinite(v)) return {0.0f, 0.0f, 0.0f};
+        if (texels.empty()) return {0.0f, 0.0f, 0.0f};
+        // A UV past float (interpolated from huge ones) reads the first texel: any texel keeps
+        // the value within the bounds prepare() states.
+        if (!std::isfinite(u) || !std::isfinite(v)) u = v = 0.0f;
         if (extension == TextureExtension::Clip && (u < 0.0f || u > 1.0f || v < 0.0f || v > 1.0f)) {
             return {0.0f, 0.0f, 0.0f};
         }
@@ -99,7 +102,7 @@ struct Texture {
         }
         const double x = fu * width - 0.5, y = fv * height - 0.5;
         const double x0 = std::floor(x), y0 = std::floor(y);
-        const auto fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
+        const double fx = x - x0, fy = y - y0;
         const std::int64_t ix = static_cast<std::int64_t>(x0), iy = static_cast<std::int64_t>(y0);
         // A texel Clip leaves out is black.
         const auto at = [&](std::int64_t dx, std::int64_t dy) {
@@ -109,9 +112,18 @@ struct Texture {
         // As steps from one texel toward the next (a + (b - a) f) rather than a weighted
         // sum, whose weights need not add up to exactly 1 in float: where the texels
         // agree the value is theirs exactly, so an image of opaque texels on Alpha is
-        // opaque, not 1 - 2^-24.
-        const auto lerp = [](const Vec3f& a, const Vec3f& b, float f) { return a + (b - a) * f; };
-        const Vec3f sum = lerp(lerp(at(0, 0), at(1, 0), fx), lerp(at(0, 1), at(1, 1), fx), fy);
+        // opaque, not 1 - 2^-24. In double, where b - a of finite floats cannot overflow.
+        struct Texel3d {
+            double x, y, z;
+        };
+        const auto widen = [](const Vec3f& t) { return Texel3d{t.x, t.y, t.z}; };
+        const auto lerp = [](const Texel3d& a, const Texel3d& b, double f) {
+            return Texel3d{a.x + (b.x - a.x) * f, a.y + (b.y - a.y) * f, a.z + (b.z - a.z) * f};
+        };
+        const Texel3d row0 = lerp(widen(at(0, 0)), widen(at(1, 0)), fx);
+        const Texel3d row1 = lerp(widen(at(0, 1)), widen(at(1, 1)), fx);
+        const Texel3d mixed = lerp(row0, row1, fy);
+        const Vec3f sum{static_cast<float>(mixed.x), static_cast<float>(mixed.y), static_cast<float>(mixed.z)};
         return decoded(sum);
     }
 };

@@ -1,0 +1,150 @@
+"""Tangent-space normal maps (native renderer, native/src/render/normal_map.h): the map's
+colour read as a direction in the frame of the corner tangents, the bitangent's sign and
+the normal, scaled by Strength as Blender's Normal Map node does, the result negated on
+back faces. A flat quad under a sun, its Lambert shading against the cosine of the mapped
+normal; validation of bad input."""
+
+import math
+
+import numpy as np
+import pytest
+from render_inputs import make_job, ortho_down_camera, render_image
+from test_textures import quad
+
+SIZE = 8
+TILT = math.radians(30.0)
+
+
+def f32(values):
+    return np.array(values, np.float32)
+
+
+def encoded(direction):
+    """The colour of a normal map texel for a tangent-space direction: (d + 1) / 2."""
+    return (np.asarray(direction, np.float64) + 1.0) / 2.0
+
+
+def mapped_normal(direction, strength):
+    """Blender's Normal Map node on a flat frame (T = x, B = y, N = z): tangential part
+    times Strength, normal part mixed from 1 toward the map's by Strength (clamped)."""
+    x, y, z = direction
+    n = np.array([strength * x, strength * y, 1.0 + (z - 1.0) * min(max(strength, 0.0), 1.0)])
+    return n / np.linalg.norm(n)
+
+
+def sun(toward):
+    """A sun of 3 W/m^2 whose light comes from direction `toward` (unit)."""
+    return {
+        "type": ["sun"],
+        "position": f32([(0.0, 0.0, 0.0)]),
+        "color": f32([(3.0, 3.0, 3.0)]),
+        "direction": f32([-np.asarray(toward, np.float32)]),
+    }
+
+
+def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False):
+    """The quad's mean radiance under a sun from `toward`, seen from above (or below), with
+    a 1 x 1 normal map of colour `texel` (None: no map)."""
+    vertices, indices, uvs = quad()
+    options = {}
+    if texel is not None:
+        tangents = np.tile(f32([1.0, 0.0, 0.0, sign]), (3 * len(indices), 1))
+        options = {
+            "textures": [{"pixels": np.asarray(texel, np.float32).reshape(1, 1, 3)}],
+            "normal_map": {"texture": np.array([0], np.int32), "strength": f32([strength])},
+            "corner_tangents": tangents,
+            "corner_uvs": uvs,
+        }
+    camera = ortho_down_camera()
+    if from_below:
+        camera = ortho_down_camera(center=(0.0, 0.0, -10.0))
+        camera["back"] = f32([0, 0, -1])
+        camera["up"] = f32([0, -1, 0])
+    job = make_job(
+        vertices,
+        indices,
+        SIZE,
+        SIZE,
+        camera=camera,
+        albedo=(0.5, 0.5, 0.5),
+        lights=sun(toward),
+        world_color=(0.0, 0.0, 0.0),
+        samples=4,
+        **options,
+    )
+    return float(render_image(job, SIZE, SIZE)[0][..., 0].mean())
+
+
+LIGHT = np.array([math.sin(math.radians(50.0)), 0.0, math.cos(math.radians(50.0))])
+
+
+@pytest.mark.parametrize("strength", [1.0, 0.5, 2.0, 0.0])
+def test_a_tilted_normal_map_shades_by_the_cosine_of_its_normal(strength):
+    """A map tilting the normal 30 degrees toward +x (the tangent), under a sun 50 degrees
+    from the zenith toward +x: the shading scales by cos(mapped normal, light) / cos(zenith,
+    light), for every Strength (0: the surface's own normal)."""
+    tilt = (math.sin(TILT), 0.0, math.cos(TILT))
+    flat = render(LIGHT)
+    mapped = render(LIGHT, encoded(tilt), strength)
+    expected = float(mapped_normal(tilt, strength) @ LIGHT) / float(LIGHT[2])
+    assert flat > 0.0
+    assert mapped / flat == pytest.approx(expected, rel=1e-5)
+
+
+def test_the_flat_colour_leaves_the_shading_as_it_was():
+    assert render(LIGHT, encoded((0.0, 0.0, 1.0))) == pytest.approx(render(LIGHT), rel=1e-6)
+
+
+def test_the_bitangent_sign_turns_the_map_s_y_axis():
+    """A map tilting toward +y (the bitangent) under a sun from +y: with sign +1 the normal
+    leans toward the light, with -1 away from it."""
+    toward = np.array([0.0, math.sin(math.radians(50.0)), math.cos(math.radians(50.0))])
+    tilt = (0.0, math.sin(TILT), math.cos(TILT))
+    flat = render(toward)
+    assert render(toward, encoded(tilt), sign=1.0) / flat == pytest.approx(
+        math.cos(math.radians(50.0) - TILT) / math.cos(math.radians(50.0)), rel=1e-5
+    )
+    assert render(toward, encoded(tilt), sign=-1.0) / flat == pytest.approx(
+        math.cos(math.radians(50.0) + TILT) / math.cos(math.radians(50.0)), rel=1e-5
+    )
+
+
+def test_a_back_face_takes_the_mapped_normal_negated():
+    """Seen and lit from below, the quad's back face: the mapped normal is negated (as in
+    Cycles), so its tilt toward +x becomes one toward -x there, and a sun from below at +x
+    sees it leaning away."""
+    below = np.array([LIGHT[0], 0.0, -LIGHT[2]])
+    tilt = (math.sin(TILT), 0.0, math.cos(TILT))
+    flat = render(below, from_below=True)
+    mapped = render(below, encoded(tilt), from_below=True)
+    assert flat > 0.0
+    assert mapped / flat == pytest.approx(math.cos(math.radians(50.0) + TILT) / math.cos(math.radians(50.0)), rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"normal_map": {"texture": np.array([0], np.int32)}}, r"needs corner_tangents"),
+        ({"normal_map": {"image": np.array([0], np.int32)}}, r"keys must be 'texture' or 'strength'"),
+        ({"normal_map": {"strength": f32([1.0])}}, r"needs 'texture'"),
+        ({"normal_map": np.array([0], np.int32)}, "must be a dict"),
+        ({"normal_map": {"texture": np.array([2], np.int32)}}, r"normal_map\['texture'\]\[0\] must be -1 or an index"),
+        (
+            {"normal_map": {"texture": np.array([0], np.int32), "strength": f32([-1.0])}},
+            r"strength'\]\[0\] must lie in \[0, 10\]",
+        ),
+        (
+            {"normal_map": {"texture": np.array([0], np.int32)}, "corner_tangents": np.zeros((5, 4), np.float32)},
+            "3 rows per triangle",
+        ),
+        (
+            {"normal_map": {"texture": np.array([0], np.int32)}, "corner_tangents": np.zeros((6, 4), np.float32)},
+            r"sign of \+1 or -1",
+        ),
+    ],
+)
+def test_bad_normal_map_input_raises_value_error(kwargs, message):
+    vertices, indices, uvs = quad()
+    textures = [{"pixels": np.full((1, 1, 3), 0.5, np.float32)}]
+    with pytest.raises(ValueError, match=message):
+        make_job(vertices, indices, textures=textures, corner_uvs=uvs, **kwargs)
