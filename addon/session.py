@@ -90,6 +90,7 @@ def render_frame(engine, depsgraph):
         corner_normals=exported.mesh.corner_normals,
         terminator_offset=exported.mesh.terminator_offset,
         corner_uvs=exported.mesh.corner_uvs,
+        corner_tangents=exported.mesh.corner_tangents,
         samples=settings.samples,
         time_limit=settings.time_limit,
         noise_threshold=settings.noise_threshold,

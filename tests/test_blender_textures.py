@@ -326,3 +326,105 @@ def test_colour_of_an_image_with_alpha_is_associated_as_cycles_does(tmp_path, fl
     means = tandem.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
     print(f"\nRGBA image (float {float_buffer}, Alpha used {alpha_used}) vs Cycles: means {means}")
     assert np.abs(means - 1).max() < tolerance, means
+
+
+def _normal_map_image(size=16):
+    """A float Non-Color image of tangent-space normals: ripples along u and v."""
+    u, v = np.meshgrid((np.arange(size) + 0.5) / size, (np.arange(size) + 0.5) / size, indexing="xy")
+    n = np.stack([0.5 * np.sin(2 * np.pi * u), 0.35 * np.cos(2 * np.pi * v), np.ones_like(u)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    image = bpy.data.images.new("Ripples", size, size, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    pixels = np.ones((size, size, 4), np.float32)
+    pixels[..., :3] = (n + 1.0) / 2.0
+    image.pixels.foreach_set(pixels.reshape(-1))
+    image.pack()
+    return image
+
+
+@pytest.mark.parametrize(
+    ("label", "rotation", "scale", "metallic", "strength"),
+    [
+        ("diffuse", 0.0, (1.0, 1.0, 1.0), 0.0, 1.0),
+        ("turned and scaled", 35.0, (1.3, 1.3, 1.3), 0.0, 0.7),
+        ("mirrored", 20.0, (-1.0, 1.0, 1.0), 0.0, 1.0),
+        ("rough metal", 0.0, (1.0, 1.0, 1.0), 1.0, 1.0),
+    ],
+)
+def test_tangent_space_normal_map_matches_cycles(tmp_path, label, rotation, scale, metallic, strength):
+    """A plane whose Normal comes from a Normal Map node (tangent space, Strength as given)
+    reading a float Non-Color image of ripples, under a point light off to the side: the
+    shading follows the ripples as in Cycles, also on an object turned about z and scaled
+    uniformly, on a mirrored one, and on rough metal (whose lobe also takes Bump Map
+    Correction)."""
+    import math
+
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(bsdf.inputs["Base Color"].links):
+        tree.links.remove(link)
+    bsdf.inputs["Metallic"].default_value = metallic
+    bsdf.inputs["Roughness"].default_value = 0.4
+    bsdf.distribution = "GGX"
+    node = tree.nodes.new("ShaderNodeTexImage")
+    node.image = _normal_map_image()
+    normal_map = tree.nodes.new("ShaderNodeNormalMap")
+    normal_map.space = "TANGENT"
+    normal_map.inputs["Strength"].default_value = strength
+    tree.links.new(node.outputs["Color"], normal_map.inputs["Color"])
+    tree.links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
+    plane = bpy.data.objects["Plane"]
+    plane.rotation_euler = (0.0, 0.0, math.radians(rotation))
+    plane.scale = scale
+    bpy.data.objects["Light"].location = (2.5, -1.5, 2.0)
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"normal map, {label}")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.02 and np.percentile(relative, 95) < 0.06
+    # The map shows: without it the plane is far smoother.
+    tree.links.remove(bsdf.inputs["Normal"].links[0])
+    scene.render.engine = "TANDEM"
+    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
+    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.05
+
+
+def test_unsupported_normal_inputs_warn_and_render(tmp_path):
+    """A Bump node or an object-space Normal Map on the Normal input is reported and left
+    out (the surface's own normal); a normal map on an n-gon, which MikkTSpace cannot
+    frame, is reported too; each render still completes."""
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+
+    def warnings_with(source):
+        for link in list(bsdf.inputs["Normal"].links):
+            tree.links.remove(link)
+        tree.links.new(source.outputs["Normal"], bsdf.inputs["Normal"])
+        render_to_pixels(scene, tmp_path / "tandem.exr")
+        assert session.LAST_STATS["samples"] == SAMPLES
+        return [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+
+    bump = tree.nodes.new("ShaderNodeBump")
+    assert any("normal input from a 'Bump' node" in w for w in warnings_with(bump))
+    image = tree.nodes.new("ShaderNodeTexImage")
+    image.image = _normal_map_image()
+    normal_map = tree.nodes.new("ShaderNodeNormalMap")
+    tree.links.new(image.outputs["Color"], normal_map.inputs["Color"])
+    normal_map.space = "OBJECT"
+    assert any("Normal Map in object space" in w for w in warnings_with(normal_map))
+    normal_map.space = "TANGENT"
+    assert not warnings_with(normal_map)
+    # A pentagon: no tangents.
+    pentagon = blender_scenes._add_mesh_object(
+        "Pentagon",
+        [(3 + np.cos(a), np.sin(a), 0.0) for a in np.linspace(0, 2 * np.pi, 6)[:-1]],
+        [(0, 1, 2, 3, 4)],
+        material,
+    )
+    pentagon.data.uv_layers.new(name="UVMap")
+    assert any("no tangents for its normal map" in w for w in warnings_with(normal_map))

@@ -195,6 +195,29 @@ def test_rough_glass_pane_matches_cycles(roughness, tint, distribution, tmp_path
     assert m["median"] < 0.01 and m["p95"] < 0.05, m
 
 
+def test_mirrored_glass_ball_matches_cycles(tmp_path):
+    """A rough glass ball (IOR 1.5) over the checkered floor, its object scaled by -1
+    (mirrored): its triangles are wound the other way, and the export winds them back (as
+    Cycles flips a negatively scaled object's geometric normals), so each face still knows
+    which side is the glass. Left wound as they were, the ball refracted as a bubble of air
+    in glass."""
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
+    _checker_floor()
+    glass = blender_scenes._principled("Glass", (1.0, 1.0, 1.0), transmission=1.0, ior=1.5, roughness=0.2)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=32, ring_count=16, radius=0.5, location=(0.0, 0.0, 0.6))
+    ball = bpy.context.active_object
+    ball.data.materials.append(glass)
+    blender_scenes.shade_smooth(ball)
+    ball.scale = (-1.0, 1.0, 1.0)
+    helpers.add_light("POINT", (4.0, 0.5, 1.5), glossy=True, energy=400.0, shadow_soft_size=0.0)
+    tandem, cycles = helpers.render_tandem_and_cycles(
+        scene, tmp_path, SAMPLES, SAMPLES, max_depth=2, max_bounces=2, glossy_bounces=2, transmission_bounces=2
+    )
+    m = MEASURED.compare("mirrored glass ball", tandem, cycles)
+    assert m["mean_error"] < 0.02, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.01 and m["p95"] < 0.05, m
+
+
 def _alpha_plane_over_floor():
     """A coloured floor (x < 0.6) and, above it, a white alpha 0.5 plane (x in [-1.5, 1.2],
     |y| < 1.2) that casts a half shadow and reaches past the floor's edge; a point light."""

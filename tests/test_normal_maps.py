@@ -1,8 +1,9 @@
 """Tangent-space normal maps (native renderer, native/src/render/normal_map.h): the map's
 colour read as a direction in the frame of the corner tangents, the bitangent's sign and
 the normal, scaled by Strength as Blender's Normal Map node does, the result negated on
-back faces. A flat quad under a sun, its Lambert shading against the cosine of the mapped
-normal; validation of bad input."""
+back faces, and the diffuse light faded by Cycles' bump shadowing. A flat quad under a
+sun, its Lambert shading against the cosine of the mapped normal times that shadowing;
+validation of bad input."""
 
 import math
 
@@ -32,6 +33,27 @@ def mapped_normal(direction, strength):
     return n / np.linalg.norm(n)
 
 
+def bump_shadowing(smooth, mapped, toward, soften=True):
+    """Cycles' bump_shadowing_term for a diffuse lobe: no light the map and the smooth
+    normal put on different sides, and (with Bump Map Correction) GGX's shadowing at the
+    smooth normal's cosine for a microsurface of alpha^2 = tan^2(tilt) / 8."""
+    cos_si, cos_sn = float(np.dot(smooth, toward)), float(np.dot(smooth, mapped))
+    if cos_si * cos_sn * float(np.dot(mapped, toward)) < 0.0:
+        return 0.0
+    if not soften or abs(cos_sn) >= 1.0:
+        return 1.0
+    alpha2 = min(0.125 * (1.0 / cos_sn**2 - 1.0), 1.0)
+    tan2 = (1.0 - cos_si**2) / cos_si**2
+    return 1.0 / (1.0 + 0.5 * (math.sqrt(1.0 + alpha2 * tan2) - 1.0))
+
+
+def expected_ratio(direction, strength, toward, sign=1.0):
+    """The mapped quad's shading over the plain one's, on the quad's front (z up)."""
+    mapped = mapped_normal(direction, strength) * np.array([1.0, sign, 1.0])
+    up = np.array([0.0, 0.0, 1.0])
+    return float(mapped @ toward) / float(up @ toward) * bump_shadowing(up, mapped, toward)
+
+
 def sun(toward):
     """A sun of 3 W/m^2 whose light comes from direction `toward` (unit)."""
     return {
@@ -42,9 +64,9 @@ def sun(toward):
     }
 
 
-def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False):
+def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False, soften=True):
     """The quad's mean radiance under a sun from `toward`, seen from above (or below), with
-    a 1 x 1 normal map of colour `texel` (None: no map)."""
+    a 1 x 1 normal map of colour `texel` (None: no map); `soften`: Bump Map Correction."""
     vertices, indices, uvs = quad()
     options = {}
     if texel is not None:
@@ -54,6 +76,7 @@ def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False):
             "normal_map": {"texture": np.array([0], np.int32), "strength": f32([strength])},
             "corner_tangents": tangents,
             "corner_uvs": uvs,
+            "bump_map_correction": [soften],
         }
     camera = ortho_down_camera()
     if from_below:
@@ -82,13 +105,23 @@ LIGHT = np.array([math.sin(math.radians(50.0)), 0.0, math.cos(math.radians(50.0)
 def test_a_tilted_normal_map_shades_by_the_cosine_of_its_normal(strength):
     """A map tilting the normal 30 degrees toward +x (the tangent), under a sun 50 degrees
     from the zenith toward +x: the shading scales by cos(mapped normal, light) / cos(zenith,
-    light), for every Strength (0: the surface's own normal)."""
+    light) and by the bump shadowing, for every Strength (0: the surface's own normal)."""
     tilt = (math.sin(TILT), 0.0, math.cos(TILT))
     flat = render(LIGHT)
     mapped = render(LIGHT, encoded(tilt), strength)
-    expected = float(mapped_normal(tilt, strength) @ LIGHT) / float(LIGHT[2])
     assert flat > 0.0
-    assert mapped / flat == pytest.approx(expected, rel=1e-5)
+    assert mapped / flat == pytest.approx(expected_ratio(tilt, strength, LIGHT), rel=1e-5)
+
+
+def test_without_bump_map_correction_the_light_is_not_faded():
+    """Bump Map Correction off: the bare cosine of the mapped normal (the shadowing's fade is
+    part of the correction); on, the fade darkens the tilted surface (measured 1-4 % at
+    this tilt against Cycles before the fade was modelled)."""
+    tilt = (math.sin(TILT), 0.0, math.cos(TILT))
+    flat = render(LIGHT)
+    bare = render(LIGHT, encoded(tilt), soften=False)
+    assert bare / flat == pytest.approx(float(mapped_normal(tilt, 1.0) @ LIGHT) / float(LIGHT[2]), rel=1e-5)
+    assert render(LIGHT, encoded(tilt)) < 0.99 * bare
 
 
 def test_the_flat_colour_leaves_the_shading_as_it_was():
@@ -101,12 +134,11 @@ def test_the_bitangent_sign_turns_the_map_s_y_axis():
     toward = np.array([0.0, math.sin(math.radians(50.0)), math.cos(math.radians(50.0))])
     tilt = (0.0, math.sin(TILT), math.cos(TILT))
     flat = render(toward)
-    assert render(toward, encoded(tilt), sign=1.0) / flat == pytest.approx(
-        math.cos(math.radians(50.0) - TILT) / math.cos(math.radians(50.0)), rel=1e-5
-    )
-    assert render(toward, encoded(tilt), sign=-1.0) / flat == pytest.approx(
-        math.cos(math.radians(50.0) + TILT) / math.cos(math.radians(50.0)), rel=1e-5
-    )
+    toward_light = render(toward, encoded(tilt), sign=1.0) / flat
+    away = render(toward, encoded(tilt), sign=-1.0) / flat
+    assert toward_light == pytest.approx(expected_ratio(tilt, 1.0, toward, sign=1.0), rel=1e-5)
+    assert away == pytest.approx(expected_ratio(tilt, 1.0, toward, sign=-1.0), rel=1e-5)
+    assert toward_light > 1.0 > away
 
 
 def test_a_back_face_takes_the_mapped_normal_negated():
@@ -117,8 +149,11 @@ def test_a_back_face_takes_the_mapped_normal_negated():
     tilt = (math.sin(TILT), 0.0, math.cos(TILT))
     flat = render(below, from_below=True)
     mapped = render(below, encoded(tilt), from_below=True)
+    # On the back the frame is mirrored through the plane: as the front's map tilted to -x.
+    mirrored = (-tilt[0], 0.0, tilt[2])
     assert flat > 0.0
-    assert mapped / flat == pytest.approx(math.cos(math.radians(50.0) + TILT) / math.cos(math.radians(50.0)), rel=1e-5)
+    assert mapped / flat == pytest.approx(expected_ratio(mirrored, 1.0, LIGHT), rel=1e-5)
+    assert mapped < flat
 
 
 @pytest.mark.parametrize(

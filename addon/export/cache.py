@@ -61,14 +61,15 @@ class CachedMaterialTable(MaterialTable):
 
     def refresh(self, material):
         """Reads `material` again if the table has it. Returns None if it has not, else
-        whether the UV map its texture reads changed (None: no texture)."""
+        whether the UV map its textures read, or its normal map's tangents, changed."""
         key = self.key_of(material)
         index = self._index.get(key)
         if index is None:
             return None
-        uv_map = self.surfaces[index].uv_map
+        before = self.surfaces[index]
         self._read(index, key, material)
-        return self.surfaces[index].uv_map != uv_map
+        after = self.surfaces[index]
+        return (after.uv_map, after.tangent_map) != (before.uv_map, before.tangent_map)
 
     def uses_images(self, names):
         """Whether a material of the table reads one of the images `names`."""
@@ -227,15 +228,15 @@ class ExportCache:
         used = {}
         notes = {}
 
-        def local_mesh(obj, uv_map):
-            key = (_mesh_key(obj), uv_map)
+        def local_mesh(obj, uv_map, tangent_map):
+            key = (_mesh_key(obj), uv_map, tangent_map)
             local = used.get(key)
             if local is not None:
                 return local
             local = self._meshes.get(key)
             if local is None or _is_dirty(obj, previous, dirty_objects, dirty_data):
                 read_notes = []
-                local = _read_local_mesh(obj, uv_map, read_notes)
+                local = _read_local_mesh(obj, uv_map, read_notes, tangent_map)
                 self._mesh_notes[key] = read_notes
                 self.counters.mesh_reads += 1
             used[key] = local
@@ -264,7 +265,7 @@ class ExportCache:
 
     def _refresh_materials(self, depsgraph, names):
         """Reads the changed materials (all when `names` is None) that the table has.
-        Returns (whether one was read, whether the UV map of one's texture changed)."""
+        Returns (whether one was read, whether the UV or tangent map of one changed)."""
         changed = uv_changed = False
         for block in depsgraph.ids:
             if block.id_type != "MATERIAL":
@@ -286,6 +287,7 @@ class ExportCache:
             "corner_normals": self.mesh.corner_normals,
             "terminator_offset": self.mesh.terminator_offset,
             "corner_uvs": self.mesh.corner_uvs,
+            "corner_tangents": self.mesh.corner_tangents,
             "lights": self.lights.arrays(),
             "world_color": self.world_color,
         }

@@ -9,9 +9,11 @@ microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passe
 through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
 modes); one on Roughness, Metallic or Alpha gives that factor at each point (its grey
-value or its colour's luminance, or the image's alpha from the node's Alpha output). An
-Emission shader is emission alone. Emissive surfaces are sampled as lights
-unless the material's Emission Sampling is None. Inputs outside that model are reported
+value or its colour's luminance, or the image's alpha from the node's Alpha output); a
+tangent-space Normal Map node reading an Image Texture on the Normal input bends the
+shading normal in the frame of the UV map's tangents. An Emission shader is emission
+alone. Emissive surfaces are sampled as lights unless the material's Emission Sampling is
+None. Inputs outside that model are reported
 once per material."""
 
 from dataclasses import dataclass
@@ -52,6 +54,11 @@ class SurfaceModel:
     metallic_texture: int = -1
     alpha_texture: int = -1
     uv_map: str | None = None  # the UV map the textures read ("" = the active render map); None: no texture
+    # A tangent-space Normal Map node on the Normal input: its image, Strength, and the UV
+    # map whose tangents frame it ("" = the active render map; None: no normal map).
+    normal_map_texture: int = -1
+    normal_map_strength: float = 1.0
+    tangent_map: str | None = None
 
 
 def _surface_node(material):
@@ -116,7 +123,6 @@ UNMODELLED_INPUTS = (
     ("Sheen Weight", 0.0, "sheen"),
     ("Subsurface Weight", 0.0, "subsurface"),
     ("Thin Film Thickness", 0.0, "thin film"),
-    ("Normal", None, "normal input (bump and normal maps)"),
 )
 # Inputs an Image Texture may drive: the base colour, and factors by their RenderJob key
 # in factor_textures.
@@ -135,6 +141,29 @@ VALUE_INPUTS = (
     "Emission Color",
     "Emission Strength",
 )
+
+
+def _normal_map(material, socket, textures, notes, warnings):
+    """(texture index, Strength, tangent UV map, image UV map) of a tangent-space Normal Map
+    node reading an Image Texture on the Normal input `socket`, or None for any other link
+    (named in `notes`, what the material leaves out) or an unusable image (a warning)."""
+    owner = f"material '{material.name}'"
+    node = socket.links[0].from_node
+    if node.type != "NORMAL_MAP" or node.space != "TANGENT":
+        what = f"a '{node.name}' node" if node.type != "NORMAL_MAP" else f"a Normal Map in {node.space.lower()} space"
+        notes.append(f"normal input from {what}")
+        return None
+    color = node.inputs["Color"]
+    if not color.is_linked:
+        notes.append("a Normal Map without an image on its Color")
+        return None
+    found = textures.image_texture(material, "Normal Map Color", color.links[0], warnings)
+    if found is None:
+        return None
+    strength = node.inputs["Strength"]
+    if strength.is_linked:
+        warnings.append(f"{owner}: the Normal Map's Strength is linked; using its unlinked value")
+    return found[0], min(max(float(strength.default_value), 0.0), 10.0), node.uv_map, found[1]
 
 
 def _unit(value):
@@ -191,6 +220,15 @@ def surface_of(material, warnings, textures=None):
         if found is not None:
             texture_of[name] = found[0]
             uv_maps.append(found[1])
+    normal_map = None
+    normal = node.inputs.get("Normal")
+    if normal is not None and normal.is_linked:
+        if textures is None:
+            notes.append("normal input")
+        else:
+            normal_map = _normal_map(material, normal, textures, notes, warnings)
+            if normal_map is not None:
+                uv_maps.append(normal_map[3])
     if len(set(uv_maps)) > 1:
         warnings.append(
             f"material '{material.name}': its textures read different UV maps; all use "
@@ -221,6 +259,9 @@ def surface_of(material, warnings, textures=None):
         metallic_texture=texture_of.get("Metallic", -1),
         alpha_texture=texture_of.get("Alpha", -1),
         uv_map=uv_map,
+        normal_map_texture=normal_map[0] if normal_map else -1,
+        normal_map_strength=normal_map[1] if normal_map else 1.0,
+        tangent_map=normal_map[2] if normal_map else None,
         metallic=metallic,
         transmission=transmission,
         ior=min(max(float(values["IOR"]), 1.0), 1000.0),
@@ -271,6 +312,19 @@ class MaterialTable:
             )
         return next(iter(maps), None)
 
+    def tangent_map_of(self, obj, warnings):
+        """The UV map whose tangents `obj`'s normal maps read ("" = the active render map),
+        or None when none of its materials has a normal map (then no tangents are exported)."""
+        maps = dict.fromkeys(
+            self.surfaces[i].tangent_map for i in self.slots_of(obj) if self.surfaces[i].tangent_map is not None
+        )
+        if len(maps) > 1:
+            warnings.append(
+                f"object '{obj.name}': its normal maps read the tangents of different UV maps; all use "
+                f"'{next(iter(maps)) or 'the active render map'}'"
+            )
+        return next(iter(maps), None)
+
     @property
     def has_textures(self):
         return any(s.uv_map is not None for s in self.surfaces)
@@ -303,4 +357,9 @@ class MaterialTable:
                 key: np.array([getattr(s, f"{key}_texture") for s in self.surfaces], np.int32)
                 for key in TEXTURED_FACTORS.values()
             }
+            if any(s.normal_map_texture >= 0 for s in self.surfaces):
+                arrays["normal_map"] = {
+                    "texture": np.array([s.normal_map_texture for s in self.surfaces], np.int32),
+                    "strength": np.array([s.normal_map_strength for s in self.surfaces], np.float32),
+                }
         return arrays

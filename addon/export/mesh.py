@@ -22,6 +22,8 @@ class LocalMesh:
     corner_normals: np.ndarray  # (3T, 3) float32: shading normal at each triangle corner
     smooth: np.ndarray  # (T,) bool: the triangle's face is shaded smooth
     corner_uvs: np.ndarray | None = None  # (3T, 2) float32 when a texture needs them
+    # (3T, 4) float32 when a normal map needs them: MikkTSpace tangent, bitangent sign
+    corner_tangents: np.ndarray | None = None
 
 
 @dataclass
@@ -37,6 +39,8 @@ class MeshExport:
     faceless: tuple = ()  # names of visible mesh objects with no faces (only vertices or edges)
     non_finite: tuple = ()  # names of objects left out: NaN or infinite transform, or vertices beyond 1e30
     corner_uvs: np.ndarray | None = None  # (3M, 2) float32, only when a material has a texture
+    # (3M, 4) float32, world space, only when a material has a normal map
+    corner_tangents: np.ndarray | None = None
 
     @property
     def triangle_count(self):
@@ -52,6 +56,7 @@ class MeshExport:
             self.corner_normals,
             self.terminator_offset,
             self.corner_uvs,
+            self.corner_tangents,
         )
         return sum(a.nbytes for a in arrays if a is not None)
 
@@ -69,8 +74,34 @@ def _read_corner_uvs(mesh, uv_map, corners, owner, warnings):
     return loop_uvs.reshape(-1, 2)[corners] if len(corners) else np.zeros((0, 2), np.float32)
 
 
-def _read_local_mesh(obj, uv_map=None, warnings=None):
-    """The evaluated mesh of `obj`; with corner UVs from `uv_map` when it is not None."""
+def _read_corner_tangents(mesh, tangent_map, corners, owner, warnings):
+    """MikkTSpace tangents and bitangent signs at the triangle corners, of `tangent_map`
+    ("" = the active render map), as Cycles computes them for its normal maps; None (with a
+    warning) where the mesh has no such map or faces of more than four corners."""
+    layers = mesh.uv_layers
+    layer = layers.get(tangent_map) if tangent_map else next((uv for uv in layers if uv.active_render), None)
+    if layer is None:
+        wanted = f"UV map '{tangent_map}'" if tangent_map else "a UV map"
+        warnings.append(f"object '{owner}' has no {wanted} for its normal map's tangents: the normal map is left out")
+        return None
+    try:
+        mesh.calc_tangents(uvmap=layer.name)
+    except RuntimeError as error:  # n-gons: MikkTSpace takes triangles and quads only
+        warnings.append(f"object '{owner}': no tangents for its normal map ({error}); the normal map is left out")
+        return None
+    loop_count = len(mesh.loops)
+    tangents = np.empty(loop_count * 3, dtype=np.float32)
+    mesh.loops.foreach_get("tangent", tangents)
+    signs = np.empty(loop_count, dtype=np.float32)
+    mesh.loops.foreach_get("bitangent_sign", signs)
+    mesh.free_tangents()
+    rows = np.concatenate([tangents.reshape(-1, 3), np.where(signs < 0, -1.0, 1.0).astype(np.float32)[:, None]], 1)
+    return rows[corners] if len(corners) else np.zeros((0, 4), np.float32)
+
+
+def _read_local_mesh(obj, uv_map=None, warnings=None, tangent_map=None):
+    """The evaluated mesh of `obj`; with corner UVs from `uv_map` when it is not None, and
+    corner tangents of `tangent_map` when that is not None."""
     mesh = obj.to_mesh()
     try:
         vertex_count = len(mesh.vertices)
@@ -90,10 +121,13 @@ def _read_local_mesh(obj, uv_map=None, warnings=None):
         mesh.corner_normals.foreach_get("vector", loop_normals)
         corner_normals = loop_normals.reshape(-1, 3)[corners] if len(corners) else np.zeros((0, 3), np.float32)
         uvs = None if uv_map is None else _read_corner_uvs(mesh, uv_map, corners, obj.name, warnings)
+        tangents = None
+        if tangent_map is not None:
+            tangents = _read_corner_tangents(mesh, tangent_map, corners, obj.name, warnings)
     finally:
         obj.to_mesh_clear()
     triangles = triangles.reshape(-1, 3).astype(np.uint32)
-    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs)
+    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents)
 
 
 def _mesh_key(obj):
@@ -109,20 +143,21 @@ OBJECT_VISIBILITY = ("camera", "diffuse", "glossy", "transmission", "shadow")
 
 
 def export_meshes(depsgraph, materials, warnings, local_mesh=None):
-    """World-space triangles of every visible mesh instance. `local_mesh(obj, uv_map)`
-    gives an instance's LocalMesh (the viewport's export cache passes its own); by default
-    each shared mesh is read once per call (and UV map)."""
+    """World-space triangles of every visible mesh instance. `local_mesh(obj, uv_map,
+    tangent_map)` gives an instance's LocalMesh (the viewport's export cache passes its
+    own); by default each shared mesh is read once per call (and UV and tangent map)."""
     cache = {}
     if local_mesh is None:
 
-        def local_mesh(obj, uv_map):
-            key = (_mesh_key(obj), uv_map)
+        def local_mesh(obj, uv_map, tangent_map):
+            key = (_mesh_key(obj), uv_map, tangent_map)
             if key not in cache:
-                cache[key] = _read_local_mesh(obj, uv_map, warnings)
+                cache[key] = _read_local_mesh(obj, uv_map, warnings, tangent_map)
             return cache[key]
 
     unique = {}  # the evaluated meshes used: one shared by instances counts once
     parts_vertices, parts_indices, parts_material, parts_normals, parts_uvs, parts_offset = [], [], [], [], [], []
+    parts_tangents = []
     vertex_offset = 0
     instances = 0
     faceless = {}  # dicts as ordered sets of object names
@@ -139,7 +174,7 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         ):
             restricted[obj.name] = None
         uv_map = materials.uv_map_of(obj, warnings)
-        local = local_mesh(obj, uv_map)
+        local = local_mesh(obj, uv_map, materials.tangent_map_of(obj, warnings))
         unique[_mesh_key(obj)] = None
         if local.triangles.shape[0] == 0:
             # Point clouds and wire meshes have nothing to hit; named only if nothing else renders.
@@ -157,15 +192,21 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
             non_finite[obj.name] = None
             non_finite_instances += 1
             continue
-        parts_normals.append(_world_normals(local.corner_normals, matrix[:3, :3]))
+        # A mirroring transform turns the triangles' winding: wound back, each triangle's
+        # geometric normal faces where its transformed normals do, as Cycles flips the
+        # geometric normals of negatively scaled objects (glass then still knows its inside).
+        turn = _corner_order(np.linalg.det(matrix[:3, :3]) < 0.0)
+        parts_normals.append(turn(_world_normals(local.corner_normals, matrix[:3, :3])))
         slot_to_material = materials.slots_of(obj)
         slot = np.clip(local.slot_index, 0, len(slot_to_material) - 1)
         parts_vertices.append(world)
-        parts_indices.append(local.triangles + np.uint32(vertex_offset))
+        parts_indices.append(turn(local.triangles, per_triangle=True) + np.uint32(vertex_offset))
         parts_material.append(slot_to_material[slot])
         # Smooth faces only, as Cycles: a flat face's round surface is its own plane.
         parts_offset.append(np.where(local.smooth, np.float32(terminator_offset(obj, warnings)), np.float32(0.0)))
-        parts_uvs.append(local.corner_uvs)
+        parts_uvs.append(None if local.corner_uvs is None else turn(local.corner_uvs))
+        tangents = local.corner_tangents
+        parts_tangents.append(None if tangents is None else turn(_world_tangents(tangents, matrix[:3, :3])))
         vertex_offset += world.shape[0]
         instances += 1
     if non_finite:
@@ -193,6 +234,16 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
                 for uvs, i in zip(parts_uvs, parts_indices, strict=True)
             ]
         )
+    corner_tangents = None
+    if any(t is not None for t in parts_tangents):
+        # Meshes without a normal map get a zero tangent: their frame is the normal alone.
+        no_frame = np.array([0.0, 0.0, 0.0, 1.0], np.float32)
+        corner_tangents = np.concatenate(
+            [
+                np.tile(no_frame, (3 * len(i), 1)) if t is None else t
+                for t, i in zip(parts_tangents, parts_indices, strict=True)
+            ]
+        )
     return MeshExport(
         np.concatenate(parts_vertices),
         np.concatenate(parts_indices),
@@ -203,6 +254,7 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         len(unique),
         **left_out,
         corner_uvs=corner_uvs,
+        corner_tangents=corner_tangents,
     )
 
 
@@ -221,6 +273,34 @@ def name_list(names, shown=5):
     names = list(names)
     quoted = ", ".join(f"'{name}'" for name in names[:shown])
     return quoted + (f" and {len(names) - shown} more" if len(names) > shown else "")
+
+
+def _corner_order(mirrored):
+    """A function giving per-corner rows (3 per triangle), or with `per_triangle` one row of
+    3 corners per triangle, in the order of the triangles wound back (corners 0, 2, 1) when
+    `mirrored`; unchanged otherwise."""
+
+    def turn(rows, per_triangle=False):
+        if not mirrored:
+            return rows
+        if per_triangle:
+            return rows[:, [0, 2, 1]]
+        return rows.reshape(-1, 3, rows.shape[1])[:, [0, 2, 1]].reshape(rows.shape)
+
+    return turn
+
+
+def _world_tangents(tangents, linear):
+    """Corner tangents (and signs) to world space. Cycles mixes the normal map's direction
+    in the object's frame and turns the result as a normal; mixing in world space gives the
+    same direction wherever the object's transform is a rotation and a uniform scale when
+    the tangents turn as normals do (unit length, like the normals), and a mirroring
+    transform reverses the bitangent, which the sign takes over."""
+    world = np.empty_like(tangents)
+    world[:, :3] = _world_normals(np.ascontiguousarray(tangents[:, :3]), linear)
+    mirrored = np.linalg.det(linear) < 0.0
+    world[:, 3] = -tangents[:, 3] if mirrored else tangents[:, 3]
+    return world
 
 
 def _world_normals(normals, linear):

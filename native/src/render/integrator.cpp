@@ -322,6 +322,8 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.origin = offset_ray_origin(p, n);
             point.normal = n;
             point.shading_normal = ns;
+            point.smooth_normal = m.normal_map_texture >= 0 ? shading_.shading_normal(prim, hit.u, hit.v, n) : ns;
+            point.soften_bumps = m.bump_map_correction;
             point.weight = path.throughput * base * m.diffuse_weight();
             if (m.has_specular_layer()) {
                 // Darkened by what its specular layer reflects, seen along the ray, to the
@@ -573,7 +575,9 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             const Vec3f facing = facing_lights(point.spot, point.normal, point.shading_normal);
             if (!sample_light(light, point.origin, point.shading_normal, facing, u1, u2, sample)) continue;
             Vec3f radiance(0.0f);
-            if (light.lights_diffuse) radiance = point.weight * light.emission * (kInvPi * sample.scale);
+            if (light.lights_diffuse) {
+                radiance = point.weight * light.emission * (kInvPi * sample.scale * point.bump_shadowing(sample.to_light));
+            }
             if (glossy_part) {
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
@@ -699,7 +703,9 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         // their weights sum to 1.
         const float diffuse = cosine_about_pdf(point.shading_normal, wo);
         const float diffuse_weight = spawns_bounce(point.path) ? light_weight(sample.inverse_density, diffuse) : 1.0f;
-        Vec3f radiance = point.weight * sample.radiance * (diffuse * sample.inverse_density * diffuse_weight);
+        // The normal map's shadowing weighs the value, not the densities the weight compares.
+        const float shadowing = point.bump_shadowing(wo);
+        Vec3f radiance = point.weight * sample.radiance * (diffuse * shadowing * sample.inverse_density * diffuse_weight);
         if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
             const Vec3f f = glossy.lobes.eval(wo);
@@ -910,7 +916,6 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         stream.sample(sample_index, u1, u2);
         PathVertex c = point.path;
         c.camera_line = 0;
-        c.throughput = point.weight;
         c.key = path_child_key(point.path.key, kBounceChild);
         c.diffuse_depth = static_cast<std::uint8_t>(point.path.diffuse_depth + 1);
         // Cosine-weighted about the shading normal, as Cycles' diffuse BSDF samples it, and,
@@ -919,6 +924,10 @@ void Integrator::spawn_bounces(const TileRect& tile, std::uint32_t sample_index,
         // by the world through one bounce came out 0.84 % brighter than in Cycles.
         const Vec3f dir = cosine_about(u1, u2, point.shading_normal);
         if (!(dot(dir, point.normal) > 0.0f)) continue;
+        // A normal map's shadowing scales what the ray brings back (its density stays).
+        const float shadowing = point.bump_shadowing(dir);
+        if (!(shadowing > 0.0f)) continue;
+        c.throughput = point.weight * shadowing;
         c.bsdf_pdf = cosine_about_pdf(point.shading_normal, normalize(dir));
         c.lights_seen = LightsSeen::None;  // and sampled the lights
         s.next_bounce.push({point.origin, dir, 0.0f, kInfinity}, c);

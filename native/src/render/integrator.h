@@ -22,6 +22,7 @@
 #include "camera.h"
 #include "dispatch.h"
 #include "emitters.h"
+#include "normal_map.h"
 #include "render_plan.h"
 #include "rough_lobes.h"
 #include "settings.h"
@@ -110,12 +111,24 @@ struct ShadePoint {
     Vec3f origin;          // hit point, offset to the side the ray came from
     Vec3f normal;          // geometric normal on that side
     Vec3f shading_normal;  // on the same side
+    // The interpolated normal before the material's normal map (shading_normal where it
+    // has none), and whether the map's shadowing fades toward its horizon (Bump Map
+    // Correction): what bump_shadowing weighs the light by.
+    Vec3f smooth_normal;
+    bool soften_bumps = true;
     Vec3f weight;          // path throughput * diffuse albedo
     PathVertex path;
     std::uint8_t coherent = 0;  // the ray that found it was coherent
     // The rough lobes of the same hit that its shadow rays light too (an index into
     // TileScratch::glossy_points), or -1.
     std::int32_t glossy = -1;
+
+    // The factor of the diffuse light from `dir` (toward the light, any length) that a
+    // normal map leaves (normal_map.h: bump_shadowing); 1 without one.
+    float bump_shadowing(const Vec3f& dir) const {
+        if (smooth_normal == shading_normal) return 1.0f;
+        return tandem::bump_shadowing(smooth_normal, shading_normal, normalize(dir), soften_bumps);
+    }
 };
 
 // Occlusion rays of one kind (shadow or AO) traced as one batch, and how much light each

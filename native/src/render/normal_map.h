@@ -10,6 +10,7 @@
 #include <cmath>
 
 #include "../core/vec.h"
+#include "microfacet.h"
 
 namespace tandem {
 
@@ -24,6 +25,30 @@ inline Vec3f tangent_space_normal(const Vec3f& color, float strength, const Vec3
     const float length2 = dot(mapped, mapped);
     if (!(length2 > 0.0f) || !std::isfinite(length2)) return normalize(normal);
     return mapped * (1.0f / std::sqrt(length2));
+}
+
+// The light a diffuse lobe with a mapped normal `n` takes from unit direction `dir`, as a
+// factor, where `smooth` is the surface's own (interpolated) normal (Cycles'
+// bump_shadowing_term, after Conty Estevez, Lecocq and Stein, "A Microfacet-Based Shadowing
+// Function to Solve the Bump Terminator Problem"). A direction that the map and the smooth
+// surface put on different sides gets none, so no light leaks through opaque geometry;
+// with Bump Map Correction (`soften`) the rest fades toward the smooth surface's horizon
+// by GGX's shadowing of a microsurface as rough as the map tilts the normal, so that bumps
+// do not light up past the terminator.
+inline float bump_shadowing(const Vec3f& smooth, const Vec3f& n, const Vec3f& dir, bool soften) {
+    if (n == smooth) return 1.0f;
+    const float cos_si = dot(smooth, dir), cos_sn = dot(smooth, n);
+    if (cos_si * cos_sn * dot(n, dir) < 0.0f) return 0.0f;
+    if (!soften) return 1.0f;
+    const float cos_i = std::fabs(cos_si), cos_d = std::fabs(cos_sn);
+    if (cos_d >= 1.0f || cos_i >= 1.0f) return 1.0f;
+    // Cycles' cut-off: a direction in the smooth surface's plane takes nothing.
+    constexpr float kGrazingCos = 1e-6f;
+    if (cos_i < kGrazingCos) return 0.0f;
+    // The microsurface's roughness from the tilt: alpha^2 = tan^2(tilt) / 8, at most 1.
+    const float tan2_d = 1.0f / (cos_d * cos_d) - 1.0f;
+    const float alpha2 = std::clamp(0.125f * tan2_d, 0.0f, 1.0f);
+    return 1.0f / (1.0f + ggx_lambda(alpha2, cos_i));
 }
 
 }  // namespace tandem
