@@ -297,24 +297,18 @@ def _rgba_image(float_buffer, alpha):
 
 
 @pytest.mark.parametrize(
-    ("float_buffer", "alpha_used", "tolerance"),
-    [
-        # Cycles keeps 8-bit images premultiplied in 8 bits, which rounds the dark
-        # channels (measured: 0.8 % red, 3.6 % blue at alpha 0.5).
-        (False, False, 0.05),
-        (False, True, 0.05),
-        # Float buffers are premultiplied already: exact (measured 0.0002 %).
-        (True, False, 1e-4),
-        (True, True, 1e-4),
-    ],
+    "alpha_used",
+    # Cycles keeps 8-bit images premultiplied in 8 bits, which rounds the dark channels
+    # (measured: 0.8 % red, 3.6 % blue at alpha 0.5, either way).
+    [False, True],
 )
-def test_colour_of_an_image_with_alpha_is_associated_as_cycles_does(tmp_path, float_buffer, alpha_used, tolerance):
-    """Cycles gives an image's Color premultiplied by its alpha (8-bit images are straight in
-    Blender's buffer, float ones premultiplied already) unless the node's Alpha output is
-    used, then divided by it again; here the Alpha output feeds the BSDF's Alpha, over a
-    black world. A straight reading was 4.5x too bright (8-bit, Alpha unused) or half as
-    bright (float, Alpha used)."""
-    scene = _textured_plane(_rgba_image(float_buffer, 0.5))
+def test_colour_of_an_image_with_alpha_is_associated_as_cycles_does(tmp_path, alpha_used):
+    """Cycles gives an 8-bit image's Color premultiplied by its alpha (Blender's buffer holds
+    it straight) unless the node's Alpha output is used, then divided by it again; here the
+    Alpha output feeds the BSDF's Alpha, over a black world. Read straight with the Alpha
+    output unused it was 4.5x too bright. (Float images are read as their buffer holds
+    them: Cycles 5.0 and 5.1 differ on those, textures.py.)"""
+    scene = _textured_plane(_rgba_image(False, 0.5))
     if alpha_used:
         material = bpy.data.materials["Textured"]
         node = next(n for n in material.node_tree.nodes if n.type == "TEX_IMAGE")
@@ -324,8 +318,8 @@ def test_colour_of_an_image_with_alpha_is_associated_as_cycles_does(tmp_path, fl
     use_cycles(scene, SAMPLES, max_bounces=8, transparent_bounces=8)
     cycles = render_to_pixels(scene, tmp_path / "cycles.exr")[..., :3].astype(np.float64)
     means = tandem.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
-    print(f"\nRGBA image (float {float_buffer}, Alpha used {alpha_used}) vs Cycles: means {means}")
-    assert np.abs(means - 1).max() < tolerance, means
+    print(f"\n8-bit RGBA image (Alpha used {alpha_used}) vs Cycles: means {means}")
+    assert np.abs(means - 1).max() < 0.05, means
 
 
 def _normal_map_image(size=16):

@@ -1,9 +1,9 @@
 """Image textures: the pixels of Image Texture nodes as RGB float arrays, one entry per
 image, extension mode and output (the node's Color, or its Alpha as a grey image), in the
 form RenderJob's `textures` takes. 8-bit sRGB images are handed over encoded and decoded
-after interpolation, as Cycles does; alpha is never encoded. The Color of an image with
-alpha is associated with it (premultiplied) as Cycles makes it, unless the node's Alpha
-output is used, which Cycles takes as the sign to give the colour unassociated."""
+after interpolation, as Cycles does; alpha is never encoded. The Color of an 8-bit image
+with alpha is associated with it (premultiplied) as Cycles makes it, unless the node's
+Alpha output is used, which Cycles takes as the sign to give the colour unassociated."""
 
 import numpy as np
 
@@ -26,20 +26,17 @@ def _image_alpha(image, pixels):
 
 
 def _colour_as_cycles_gives_it(image, rgb, alpha, alpha_used):
-    """The Color output of an image with `alpha`, as Cycles computes it: it loads images
-    associated (premultiplied; Blender's float buffers already are, its byte buffers are
-    straight and are multiplied in their encoding) and divides the colour by alpha again
-    only where the node's Alpha output is used. Data images and channel-packed alpha are
-    left alone. (Cycles divides after interpolating; per texel here, which differs only
-    across texels of different alpha.)"""
-    if alpha is None or image.colorspace_settings.name in DATA_SPACES:
+    """The Color output of an 8-bit image with `alpha`, as Cycles computes it: it loads such
+    images associated (premultiplied in their encoding, from Blender's straight buffer) and
+    divides the colour by alpha again only where the node's Alpha output is used. Data
+    images and channel-packed alpha are left alone. Float images are read as their buffer
+    holds them: how Cycles associates theirs differs between Blender 5.0 and 5.1 (measured
+    on a generated image at alpha 0.5: the buffer taken as premultiplied in 5.0, as straight
+    in 5.1), so no one rule matches both."""
+    if alpha is None or image.is_float or image.colorspace_settings.name in DATA_SPACES:
         return rgb
     if getattr(image, "alpha_mode", "STRAIGHT") == "CHANNEL_PACKED":
         return rgb
-    if image.is_float:
-        if not alpha_used:
-            return rgb
-        return np.where(alpha > 0.0, rgb / np.where(alpha > 0.0, alpha, 1.0), 0.0)
     return rgb if alpha_used else rgb * alpha
 
 
