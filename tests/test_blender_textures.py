@@ -342,6 +342,9 @@ def _normal_map_image(size=16):
         ("diffuse", 0.0, (1.0, 1.0, 1.0), 0.0, 1.0),
         ("turned and scaled", 35.0, (1.3, 1.3, 1.3), 0.0, 0.7),
         ("mirrored", 20.0, (-1.0, 1.0, 1.0), 0.0, 1.0),
+        # Stretched along the tangent: Cycles turns the mixed normal by the object's inverse
+        # transpose, which halves the map's slope along x (the frame is exported so).
+        ("stretched", 0.0, (2.0, 1.0, 1.0), 0.0, 1.0),
         ("rough metal", 0.0, (1.0, 1.0, 1.0), 1.0, 1.0),
     ],
 )

@@ -195,6 +195,34 @@ def test_rough_glass_pane_matches_cycles(roughness, tint, distribution, tmp_path
     assert m["median"] < 0.01 and m["p95"] < 0.05, m
 
 
+def test_normal_map_lit_by_emitters_and_a_bounce_matches_cycles(tmp_path):
+    """A white plane whose Normal comes from a tangent-space normal map of ripples, tilted
+    45 degrees to face two emitting walls (emitter samples and bounces that find them, one
+    bounce long): the map's shadowing weighs the emitter samples and the GI bounces as
+    Cycles' bump_shadowing_term weighs its light samples and BSDF samples."""
+    from test_blender_textures import _normal_map_image
+
+    scene = helpers.comparison_scene(SIZE, ortho_scale=2.0)
+    white = blender_scenes._principled("Rippled", WHITE)
+    tree = white.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    image = tree.nodes.new("ShaderNodeTexImage")
+    image.image = _normal_map_image()
+    normal_map = tree.nodes.new("ShaderNodeNormalMap")
+    tree.links.new(image.outputs["Color"], normal_map.inputs["Color"])
+    tree.links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
+    plane = _quad("Rippled", [(-1.2, -1.2, -1.2), (1.2, -1.2, 1.2), (1.2, 1.2, 1.2), (-1.2, 1.2, -1.2)], white)
+    uv = plane.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
+    _emissive_walls()
+    tandem, cycles = helpers.render_tandem_and_cycles(scene, tmp_path, SAMPLES, SAMPLES, gi_bounces=1, max_bounces=1)
+    m = MEASURED.compare("normal map under emitters", tandem, cycles)
+    # Measured 0.02 % on the means; all its light comes from the sampled walls, whose noise
+    # at these samples leaves the per-pixel median near 1.3 %.
+    assert m["mean_error"] < 0.005, f"channel means: Tandem {m['mean_t']}, Cycles {m['mean_c']}"
+    assert m["median"] < 0.025 and m["p95"] < 0.07, m
+
+
 def test_mirrored_glass_ball_matches_cycles(tmp_path):
     """A rough glass ball (IOR 1.5) over the checkered floor, its object scaled by -1
     (mirrored): its triangles are wound the other way, and the export winds them back (as

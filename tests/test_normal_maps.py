@@ -70,7 +70,8 @@ def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False, soften=
     vertices, indices, uvs = quad()
     options = {}
     if texel is not None:
-        tangents = np.tile(f32([1.0, 0.0, 0.0, sign]), (3 * len(indices), 1))
+        # The frame of UVs (x + 2) / 4, (y + 2) / 4: tangent +x, bitangent sign * (z x x) = sign * y.
+        tangents = np.tile(f32([1.0, 0.0, 0.0, 0.0, sign, 0.0]), (3 * len(indices), 1))
         options = {
             "textures": [{"pixels": np.asarray(texel, np.float32).reshape(1, 1, 3)}],
             "normal_map": {"texture": np.array([0], np.int32), "strength": f32([strength])},
@@ -156,6 +157,28 @@ def test_a_back_face_takes_the_mapped_normal_negated():
     assert mapped < flat
 
 
+def test_a_corner_without_a_frame_keeps_the_surface_s_normal():
+    """Zero tangent and bitangent (a mesh MikkTSpace could not frame): the map is left out
+    there, as Cycles falls back to the unmapped normal, whatever its colour."""
+    vertices, indices, uvs = quad()
+    tilt = (math.sin(TILT), 0.0, -math.cos(TILT))  # even one pointing into the surface
+    job = make_job(
+        vertices,
+        indices,
+        SIZE,
+        SIZE,
+        albedo=(0.5, 0.5, 0.5),
+        lights=sun(LIGHT),
+        world_color=(0.0, 0.0, 0.0),
+        samples=4,
+        textures=[{"pixels": np.asarray(encoded(tilt), np.float32).reshape(1, 1, 3)}],
+        normal_map={"texture": np.array([0], np.int32)},
+        corner_tangents=np.zeros((3 * len(indices), 6), np.float32),
+        corner_uvs=uvs,
+    )
+    assert float(render_image(job, SIZE, SIZE)[0][..., 0].mean()) == pytest.approx(render(LIGHT), rel=1e-6)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
@@ -169,12 +192,15 @@ def test_a_back_face_takes_the_mapped_normal_negated():
             r"strength'\]\[0\] must lie in \[0, 10\]",
         ),
         (
-            {"normal_map": {"texture": np.array([0], np.int32)}, "corner_tangents": np.zeros((5, 4), np.float32)},
+            {"normal_map": {"texture": np.array([0], np.int32)}, "corner_tangents": np.zeros((5, 6), np.float32)},
             "3 rows per triangle",
         ),
         (
-            {"normal_map": {"texture": np.array([0], np.int32)}, "corner_tangents": np.zeros((6, 4), np.float32)},
-            r"sign of \+1 or -1",
+            {
+                "normal_map": {"texture": np.array([0], np.int32)},
+                "corner_tangents": np.full((6, 6), np.nan, np.float32),
+            },
+            "finite tangent and bitangent",
         ),
     ],
 )

@@ -391,6 +391,52 @@ def test_an_image_on_roughness_is_read_again_when_painted(recorder):
     assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], 0.7)
 
 
+def test_a_normal_map_reads_tangents_and_its_image_is_followed(recorder):
+    """A Normal Map node on the Normal input: the plane's mesh alone is read again (for its
+    UVs and tangents), and painting the map's image reads the material again, no mesh."""
+    scene_with_cube()
+    plane = bpy.data.objects["Plane"]
+    uv = plane.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
+    image = bpy.data.images.new("Bumps", 2, 2, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    image.pixels.foreach_set(np.tile([0.5, 0.5, 1.0, 1.0], 4).astype(np.float32))
+    session = ViewportSession(preview_divider=0)
+    rec = session_recorder(recorder, session)
+    grey = bpy.data.materials["Grey"]
+
+    def add_normal_map():
+        tree = grey.node_tree
+        node = tree.nodes.new("ShaderNodeTexImage")
+        node.image = image
+        normal_map = tree.nodes.new("ShaderNodeNormalMap")
+        tree.links.new(node.outputs["Color"], normal_map.inputs["Color"])
+        tree.links.new(normal_map.outputs["Normal"], bsdf_of(grey).inputs["Normal"])
+
+    before = counters(session)
+    rec.edit(add_normal_map)
+    assert {
+        k: v for k, v in delta(before, counters(session)).items() if k not in ("light_exports", "world_exports")
+    } == {
+        "material_reads": 1,
+        "mesh_reads": 1,
+        "assemblies": 1,
+    }
+    inputs = session.cache.job_inputs()
+    assert inputs["normal_map"]["texture"][session.cache.materials.names.index("Grey")] == 0
+    assert inputs["corner_tangents"].shape == (3 * session.cache.mesh.triangle_count, 6)
+    before = counters(session)
+
+    def paint():
+        image.pixels.foreach_set(np.tile([0.7, 0.5, 0.9, 1.0], 4).astype(np.float32))
+        image.update_tag()
+
+    rec.edit(paint)
+    after = counters(session)
+    assert after["mesh_reads"] == before["mesh_reads"] and after["material_reads"] > before["material_reads"]
+    assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], (0.7, 0.5, 0.9))
+
+
 def test_light_and_world_changes_reexport_only_themselves(recorder):
     scene = scene_with_cube()
     session = ViewportSession()

@@ -81,14 +81,17 @@ class CachedMaterialTable(MaterialTable):
 
 
 def _texture_images(material):
-    """The names of the images Image Textures feed the Base Color and the textured factors
-    of `material` with."""
+    """The names of the images Image Textures feed the Base Color, the textured factors and
+    the normal map (through a Normal Map node's Color) of `material` with."""
     node = _surface_node(material)
     if node is None or node.type != "BSDF_PRINCIPLED":
         return set()
+    sockets = [node.inputs.get(name) for name in ("Base Color", *TEXTURED_FACTORS)]
+    normal = node.inputs.get("Normal")
+    if normal is not None and normal.is_linked and normal.links[0].from_node.type == "NORMAL_MAP":
+        sockets.append(normal.links[0].from_node.inputs["Color"])
     names = set()
-    for name in ("Base Color", *TEXTURED_FACTORS):
-        socket = node.inputs.get(name)
+    for socket in sockets:
         if socket is None or not socket.is_linked:
             continue
         source = socket.links[0].from_node

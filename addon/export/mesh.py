@@ -39,7 +39,8 @@ class MeshExport:
     faceless: tuple = ()  # names of visible mesh objects with no faces (only vertices or edges)
     non_finite: tuple = ()  # names of objects left out: NaN or infinite transform, or vertices beyond 1e30
     corner_uvs: np.ndarray | None = None  # (3M, 2) float32, only when a material has a texture
-    # (3M, 4) float32, world space, only when a material has a normal map
+    # (3M, 6) float32, world space (tangent, bitangent; normal_map.h), only when a material
+    # has a normal map
     corner_tangents: np.ndarray | None = None
 
     @property
@@ -206,7 +207,9 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         parts_offset.append(np.where(local.smooth, np.float32(terminator_offset(obj, warnings)), np.float32(0.0)))
         parts_uvs.append(None if local.corner_uvs is None else turn(local.corner_uvs))
         tangents = local.corner_tangents
-        parts_tangents.append(None if tangents is None else turn(_world_tangents(tangents, matrix[:3, :3])))
+        parts_tangents.append(
+            None if tangents is None else turn(_world_tangent_frames(tangents, local.corner_normals, matrix[:3, :3]))
+        )
         vertex_offset += world.shape[0]
         instances += 1
     if non_finite:
@@ -236,11 +239,10 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         )
     corner_tangents = None
     if any(t is not None for t in parts_tangents):
-        # Meshes without a normal map get a zero tangent: their frame is the normal alone.
-        no_frame = np.array([0.0, 0.0, 0.0, 1.0], np.float32)
+        # Meshes without tangents get a zero frame: the normal map is left out on them.
         corner_tangents = np.concatenate(
             [
-                np.tile(no_frame, (3 * len(i), 1)) if t is None else t
+                np.zeros((3 * len(i), 6), np.float32) if t is None else t
                 for t, i in zip(parts_tangents, parts_indices, strict=True)
             ]
         )
@@ -290,17 +292,23 @@ def _corner_order(mirrored):
     return turn
 
 
-def _world_tangents(tangents, linear):
-    """Corner tangents (and signs) to world space. Cycles mixes the normal map's direction
-    in the object's frame and turns the result as a normal; mixing in world space gives the
-    same direction wherever the object's transform is a rotation and a uniform scale when
-    the tangents turn as normals do (unit length, like the normals), and a mirroring
-    transform reverses the bitangent, which the sign takes over."""
-    world = np.empty_like(tangents)
-    world[:, :3] = _world_normals(np.ascontiguousarray(tangents[:, :3]), linear)
-    mirrored = np.linalg.det(linear) < 0.0
-    world[:, 3] = -tangents[:, 3] if mirrored else tangents[:, 3]
-    return world
+def _world_tangent_frames(tangents, normals, linear):
+    """Per corner the world-space tangent and bitangent of a normal map's frame, from the
+    object-space tangents and signs (T, 4) and corner normals (T, 3): the bitangent sign *
+    (N x T) made in the object's frame, both turned by the inverse transpose of the linear
+    part (as Cycles turns the mixed normal) and divided by the length of the turned normal,
+    whose unit vector the world corner normals are (normal_map.h)."""
+    try:
+        to_world = np.linalg.inv(linear).astype(np.float64)  # rows: v @ inv(M) is (inv(M)^T v)^T
+    except np.linalg.LinAlgError:
+        to_world = np.eye(3)
+    t = tangents[:, :3].astype(np.float64)
+    n = normals.astype(np.float64)
+    b = np.cross(n, t) * tangents[:, 3:4]
+    turned_n = np.linalg.norm(n @ to_world, axis=1, keepdims=True)
+    scale = np.where(turned_n > 0.0, 1.0 / np.where(turned_n > 0.0, turned_n, 1.0), 0.0)
+    frames = np.concatenate([(t @ to_world) * scale, (b @ to_world) * scale], axis=1)
+    return np.where(np.isfinite(frames), frames, 0.0).astype(np.float32)
 
 
 def _world_normals(normals, linear):

@@ -385,7 +385,7 @@ constexpr std::pair<const char*, std::int32_t Material::*> kFactorTextureInputs[
 };
 
 // `normal_map`: {"texture": (M,) indices (-1: none), "strength": (M,) optional, default 1}
-// with `corner_tangents` (3T, 4): per corner the tangent and the bitangent's sign (+-1).
+// with `corner_tangents` (3T, 6): per corner the tangent and the bitangent (normal_map.h).
 void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingInputs& shading) {
     if (!nb::isinstance<nb::dict>(in.normal_map)) {
         fail("normal_map must be a dict with 'texture' (M,) indices and optional 'strength' (M,)");
@@ -413,23 +413,23 @@ void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingIn
     const bool mapped = std::any_of(shading.materials.begin(), shading.materials.end(),
                                     [](const Material& m) { return m.normal_map_texture >= 0; });
     if (!mapped) return;
-    if (in.corner_tangents.is_none()) fail("a material with a normal map needs corner_tangents (3T, 4)");
+    if (in.corner_tangents.is_none()) fail("a material with a normal map needs corner_tangents (3T, 6)");
     std::size_t corners = 0;
-    const std::vector<float> rows = float_rows(in.corner_tangents, "corner_tangents", 4, corners);
+    const std::vector<float> rows = float_rows(in.corner_tangents, "corner_tangents", 6, corners);
     if (corners != 3 * triangles) {
         fail("corner_tangents must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
              std::to_string(corners));
     }
     shading.corner_tangents.resize(corners);
-    shading.corner_tangent_signs.resize(corners);
+    shading.corner_bitangents.resize(corners);
     for (std::size_t c = 0; c < corners; ++c) {
-        const Vec3f t{rows[4 * c], rows[4 * c + 1], rows[4 * c + 2]};
-        const float sign = rows[4 * c + 3];
-        if (!all_finite(t) || !(sign == 1.0f || sign == -1.0f)) {
-            fail("corner_tangents row " + std::to_string(c) + " must be a finite tangent and a sign of +1 or -1");
+        const Vec3f t{rows[6 * c], rows[6 * c + 1], rows[6 * c + 2]};
+        const Vec3f b{rows[6 * c + 3], rows[6 * c + 4], rows[6 * c + 5]};
+        if (!all_finite(t) || !all_finite(b)) {
+            fail("corner_tangents row " + std::to_string(c) + " must be a finite tangent and bitangent");
         }
         shading.corner_tangents[c] = t;
-        shading.corner_tangent_signs[c] = sign;
+        shading.corner_bitangents[c] = b;
     }
 }
 
@@ -1074,7 +1074,7 @@ NB_MODULE(tandem_core, m) {
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
              "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
-             "corner_tangents (3T, 4: tangent, bitangent sign), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
+             "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "
              "facet's plane start from the round surface its corner_normals describe; default none). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

@@ -311,6 +311,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         const bool from_back = dot(n, d) > 0.0f;
         if (from_back) n = -n;  // the side the ray arrives from
         const Vec3f ns = shading_.surface_normal(m, prim, hit.u, hit.v, n, from_back);
+        const Vec3f smooth = m.normal_map_texture >= 0 ? shading_.shading_normal(prim, hit.u, hit.v, n) : ns;
         const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
         const Vec3f base = shading_.base_color(m, prim, hit.u, hit.v);
         RoughLobes lobes;
@@ -322,7 +323,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.origin = offset_ray_origin(p, n);
             point.normal = n;
             point.shading_normal = ns;
-            point.smooth_normal = m.normal_map_texture >= 0 ? shading_.shading_normal(prim, hit.u, hit.v, n) : ns;
+            point.smooth_normal = smooth;
             point.soften_bumps = m.bump_map_correction;
             point.weight = path.throughput * base * m.diffuse_weight();
             if (m.has_specular_layer()) {
@@ -343,7 +344,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             GlossyPoint point;
             point.position = p;
             point.spot = {prim, hit.u, hit.v};
-            point.shading_normal = ns;
+            point.shading_normal = smooth;
             point.lobes = lobes;
             point.path = path;
             point.path.key = shading_key(m, path);
@@ -572,7 +573,7 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
             float u1, u2;
             sample_point(point.path, u1, u2);
             LightSample sample;
-            const Vec3f facing = facing_lights(point.spot, point.normal, point.shading_normal);
+            const Vec3f facing = facing_lights(point.spot, point.normal, point.smooth_normal);
             if (!sample_light(light, point.origin, point.shading_normal, facing, u1, u2, sample)) continue;
             Vec3f radiance(0.0f);
             if (light.lights_diffuse) {
@@ -582,14 +583,14 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
                 const Vec3f wo = normalize(sample.to_light);
-                const Vec3f f = glossy.lobes.eval(wo, opaque_lobes, glass_lobe);
+                const Vec3f f = glossy.lit_from(wo) ? glossy.lobes.eval(wo, opaque_lobes, glass_lobe) : Vec3f(0.0f);
                 if (max_component(f) > 0.0f) {
                     const float weight = glossy_light_weight(light, sample, point.origin, glossy, wo, light.lights_glossy);
                     radiance += glossy.path.throughput * f * light.emission * (sample.scale * weight);
                 }
             }
             if (!light.lights_diffuse && !(max_component(radiance) > 0.0f)) continue;
-            const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, point.shading_normal,
+            const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, point.smooth_normal,
                                        sample.to_light, sample.tmax);
             add_shadow_ray(ray, point.coherent, point.path, radiance, accum, light.cast_shadow, s);
         }
@@ -609,6 +610,7 @@ void Integrator::light_points(const TileRect& tile, std::uint32_t sample_index, 
                 if (!sample_light(light, origin, ns, facing, u1, u2, sample)) continue;
                 // sample.scale carries the cosine: radiance = throughput * f * emission * scale.
                 const Vec3f wo = normalize(sample.to_light);
+                if (!point.lit_from(wo)) continue;
                 const Vec3f f = lobes.eval(wo, opaque_lobes, glass_lobe);
                 if (!(max_component(f) > 0.0f)) continue;
                 // Weighted against the child on this side, where it sees the light.
@@ -708,7 +710,7 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         Vec3f radiance = point.weight * sample.radiance * (diffuse * shadowing * sample.inverse_density * diffuse_weight);
         if (point.glossy >= 0 && dot(s.glossy_points[static_cast<std::size_t>(point.glossy)].lobes.n, wo) > 0.0f) {
             const GlossyPoint& glossy = s.glossy_points[static_cast<std::size_t>(point.glossy)];
-            const Vec3f f = glossy.lobes.eval(wo);
+            const Vec3f f = glossy.lit_from(wo) ? glossy.lobes.eval(wo) : Vec3f(0.0f);
             if (max_component(f) > 0.0f) {
                 const float weight =
                     spawns_rough_children(glossy.path) ? light_weight(sample.inverse_density, glossy.lobes.pdf(wo))
@@ -718,7 +720,7 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
             }
         }
         if (!(max_component(radiance) > 0.0f)) continue;
-        const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, point.shading_normal,
+        const Ray ray = shadow_ray(point.spot, point.position, point.origin, point.normal, point.smooth_normal,
                                    sample.to_emitter, kShadowRayEnd);
         add_shadow_ray(ray, point.coherent, point.path, radiance, accum, true, s);
     }
@@ -736,7 +738,7 @@ void Integrator::light_by_emitters(const TileRect& tile, std::uint32_t sample_in
         const Vec3f to = sample.to_emitter + (point.position - origin);  // to the same emitter point
         const Vec3f wo = normalize(to);
         const Vec3f ns = above ? lobes.n : -lobes.n, ng = above ? lobes.ng : -lobes.ng;
-        if (!light_detail::faces(ns, ng, wo)) continue;
+        if (!light_detail::faces(ns, ng, wo) || !point.lit_from(wo)) continue;
         const Vec3f f = lobes.eval(wo);
         if (!(max_component(f) > 0.0f)) continue;
         const float weight =

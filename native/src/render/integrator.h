@@ -95,13 +95,23 @@ struct SurfaceSpot {
 struct GlossyPoint {
     Vec3f position;  // on the surface (shadow rays start offset to the light's side)
     SurfaceSpot spot;
-    Vec3f shading_normal;  // interpolated, on the side the ray came from (the lobes' may be turned)
+    // Interpolated, before any normal map, on the side the ray came from (the lobes' normal
+    // may be mapped and turned): what shadow rays lift from and lights are rejected by.
+    Vec3f shading_normal;
     RoughLobes lobes;
     PathVertex path;
     std::uint8_t coherent = 0;  // the ray that found it was coherent
     // Its reflection side is lit by the shadow rays of the diffuse point of the same hit
     // (ShadePoint::glossy), which are the rays it would trace.
     std::uint8_t lit_with_diffuse = 0;
+
+    // Whether light from unit direction `wo` may reach the lobes: not where the lobes'
+    // normal and the smooth surface put it on different sides (Cycles' bump_shadowing_term
+    // on evaluation; normal_map.h), so no light leaks through opaque geometry into a
+    // mapped or turned lobe.
+    bool lit_from(const Vec3f& wo) const {
+        return !(dot(shading_normal, wo) * dot(shading_normal, lobes.n) * dot(lobes.n, wo) < 0.0f);
+    }
 };
 
 // A diffuse surface point to light: by the lights, by AO, by a GI bounce.
@@ -113,7 +123,7 @@ struct ShadePoint {
     Vec3f shading_normal;  // on the same side
     // The interpolated normal before the material's normal map (shading_normal where it
     // has none), and whether the map's shadowing fades toward its horizon (Bump Map
-    // Correction): what bump_shadowing weighs the light by.
+    // Correction): what bump_shadowing weighs the light by, and shadow rays lift from.
     Vec3f smooth_normal;
     bool soften_bumps = true;
     Vec3f weight;          // path throughput * diffuse albedo

@@ -4,6 +4,12 @@
 // normal N, all three interpolated over the triangle and left unnormalized, as Cycles
 // leaves them. Strength s scales the tangential part and moves the normal part toward
 // 1: (s x, s y, mix(1, z, clamp(s, 0, 1))), so 0 gives N itself and 1 the map.
+//
+// Cycles mixes in the object's frame and turns the result by the inverse transpose of the
+// object's transform; that is linear, so mixing the turned T, B and N gives the same
+// direction. The export hands over T and B turned so, per corner, and divided by the
+// length of the turned N, whose unit vector the corner normals are: the mix is then Cycles'
+// direction at the corners for any transform, stretched ones included.
 #pragma once
 
 #include <algorithm>
@@ -16,11 +22,10 @@ namespace tandem {
 
 // The mapped normal (unit length) in the mesh's own orientation; `normal` (normalized)
 // where the frame gives no direction (a zero or non-finite result).
-inline Vec3f tangent_space_normal(const Vec3f& color, float strength, const Vec3f& tangent, float sign,
+inline Vec3f tangent_space_normal(const Vec3f& color, float strength, const Vec3f& tangent, const Vec3f& bitangent,
                                   const Vec3f& normal) {
     const Vec3f c = (color - Vec3f(0.5f)) * 2.0f;
     const float normal_part = 1.0f + (c.z - 1.0f) * std::clamp(strength, 0.0f, 1.0f);
-    const Vec3f bitangent = cross(normal, tangent) * sign;
     const Vec3f mapped = tangent * (c.x * strength) + bitangent * (c.y * strength) + normal * normal_part;
     const float length2 = dot(mapped, mapped);
     if (!(length2 > 0.0f) || !std::isfinite(length2)) return normalize(normal);

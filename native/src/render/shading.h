@@ -124,11 +124,13 @@ struct ShadingInputs {
     // UV at the 3 corners of every triangle (u, v pairs), or empty: only given when a
     // material has a texture (a scene without textures carries no UVs).
     std::vector<float> corner_uvs;
-    // Tangents at the 3 corners of every triangle (MikkTSpace, of the UV map its normal map
-    // reads; unit length in the object's frame, turned with it) and the bitangent's sign
-    // there (+-1), or empty: only given when a material has a normal map.
+    // The tangent frame at the 3 corners of every triangle (normal_map.h: MikkTSpace
+    // tangent and bitangent of the UV map its normal map reads, turned to world space and
+    // scaled as the corner normal was), or empty: only given when a material has a normal
+    // map. A corner whose tangent and bitangent are both zero has no frame (its mesh had
+    // none to give): the normal map is left out there.
     std::vector<Vec3f> corner_tangents;
-    std::vector<float> corner_tangent_signs;
+    std::vector<Vec3f> corner_bitangents;
     // Per triangle, its object's shadow terminator Geometry Offset (terminator.h; Cycles'
     // default 0.1), or empty: 0, no lift, as for flat shading.
     std::vector<float> terminator_offset;
@@ -223,7 +225,9 @@ struct ShadingInputs {
         const float w = 1.0f - u - v;
         // As Cycles: the unnormalized interpolations, in the triangle's own orientation.
         const Vec3f tangent = corner_tangents[i] * w + corner_tangents[i + 1] * u + corner_tangents[i + 2] * v;
-        const float sign = corner_tangent_signs[i] * w + corner_tangent_signs[i + 1] * u + corner_tangent_signs[i + 2] * v;
+        const Vec3f bitangent = corner_bitangents[i] * w + corner_bitangents[i + 1] * u + corner_bitangents[i + 2] * v;
+        const Vec3f zero(0.0f);
+        if (tangent == zero && bitangent == zero) return shading_normal(prim, u, v, facing);
         const Vec3f outward = backfacing ? -facing : facing;
         const Vec3f normal = corner_normals.empty()
                                  ? outward
@@ -231,7 +235,7 @@ struct ShadingInputs {
         float tu, tv;
         texture_uv(prim, u, v, tu, tv);
         const Vec3f color = textures[static_cast<std::size_t>(m.normal_map_texture)].sample(tu, tv);
-        const Vec3f n = tangent_space_normal(color, m.normal_map_strength, tangent, sign, normal);
+        const Vec3f n = tangent_space_normal(color, m.normal_map_strength, tangent, bitangent, normal);
         if (!all_finite(n) || dot(n, n) == 0.0f) return shading_normal(prim, u, v, facing);
         return backfacing ? -n : n;
     }
