@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from render_inputs import make_job, ortho_down_camera, render_image
+from render_inputs import make_job, ortho_down_camera, render_image, render_with_passes
 from test_textures import quad
 
 SIZE = 8
@@ -155,6 +155,39 @@ def test_a_back_face_takes_the_mapped_normal_negated():
     assert flat > 0.0
     assert mapped / flat == pytest.approx(expected_ratio(mirrored, 1.0, LIGHT), rel=1e-5)
     assert mapped < flat
+
+
+def test_ao_light_fades_by_the_shadowing_and_the_ao_pass_does_not():
+    """Lit by the world through AO rays, a tilted map's surface takes the shadowing on each
+    ray as light samples do (darker than the flat map by it), while the AO pass, the
+    surface's own occlusion, is the same with and without the map."""
+
+    def ao(texel):
+        vertices, indices, uvs = quad()
+        job = make_job(
+            vertices,
+            indices,
+            SIZE,
+            SIZE,
+            albedo=(0.5, 0.5, 0.5),
+            lights=[],
+            world_color=(1.0, 1.0, 1.0),
+            samples=64,
+            ao_samples=4,
+            passes=("ao",),
+            textures=[{"pixels": np.asarray(texel, np.float32).reshape(1, 1, 3)}],
+            normal_map={"texture": np.array([0], np.int32)},
+            corner_tangents=np.tile(f32([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]), (3 * len(indices), 1)),
+            corner_uvs=uvs,
+        )
+        image, passes, _ = render_with_passes(job, SIZE, SIZE)
+        return float(image[..., 0].mean()), passes["ao"]
+
+    flat, flat_pass = ao(encoded((0.0, 0.0, 1.0)))
+    tilted, tilted_pass = ao(encoded((math.sin(2 * TILT), 0.0, math.cos(2 * TILT))))
+    assert flat == pytest.approx(0.5, rel=1e-3)  # an open sky: albedo * world
+    assert tilted < 0.97 * flat
+    np.testing.assert_array_equal(tilted_pass, flat_pass)
 
 
 def test_a_corner_without_a_frame_keeps_the_surface_s_normal():

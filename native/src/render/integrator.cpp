@@ -900,10 +900,21 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     const float per_ray = 1.0f / static_cast<float>(n);
     for (std::size_t k = 0; k < s.points.size(); ++k) {
+        const ShadePoint& point = s.points[k];
         float open = 0.0f;  // a sum of 0s and 1s, exact, unless alpha surfaces let rays partly through
         for (std::uint32_t j = 0; j < n; ++j) open += s.ao.through[k * n + j];
-        if (ao_pass) (*ao_pass)[s.points[k].path.pixel] += open * per_ray;
-        if (open > 0.0f) add_rgb(accum, s.points[k].path.pixel, s.points[k].weight * shading_.world_color * (open * per_ray));
+        if (ao_pass) (*ao_pass)[point.path.pixel] += open * per_ray;
+        // The world's light by a normal map's shadowing (the AO pass stays the surface's own
+        // occlusion, as Cycles traces it without the material).
+        float lit = open;
+        if (!(point.smooth_normal == point.shading_normal)) {
+            lit = 0.0f;
+            for (std::uint32_t j = 0; j < n; ++j) {
+                const std::size_t r = k * n + j;
+                if (s.ao.through[r] > 0.0f) lit += s.ao.through[r] * point.bump_shadowing(s.ao.rays[r].dir);
+            }
+        }
+        if (lit > 0.0f) add_rgb(accum, point.path.pixel, point.weight * shading_.world_color * (lit * per_ray));
     }
 }
 
