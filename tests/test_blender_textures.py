@@ -425,3 +425,60 @@ def test_unsupported_normal_inputs_warn_and_render(tmp_path):
     )
     pentagon.data.uv_layers.new(name="UVMap")
     assert any("no tangents for its normal map" in w for w in warnings_with(normal_map))
+
+
+@pytest.mark.parametrize("shader", ["principled", "emission"])
+def test_emission_color_texture_matches_cycles(tmp_path, rng, shader):
+    """A sloped emitter whose Emission Color comes from a float image (Principled Emission
+    Color times Strength 3, or an Emission shader's Color): seen by the camera, and lighting
+    a white floor beside it through emitter samples drawn by the texture's largest value
+    and weighed by the texel at each point, as Cycles' mesh light."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    floor = blender_scenes._principled("Floor", (0.8, 0.8, 0.8))
+    blender_scenes._add_mesh_object("Floor", [(-2, -2, 0), (1, -2, 0), (1, 2, 0), (-2, 2, 0)], [(0, 1, 2, 3)], floor)
+    if shader == "principled":
+        material = blender_scenes._principled("Glow", (0.0, 0.0, 0.0))
+        target = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        target.inputs["Emission Strength"].default_value = 3.0
+        socket = target.inputs["Emission Color"]
+    else:
+        material = bpy.data.materials.new("Glow")
+        if material.node_tree is None:
+            material.use_nodes = True
+        tree = material.node_tree
+        tree.nodes.clear()
+        output = tree.nodes.new("ShaderNodeOutputMaterial")
+        target = tree.nodes.new("ShaderNodeEmission")
+        target.inputs["Strength"].default_value = 3.0
+        tree.links.new(target.outputs["Emission"], output.inputs["Surface"])
+        socket = target.inputs["Color"]
+    node = material.node_tree.nodes.new("ShaderNodeTexImage")
+    node.image = _float_image(rng, 6, 4)()
+    material.node_tree.links.new(node.outputs["Color"], socket)
+    glow = blender_scenes._add_mesh_object(
+        "Glow", [(1, -2, 0), (2, -2, 1), (2, 2, 1), (1, 2, 0)], [(0, 1, 2, 3)], material
+    )
+    uv = glow.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
+    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
+    camera.data.type = "ORTHO"
+    camera.data.ortho_scale = 4.0
+    blender_scenes._set_world((0.0, 0.0, 0.0), strength=0.0)
+    scene.render.engine = "TANDEM"
+    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene.render.resolution_percentage = 100
+    scene.tandem.samples = 4 * SAMPLES
+    tandem = render_to_pixels(scene, tmp_path / "tandem.exr")[..., :3].astype(np.float64)
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    assert not warnings
+    use_cycles(scene, 4 * SAMPLES)
+    cycles = render_to_pixels(scene, tmp_path / "cycles.exr")[..., :3].astype(np.float64)
+    # The emitter fills the image's right quarter (x > 1), seen directly: texel for texel.
+    seen, floor = np.s_[:, 3 * SIZE // 4 + 1 :], np.s_[:, : 3 * SIZE // 4 - 1]
+    _, relative = _compare(tandem[seen], cycles[seen], f"emission texture ({shader}), seen")
+    assert np.median(relative) < 0.005 and np.percentile(relative, 95) < 0.02
+    assert tandem[seen].std() > 0.1 * tandem[seen].mean()  # the texture shows
+    # The floor it lights, by emitter samples: the means (per pixel, sampling noise).
+    means, _ = _compare(tandem[floor], cycles[floor], f"emission texture ({shader}), lit floor")
+    assert np.abs(means - 1).max() < 0.01, means

@@ -190,15 +190,20 @@ def test_the_plan_finds_a_property_at_a_mixed_corner_of_the_bounds():
     assert table in left_out(factor_textures={"roughness": np.array([0], np.int32)}, **(metal | {"textures": [dim]}))
 
 
-def _emitter_with_alpha_texture(seed, sampled):
-    """The sheet under an emissive quad whose alpha is 1 on its left and 0 on its right
-    (a 2 x 1 texture, Extend: a ramp between the texel centres), lit by one GI bounce
-    and, when `sampled`, by emitter sampling."""
+def _emitter_with_alpha_texture(seed, sampled, textured="alpha", emission=2.0, texels=(1.0, 0.0), samples=256):
+    """The sheet under an emissive quad whose alpha (or, `textured` "emission", emission
+    colour) is 1 on its left and 0 on its right (a 2 x 1 texture of `texels`, Extend: a ramp
+    between the texel centres), lit by one GI bounce and, when `sampled`, by emitter
+    sampling."""
     emitter = _quad(HEIGHT, HALF, 0.0)
     vertices, indices = merge([SHEET, emitter])
     corner = (emitter[0][:, :2] + HALF) / (2 * HALF)
     uvs = np.concatenate([np.zeros((3 * len(SHEET[1]), 2), np.float32), corner[emitter[1].reshape(-1)]])
-    texels = np.repeat(f32([1.0, 0.0])[None, :, None], 3, axis=2)
+    image = np.repeat(f32(texels)[None, :, None], 3, axis=2)
+    texture = np.array([-1, 0], np.int32)
+    inputs = {"factor_textures": {"alpha": texture}} if textured == "alpha" else {"emission_texture": texture}
+    if textured is None:
+        inputs = {}
     job = make_job(
         vertices,
         indices,
@@ -209,14 +214,14 @@ def _emitter_with_alpha_texture(seed, sampled):
         lights=[],
         base_colors=[(1.0, 1.0, 1.0), (0.0, 0.0, 0.0)],
         triangle_material=np.repeat(np.array([0, 1], np.uint32), [len(SHEET[1]), len(emitter[1])]),
-        emission=f32([(0.0, 0.0, 0.0), (2.0, 2.0, 2.0)]),
+        emission=f32([(0.0, 0.0, 0.0), (emission,) * 3]),
         emission_sampling=[sampled, sampled],
-        textures=[{"pixels": texels, "extension": "extend"}],
-        factor_textures={"alpha": np.array([-1, 0], np.int32)},
+        textures=[{"pixels": image, "extension": "extend"}],
         corner_uvs=uvs.astype(np.float32),
         gi_bounces=1,
-        samples=256,
+        samples=samples,
         seed=seed,
+        **inputs,
     )
     return render_image(job, 8, 8)[0][..., :3], job.stats()
 
@@ -238,6 +243,33 @@ def test_an_emitter_with_an_alpha_texture_is_sampled_where_it_emits():
     assert abs(mean_s - mean_u) < 4.5 * math.hypot(error_s, error_u) + 1e-4 * mean_u
     # The emitter's left half emits; the camera looks down, so image x grows with world x.
     assert image[:, :3].mean() > 1.5 * image[:, -3:].mean()
+
+
+def test_an_emitter_with_an_emission_texture_is_sampled_where_it_emits():
+    """As for the alpha texture above, with the Emission Color from the texture (which
+    multiplies the emission: here the strength) instead: sampled and found by bounces,
+    the same light over seeds within 4.5 standard errors, brighter under the emitting half."""
+    sampled = [_emitter_with_alpha_texture(seed, True, "emission")[0].mean() for seed in range(6)]
+    found = [_emitter_with_alpha_texture(seed, False, "emission")[0].mean() for seed in range(6)]
+    image, stats = _emitter_with_alpha_texture(0, True, "emission")
+    assert stats["emitter_triangles"] == 2
+    mean_s, error_s = mean_and_standard_error(sampled)
+    mean_f, error_f = mean_and_standard_error(found)
+    assert mean_s > 0.01
+    assert abs(mean_s - mean_f) < 4.5 * math.hypot(error_s, error_f) + 1e-4 * mean_f
+    assert image[:, :3].mean() > 1.5 * image[:, -3:].mean()
+
+
+def test_a_uniform_emission_texture_emits_as_its_colour_times_the_strength():
+    """A 1 x 1 texture of 0.3 on the Emission Color with strength 2 renders bit for bit as the
+    emission 0.3 * 2 (as float32 products), sampled or not."""
+    colour = np.float32(0.3)
+    for sampled in (True, False):
+        textured, _ = _emitter_with_alpha_texture(0, sampled, "emission", texels=(colour, colour), samples=16)
+        plain, _ = _emitter_with_alpha_texture(
+            0, sampled, None, emission=float(colour * np.float32(2.0)), texels=(colour, colour), samples=16
+        )
+        assert textured.mean() > 0.0 and np.array_equal(textured, plain), sampled
 
 
 @pytest.mark.parametrize(

@@ -81,15 +81,19 @@ class CachedMaterialTable(MaterialTable):
 
 
 def _texture_images(material):
-    """The names of the images Image Textures feed the Base Color, the textured factors and
-    the normal map (through a Normal Map node's Color) of `material` with."""
+    """The names of the images Image Textures feed `material` with: on the Base Color, the
+    textured factors, the Emission Color, the normal map (through a Normal Map node's
+    Color), or an Emission shader's Color."""
     node = _surface_node(material)
-    if node is None or node.type != "BSDF_PRINCIPLED":
+    if node is None or node.type not in ("BSDF_PRINCIPLED", "EMISSION"):
         return set()
-    sockets = [node.inputs.get(name) for name in ("Base Color", *TEXTURED_FACTORS)]
-    normal = node.inputs.get("Normal")
-    if normal is not None and normal.is_linked and normal.links[0].from_node.type == "NORMAL_MAP":
-        sockets.append(normal.links[0].from_node.inputs["Color"])
+    if node.type == "EMISSION":
+        sockets = [node.inputs["Color"]]
+    else:
+        sockets = [node.inputs.get(name) for name in ("Base Color", *TEXTURED_FACTORS, "Emission Color")]
+        normal = node.inputs.get("Normal")
+        if normal is not None and normal.is_linked and normal.links[0].from_node.type == "NORMAL_MAP":
+            sockets.append(normal.links[0].from_node.inputs["Color"])
     names = set()
     for socket in sockets:
         if socket is None or not socket.is_linked:

@@ -49,10 +49,12 @@ class SurfaceModel:
     # Cycles' Bump Map Correction: the specular lobes' normal turned where it reflects too low.
     bump_map_correction: bool = True
     base_color_texture: int = -1  # index into the texture table, or -1
-    # Textures on the factor inputs (indices into the texture table, or -1).
+    # Textures on the factor inputs and the Emission Color (indices into the texture
+    # table, or -1); a textured emission is the strength times the texture.
     roughness_texture: int = -1
     metallic_texture: int = -1
     alpha_texture: int = -1
+    emission_texture: int = -1
     uv_map: str | None = None  # the UV map the textures read ("" = the active render map); None: no texture
     # A tangent-space Normal Map node on the Normal input: its image, Strength, and the UV
     # map whose tangents frame it ("" = the active render map; None: no normal map).
@@ -98,18 +100,25 @@ def _emitted(material, colour, strength, warnings):
     return tuple(max(c, 0.0) * max(strength, 0.0) for c in colour)
 
 
-def _emission_surface(material, node, warnings):
-    """An Emission shader: light of Color * Strength, nothing reflected."""
-    linked = [name for name in ("Color", "Strength") if node.inputs[name].is_linked]
-    if linked:
-        warnings.append(
-            f"material '{material.name}': only unlinked Emission inputs are read so far; using the "
-            f"unlinked values of {', '.join(linked)}"
-        )
+def _emission_surface(material, node, warnings, textures):
+    """An Emission shader: light of Color (a value, or an Image Texture) * Strength, nothing
+    reflected."""
+    colour = node.inputs["Color"].default_value
+    texture, uv_map = -1, None
+    if node.inputs["Color"].is_linked and textures is not None:
+        found = textures.image_texture(material, "Color", node.inputs["Color"].links[0], warnings)
+        if found is not None:
+            (texture, uv_map), colour = found, (1.0, 1.0, 1.0)
+    elif node.inputs["Color"].is_linked:
+        warnings.append(f"material '{material.name}': the Emission Color is linked; using its unlinked value")
+    if node.inputs["Strength"].is_linked:
+        warnings.append(f"material '{material.name}': the Emission Strength is linked; using its unlinked value")
     return SurfaceModel(
         base_color=(0.0, 0.0, 0.0),
-        emission=_emitted(material, *(node.inputs[name].default_value for name in ("Color", "Strength")), warnings),
+        emission=_emitted(material, colour, node.inputs["Strength"].default_value, warnings),
         emission_sampled=_emission_sampled(material),
+        emission_texture=texture,
+        uv_map=uv_map,
     )
 
 
@@ -191,7 +200,7 @@ def surface_of(material, warnings, textures=None):
         return SurfaceModel()
     node = _surface_node(material)
     if node is not None and node.type == "EMISSION":
-        return _emission_surface(material, node, warnings)
+        return _emission_surface(material, node, warnings, textures)
     if node is None or node.type != "BSDF_PRINCIPLED":
         if material.node_tree is not None and any(n.type == "OUTPUT_MATERIAL" for n in material.node_tree.nodes):
             warnings.append(
@@ -212,7 +221,7 @@ def surface_of(material, warnings, textures=None):
     base_color = tuple(values["Base Color"][:3])
     texture_of = {}  # input name -> texture index
     uv_maps = []
-    for name in ("Base Color", *TEXTURED_FACTORS):
+    for name in ("Base Color", *TEXTURED_FACTORS, "Emission Color"):
         if name not in linked or textures is None:
             continue
         linked.remove(name)  # the texture table says what it cannot read
@@ -249,8 +258,8 @@ def surface_of(material, warnings, textures=None):
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
         warnings.append(
-            f"material '{material.name}': only Image Textures on the Base Color, Roughness, Metallic and "
-            f"Alpha are read so far; using the unlinked values of {', '.join(linked)}"
+            f"material '{material.name}': only Image Textures on the Base Color, Roughness, Metallic, "
+            f"Alpha and Emission Color are read so far; using the unlinked values of {', '.join(linked)}"
         )
     return SurfaceModel(
         base_color=base_color,
@@ -270,7 +279,13 @@ def surface_of(material, warnings, textures=None):
         multiscatter=multiscatter,
         specular_ior_level=max(float(values["Specular IOR Level"]), 0.0),
         specular_tint=tuple(max(c, 0.0) for c in specular_tint),
-        emission=_emitted(material, values["Emission Color"], values["Emission Strength"], warnings),
+        emission=_emitted(
+            material,
+            (1.0, 1.0, 1.0) if "Emission Color" in texture_of else values["Emission Color"],
+            values["Emission Strength"],
+            warnings,
+        ),
+        emission_texture=texture_of.get("Emission Color", -1),
         emission_sampled=_emission_sampled(material),
         bump_map_correction=_bump_map_correction(material),
     )
@@ -353,6 +368,7 @@ class MaterialTable:
         if self.has_textures:
             arrays["textures"] = self.textures.entries
             arrays["base_color_texture"] = np.array([s.base_color_texture for s in self.surfaces], np.int32)
+            arrays["emission_texture"] = np.array([s.emission_texture for s in self.surfaces], np.int32)
             arrays["factor_textures"] = {
                 key: np.array([getattr(s, f"{key}_texture") for s in self.surfaces], np.int32)
                 for key in TEXTURED_FACTORS.values()

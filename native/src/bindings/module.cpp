@@ -242,7 +242,7 @@ struct MaterialInputs {
     nb::handle emission_sampling;                  // emissive triangles sampled as lights
     nb::handle bump_map_correction;                // specular lobes' normal turned where it reflects too low
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
-    nb::handle factor_textures;                           // and on Roughness, Metallic, Alpha
+    nb::handle factor_textures, emission_texture;         // and on Roughness, Metallic, Alpha, Emission
     nb::handle normal_map, corner_tangents;               // tangent-space normal maps
 };
 
@@ -437,6 +437,9 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
     shading.textures = read_textures(in.textures);
     if (!in.base_color_texture.is_none()) {
         read_texture_indices(in.base_color_texture, "base_color_texture", shading, &Material::base_color_texture);
+    }
+    if (!in.emission_texture.is_none()) {
+        read_texture_indices(in.emission_texture, "emission_texture", shading, &Material::emission_texture);
     }
     if (!in.factor_textures.is_none()) {
         if (!nb::isinstance<nb::dict>(in.factor_textures)) {
@@ -1031,7 +1034,8 @@ NB_MODULE(tandem_core, m) {
                 nb::handle roughness, nb::handle alpha, nb::handle emission, nb::handle textures,
                 nb::handle base_color_texture, nb::handle corner_uvs, nb::handle multiscatter,
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
-                nb::handle bump_map_correction, nb::handle factor_textures, nb::handle normal_map,
+                nb::handle bump_map_correction, nb::handle factor_textures, nb::handle emission_texture,
+                nb::handle normal_map,
                 nb::handle corner_tangents, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
@@ -1042,7 +1046,7 @@ NB_MODULE(tandem_core, m) {
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
                       specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs,
-                      factor_textures, normal_map, corner_tangents},
+                      factor_textures, emission_texture, normal_map, corner_tangents},
                      triangle_material, lights, world_color, corner_normals, terminator_offset, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -1055,7 +1059,8 @@ NB_MODULE(tandem_core, m) {
              "textures"_a = nb::none(),
              "base_color_texture"_a = nb::none(), "corner_uvs"_a = nb::none(), "multiscatter"_a = nb::none(),
              "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
-             "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "normal_map"_a = nb::none(),
+             "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "emission_texture"_a = nb::none(),
+             "normal_map"_a = nb::none(),
              "corner_tangents"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
@@ -1072,7 +1077,8 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
-             "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), normal_map "
+             "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
+             "emission_texture (M,) indices (the texture multiplies emission at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
              "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "

@@ -12,7 +12,7 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
         const Material& material = shading.materials[m];
         emissive[m] = shading.holds_somewhere(material, [](const Material& x) { return x.is_sampled_emitter(); });
         any = any || emissive[m];
-        if (emissive[m] && material.alpha_texture >= 0) shading_ = &shading;
+        if (emissive[m] && (material.alpha_texture >= 0 || material.emission_texture >= 0)) shading_ = &shading;
     }
     if (!any) return;
     double total = 0.0;
@@ -22,7 +22,7 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
         const auto p = static_cast<std::uint32_t>(prim);
         const float area = 0.5f * length(scene.geometric_normal(p));
         const Material& material = shading.materials[m];
-        const Vec3f radiance = material.emission * shading.alpha_high(material);  // Material::emitted at most
+        const Vec3f radiance = shading.emitted_high(material);
         // Power up to a constant (pi, and the two sides): area times the mean channel.
         const double power = static_cast<double>(area) * (radiance.x + radiance.y + radiance.z) / 3.0;
         if (!(power > 0.0) || !std::isfinite(power)) continue;  // no area, or an area past float

@@ -61,8 +61,8 @@ private:
     std::vector<double> cumulative_;  // power up to and including each triangle, the last one the total
     std::vector<Vec3f> radiance_;     // per triangle: its material's emitted radiance
     std::vector<double> area_density_;  // per triangle: the probability per unit area of a point on it
-    // Emitters whose alpha comes from a texture: their power above is taken at the
-    // texture's largest alpha, and a sample's radiance at the point drawn.
+    // Emitters whose alpha or emission comes from a texture: their power above is taken at
+    // the textures' largest values, and a sample's radiance at the point drawn.
     const ShadingInputs* shading_ = nullptr;  // set when some emitter has such a texture
     std::vector<std::uint32_t> material_;     // per triangle, with shading_
 };

@@ -47,6 +47,9 @@ struct Material {
     // Images on factor inputs (indices into ShadingInputs::textures, or -1): where one is
     // given its value at the hit replaces the input's (ShadingInputs::material_at).
     std::int32_t roughness_texture = -1, metallic_texture = -1, alpha_texture = -1;
+    // An image on the Emission Color (an index into ShadingInputs::textures, or -1): it
+    // multiplies `emission` (then the strength alone) at each hit, as the base colour's.
+    std::int32_t emission_texture = -1;
     // A tangent-space Normal Map node on the Normal input (normal_map.h): the image it
     // reads (an index into ShadingInputs::textures, or -1) and its Strength.
     std::int32_t normal_map_texture = -1;
@@ -99,7 +102,9 @@ struct Material {
     bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
     // Whether an input is read from an image at each hit (so this material's values and
     // the predicates above hold only once ShadingInputs::material_at has read them).
-    bool has_factor_textures() const { return roughness_texture >= 0 || metallic_texture >= 0 || alpha_texture >= 0; }
+    bool has_factor_textures() const {
+        return roughness_texture >= 0 || metallic_texture >= 0 || alpha_texture >= 0 || emission_texture >= 0;
+    }
 
 private:
     SpecularLayer layer_;  // prepare()
@@ -146,7 +151,7 @@ struct ShadingInputs {
         std::vector<bool> on_a_factor(textures.size(), false);
         for (Material& m : materials) {
             m.prepare();
-            for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.alpha_texture}) {
+            for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.alpha_texture, m.emission_texture}) {
                 if (t >= 0) on_a_factor[static_cast<std::size_t>(t)] = true;
             }
         }
@@ -179,16 +184,23 @@ struct ShadingInputs {
     Material material_at(const Material& m, std::uint32_t prim, float u, float v) const {
         float tu, tv;
         texture_uv(prim, u, v, tu, tv);
-        return with_factors(m, [&](std::int32_t texture) {
-            return textures[static_cast<std::size_t>(texture)].scalar(tu, tv);
-        });
+        return with_factors(
+            m, [&](std::int32_t texture) { return textures[static_cast<std::size_t>(texture)].scalar(tu, tv); },
+            [&](std::int32_t texture) { return textures[static_cast<std::size_t>(texture)].sample(tu, tv); });
     }
 
-    // The largest alpha a hit on `m` can have (what bounds its emission).
-    float alpha_high(const Material& m) const {
-        if (m.alpha_texture < 0) return m.alpha;
-        const float high = textures[static_cast<std::size_t>(m.alpha_texture)].scalar_high;
-        return high >= 0.0f ? std::min(high, 1.0f) : 0.0f;
+    // The most a hit on `m` can emit, per channel (Material::emitted at its textures' bounds).
+    Vec3f emitted_high(const Material& m) const {
+        float alpha = m.alpha;
+        if (m.alpha_texture >= 0) {
+            const float high = textures[static_cast<std::size_t>(m.alpha_texture)].scalar_high;
+            alpha = high >= 0.0f ? std::min(high, 1.0f) : 0.0f;
+        }
+        Vec3f emission = m.emission;
+        if (m.emission_texture >= 0) {
+            emission = emission * vmax(textures[static_cast<std::size_t>(m.emission_texture)].color_high, Vec3f(0.0f));
+        }
+        return emission * alpha;
     }
 
     // Whether `pred` holds for material `m` at some hit, for the predicates a render plan
@@ -201,13 +213,21 @@ struct ShadingInputs {
     template <class Pred>
     bool holds_somewhere(const Material& m, Pred&& pred) const {
         if (!m.has_factor_textures()) return pred(m);
-        const int textured = (m.roughness_texture >= 0) + (m.metallic_texture >= 0) + (m.alpha_texture >= 0);
+        const int textured = (m.roughness_texture >= 0) + (m.metallic_texture >= 0) + (m.alpha_texture >= 0) +
+                             (m.emission_texture >= 0);
         for (int corner = 0; corner < (1 << textured); ++corner) {
             int bit = 0;
-            const Material at = with_factors(m, [&](std::int32_t texture) {
-                const Texture& t = textures[static_cast<std::size_t>(texture)];
-                return (corner >> bit++) & 1 ? t.scalar_high : t.scalar_low;
-            });
+            const auto high = [&] { return ((corner >> bit++) & 1) != 0; };
+            const Material at = with_factors(
+                m,
+                [&](std::int32_t texture) {
+                    const Texture& t = textures[static_cast<std::size_t>(texture)];
+                    return high() ? t.scalar_high : t.scalar_low;
+                },
+                [&](std::int32_t texture) {
+                    const Texture& t = textures[static_cast<std::size_t>(texture)];
+                    return high() ? t.color_high : t.color_low;
+                });
             if (pred(at)) return true;
         }
         return false;
@@ -251,19 +271,25 @@ struct ShadingInputs {
 
 private:
     // `m` with each textured factor set to value(texture index), in the order roughness,
-    // metallic, alpha; the result has no factor textures and is prepared.
-    template <class Value>
-    static Material with_factors(const Material& m, Value&& value) {
+    // metallic, alpha, and its emission times color(texture index) where that is textured;
+    // the result has no such textures and is prepared.
+    template <class Value, class Color>
+    static Material with_factors(const Material& m, Value&& value, Color&& color) {
         Material out = m;
         const auto read = [&](std::int32_t& texture, float& factor) {
             if (texture < 0) return;
             const float x = value(texture);
-            factor = x >= 0.0f ? std::min(x, 1.0f) : 0.0f;  // NaN (a non-finite UV reads black) to 0 too
+            factor = x >= 0.0f ? std::min(x, 1.0f) : 0.0f;  // NaN to 0 too
             texture = -1;
         };
         read(out.roughness_texture, out.roughness);
         read(out.metallic_texture, out.metallic);
         read(out.alpha_texture, out.alpha);
+        if (out.emission_texture >= 0) {
+            // No negative emission from a negative texel (which Tandem does not model).
+            out.emission = out.emission * vmax(color(out.emission_texture), Vec3f(0.0f));
+            out.emission_texture = -1;
+        }
         out.prepare();
         return out;
     }

@@ -35,9 +35,10 @@ struct Texture {
     // image's alpha channel is handed over), so scalar() is the red channel exactly and a
     // texel of 1 is exactly 1 (luminance weights round to a sum just below it).
     bool grey = false;
-    // Set by prepare(): bounds on every value scalar() can return (what a render plan
-    // needs to know without looking at each hit).
+    // Set by prepare(): bounds on every value scalar() and, per channel, sample() can
+    // return (what a render plan and the emitters' power need without looking at each hit).
     float scalar_low = 0.0f, scalar_high = 0.0f;
+    Vec3f color_low{0.0f}, color_high{0.0f};
 
     // Derives grey and the scalar bounds from the texels.
     void prepare() {
@@ -55,8 +56,10 @@ struct Texture {
             low = vmin(low, Vec3f{0.0f, 0.0f, 0.0f});
             high = vmax(high, Vec3f{0.0f, 0.0f, 0.0f});
         }
-        scalar_low = to_scalar(decoded(low));
-        scalar_high = to_scalar(decoded(high));
+        color_low = decoded(low);
+        color_high = decoded(high);
+        scalar_low = to_scalar(color_low);
+        scalar_high = to_scalar(color_high);
     }
 
     Vec3f decoded(const Vec3f& c) const {
