@@ -315,6 +315,9 @@ SANITIZED_TESTS = (
     "test_render_passes.py",
     "test_materials.py",
     "test_emitters.py",
+    "test_textures.py",
+    "test_factor_textures.py",
+    "test_normal_maps.py",
     "test_robustness.py",
 )
 

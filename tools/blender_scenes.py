@@ -148,16 +148,71 @@ def _box(lower, upper):
     return vertices, faces
 
 
+def _packed_image(name, pixels, non_color):
+    """A float image of (H, W, 3) `pixels` (rows bottom-up), packed into the .blend."""
+    height, width, _ = pixels.shape
+    image = bpy.data.images.new(name, width, height, float_buffer=True)
+    if non_color:
+        image.colorspace_settings.name = "Non-Color"
+    rgba = np.ones((height, width, 4), np.float32)
+    rgba[..., :3] = pixels
+    image.pixels.foreach_set(rgba.reshape(-1))
+    image.pack()
+    return image
+
+
+def _tile_floor_material():
+    """Glazed tiles in rough grout: one tile per UV unit, its colour, roughness and normal
+    map (the grout's bevel) from images made here, so the demo shows textures on the Base
+    Color, Roughness and Normal."""
+    size, grout = 64, 4  # texels per tile, and of the grout on each side
+    texel = (np.arange(size) + 0.5) / size
+    u, v = np.meshgrid(texel, texel, indexing="xy")
+    # Distance into the tile from its nearest edge, in tile units; the bevel slopes the
+    # surface over the first `bevel` of it.
+    edge = np.minimum(np.minimum(u, 1.0 - u), np.minimum(v, 1.0 - v))
+    in_grout = edge < grout / size
+    colour = np.where(in_grout[..., None], 0.32, np.array([0.72, 0.70, 0.64]))
+    roughness = np.where(in_grout, 0.9, 0.25)
+    bevel = 2.0 * grout / size
+    slope = np.clip((bevel - edge) / bevel, 0.0, 1.0) * 0.6 * ~in_grout  # tilt toward the tile's middle
+    du = np.where(np.abs(u - 0.5) > np.abs(v - 0.5), np.sign(0.5 - u), 0.0) * slope
+    dv = np.where(np.abs(u - 0.5) <= np.abs(v - 0.5), np.sign(0.5 - v), 0.0) * slope
+    normal = np.stack([-du, -dv, np.ones_like(u)], axis=-1)
+    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    material = _principled("Floor", (1.0, 1.0, 1.0), ior=1.5, specular_ior_level=0.5)
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for name, pixels, socket, non_color in (
+        ("Tile Colour", colour, bsdf.inputs["Base Color"], False),
+        ("Tile Roughness", np.repeat(roughness[..., None], 3, axis=2), bsdf.inputs["Roughness"], True),
+    ):
+        node = tree.nodes.new("ShaderNodeTexImage")
+        node.image = _packed_image(name, pixels.astype(np.float32), non_color)
+        tree.links.new(node.outputs["Color"], socket)
+    node = tree.nodes.new("ShaderNodeTexImage")
+    node.image = _packed_image("Tile Normal", ((normal + 1.0) / 2.0).astype(np.float32), True)
+    normal_map = tree.nodes.new("ShaderNodeNormalMap")
+    tree.links.new(node.outputs["Color"], normal_map.inputs["Color"])
+    tree.links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
+    return material
+
+
 def build_demo_scene():
-    """A room (floor, back and left wall, a mirror on the back wall), Suzanne (glossy
+    """A room (a tiled floor, back and left wall, a mirror on the back wall), Suzanne (glossy
     plastic), a glass sphere, two point lights, a camera: camera, shadow and secondary
-    rays all occur."""
+    rays all occur, and the floor's colour, roughness and normal come from textures."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    floor = _principled("Floor", (0.7, 0.7, 0.68))
     wall = _principled("Wall", (0.8, 0.76, 0.7))
     red = _principled("Red Wall", (0.7, 0.12, 0.1))
-    _add_mesh_object("Floor", *_box((-4, -4, -0.1), (4, 4, 0)), floor)
+    floor = _add_mesh_object(
+        "Floor", [(-4, -4, 0), (4, -4, 0), (4, 4, 0), (-4, 4, 0)], [(0, 1, 2, 3)], _tile_floor_material()
+    )
+    # Tiles of 0.8 m: 10 along each side.
+    floor.data.uv_layers.new(name="UVMap").uv.foreach_set(
+        "vector", np.array([(0, 0), (10, 0), (10, 10), (0, 10)], np.float32).reshape(-1)
+    )
     _add_mesh_object("Back Wall", *_box((-4, 4, 0), (4, 4.1, 4)), wall)
     _add_mesh_object("Left Wall", *_box((-4.1, -4, 0), (-4, 4, 4)), red)
     mirror = _principled("Mirror", (0.92, 0.92, 0.92), metallic=1.0)
