@@ -29,6 +29,7 @@ add_library(tandem_engine STATIC
   src/render/ggx_albedo.cpp
   src/render/integrator.cpp
   src/render/render_plan.cpp
+  src/render/shading.cpp
   src/render/tile_renderer.cpp)
 target_include_directories(tandem_engine PUBLIC src)
 target_link_libraries(tandem_engine PUBLIC Threads::Threads)

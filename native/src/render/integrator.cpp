@@ -317,7 +317,10 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         RoughLobes lobes;
         if (rough) lobes = RoughLobes::at(m, base, normalize(d), n, ns, !from_back);
         if (diffuse) {
-            ShadePoint point;
+            // Made in place: a point built on the stack and copied in was read back in 16-byte
+            // pieces over its fields' smaller stores, which the CPU cannot forward (the
+            // walkthrough's shading 4 % slower).
+            ShadePoint& point = s.points.emplace_back();
             point.position = p;
             point.spot = {prim, hit.u, hit.v};
             point.origin = offset_ray_origin(p, n);
@@ -338,10 +341,9 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             point.path = path;
             point.path.key = shading_key(m, path);
             point.coherent = wave.coherent[i];
-            s.points.push_back(point);
         }
         if (rough) {
-            GlossyPoint point;
+            GlossyPoint& point = s.glossy_points.emplace_back();
             point.position = p;
             point.spot = {prim, hit.u, hit.v};
             point.shading_normal = smooth;
@@ -354,10 +356,9 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
             // reflection side would trace: one ray lights both (the lobes may take the
             // geometric normal instead where the view lies below the shading normal).
             if (diffuse && point.lobes.n == ns) {
-                s.points.back().glossy = static_cast<std::int32_t>(s.glossy_points.size());
+                s.points.back().glossy = static_cast<std::int32_t>(s.glossy_points.size() - 1);
                 point.lit_with_diffuse = 1;
             }
-            s.glossy_points.push_back(point);
         }
     }
 }
@@ -401,6 +402,10 @@ void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_inde
             std::fill_n(s.bundle_homogeneous.begin() + start, kBundleRays, std::uint8_t{1});
         }
     }
+    // The material of a hit with factor textures, made once here rather than per call: an
+    // optional Material made per child was zero-filled each time (128 bytes, 10 % of the
+    // walkthrough's shading time).
+    std::optional<Material> scratch;
     for (const std::uint32_t child : {kReflectionChild, kRefractionChild, kPassThroughChild}) {
         const bool pass_through = child == kPassThroughChild;
         if (pass_through && !plan_.pass_through) continue;  // no alpha material: no pass over the hits
@@ -412,7 +417,9 @@ void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_inde
             if (starts_bundle) bundle_first = next.size();
             Ray ray;
             PathVertex path;
-            if (wave.hits[i].found() && make_child(tile, sample_index, wave, i, child, ray, path)) next.push(ray, path);
+            if (wave.hits[i].found() && make_child(tile, sample_index, wave, i, child, ray, path, scratch)) {
+                next.push(ray, path);
+            }
             const bool ends_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] + kBundleRays - 1 == i;
             if (ends_bundle) {
                 const bool stays_bundle = s.bundle_homogeneous[i] && (pass_through || !bundle_is_rough(wave, i)) &&
@@ -450,11 +457,10 @@ const Material& Integrator::hit_material(const Hit& hit, std::optional<Material>
 // Child `child` of ray i of the wave (which hit something), if its material and the
 // path's depths make one.
 bool Integrator::make_child(const TileRect& tile, std::uint32_t sample_index, const Wave& wave, std::size_t i,
-                            std::uint32_t child, Ray& ray, PathVertex& c) const {
+                            std::uint32_t child, Ray& ray, PathVertex& c, std::optional<Material>& scratch) const {
     const PathVertex& path = wave.paths[i];
     const Hit& hit = wave.hits[i];
     const auto prim = static_cast<std::uint32_t>(hit.prim);
-    std::optional<Material> scratch;
     const Material& m = hit_material(hit, scratch);
     if (child == kPassThroughChild) {
         // Straight on with the transparent part, 1 - alpha.

@@ -209,7 +209,7 @@ private:
     void shade_wave(const Wave& wave, std::vector<float>& accum, TileScratch& s) const;
     void spawn_secondary(const TileRect& tile, std::uint32_t sample_index, const Wave& wave, TileScratch& s) const;
     bool make_child(const TileRect& tile, std::uint32_t sample_index, const Wave& wave, std::size_t i,
-                    std::uint32_t child, Ray& ray, PathVertex& path) const;
+                    std::uint32_t child, Ray& ray, PathVertex& path, std::optional<Material>& scratch) const;
     bool bundle_is_homogeneous(const Wave& wave, std::uint32_t start) const;
     bool bundle_is_rough(const Wave& wave, std::size_t i) const;
     const Material& hit_material(const Hit& hit, std::optional<Material>& scratch) const;
