@@ -175,7 +175,8 @@ def _tile_floor_material():
     colour = np.where(in_grout[..., None], 0.32, np.array([0.72, 0.70, 0.64]))
     roughness = np.where(in_grout, 0.9, 0.25)
     bevel = 2.0 * grout / size
-    slope = np.clip((bevel - edge) / bevel, 0.0, 1.0) * 0.6 * ~in_grout  # tilt toward the tile's middle
+    # The tile rises toward its middle: near an edge its normal leans out, toward the grout.
+    slope = np.clip((bevel - edge) / bevel, 0.0, 1.0) * 0.6 * ~in_grout
     du = np.where(np.abs(u - 0.5) > np.abs(v - 0.5), np.sign(0.5 - u), 0.0) * slope
     dv = np.where(np.abs(u - 0.5) <= np.abs(v - 0.5), np.sign(0.5 - v), 0.0) * slope
     normal = np.stack([-du, -dv, np.ones_like(u)], axis=-1)
