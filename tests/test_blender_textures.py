@@ -120,6 +120,26 @@ def test_srgb_byte_texture_is_decoded_to_linear_like_cycles(tmp_path):
     assert np.abs(means - 1).max() < 0.005, means
 
 
+@pytest.mark.parametrize(
+    ("interpolation", "extension"), [("Closest", "REPEAT"), ("Linear", "MIRROR"), ("Closest", "MIRROR")]
+)
+def test_closest_interpolation_and_mirror_extension_match_cycles(tmp_path, rng, interpolation, extension):
+    """Nearest texels and mirrored tiling as the Image Texture node sets them, through UVs
+    that tile the image 2.5 times from an offset: texel for texel as Cycles (pixels across a
+    texel's edge average a step, which the samples resolve to their noise)."""
+    scene = _textured_plane(_float_image(rng, 5, 4), uv_map="Tiled", second_uv_scale=2.5)
+    tree = bpy.data.materials["Textured"].node_tree
+    node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
+    node.interpolation = interpolation
+    node.extension = extension
+    next(n for n in tree.nodes if n.type == "UVMAP").uv_map = "Tiled"
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"{interpolation} {extension}")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+
+
 def test_uv_map_node_selects_the_named_map(tmp_path, rng):
     scene = _textured_plane(_float_image(rng, 4, 4), uv_map="Tiled", second_uv_scale=3.0)
     tandem, cycles, warnings = _both(scene, tmp_path)
@@ -139,14 +159,12 @@ def test_unsupported_texture_setups_warn_once_and_render(tmp_path):
     material = bpy.data.materials["Textured"]
     tree = material.node_tree
     node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
-    node.extension = "MIRROR"
-    node.interpolation = "Closest"
+    node.interpolation = "Cubic"
     mapping = tree.nodes.new("ShaderNodeMapping")
     tree.links.new(mapping.outputs["Vector"], node.inputs["Vector"])
     render_to_pixels(scene, tmp_path / "tandem.exr")
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
-    assert any("extension 'MIRROR'" in w for w in warnings)
-    assert any("interpolation 'Closest'" in w for w in warnings)
+    assert any("interpolation 'Cubic'" in w for w in warnings)
     assert any("'Mapping' node" in w for w in warnings)
     assert session.LAST_STATS["samples"] == SAMPLES
 

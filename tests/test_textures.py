@@ -22,6 +22,28 @@ def quad(uv_scale=1.0, uv_offset=0.0):
     return vertices, indices, corner_uv[indices.reshape(-1)].astype(np.float32)
 
 
+def mirrored(i, n):
+    """Texel index i of a mirrored tiling of n texels: periodic in 2n, the second copy reversed."""
+    m = np.mod(i, 2 * n)
+    return np.where(m < n, m, 2 * n - 1 - m)
+
+
+def closest(texels, u, v, extension):
+    """Reference nearest-texel lookup: the texel (floor(u w), floor(v h)) the point lies in."""
+    h, w, _ = texels.shape
+    tx, ty = np.floor(u * w).astype(int), np.floor(v * h).astype(int)
+    if extension == "repeat":
+        tx, ty = tx % w, ty % h
+    elif extension == "mirror":
+        tx, ty = mirrored(tx, w), mirrored(ty, h)
+    elif extension == "extend":
+        tx, ty = np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1)
+    out = texels[np.clip(ty, 0, h - 1), np.clip(tx, 0, w - 1)]
+    if extension == "clip":
+        out = np.where(((tx >= 0) & (tx < w) & (ty >= 0) & (ty < h))[..., None], out, 0.0)
+    return out
+
+
 def bilinear(texels, u, v, extension):
     """Reference lookup in float64 with the conventions of native/src/render/texture.h."""
     h, w, _ = texels.shape
@@ -36,6 +58,8 @@ def bilinear(texels, u, v, extension):
             tx, ty = x0 + dx, y0 + dy
             if extension == "repeat":
                 tx, ty, keep = tx % w, ty % h, np.ones(u.shape, bool)
+            elif extension == "mirror":
+                tx, ty, keep = mirrored(tx, w), mirrored(ty, h), np.ones(u.shape, bool)
             elif extension == "extend":
                 tx, ty, keep = np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1), np.ones(u.shape, bool)
             else:
@@ -69,23 +93,27 @@ def srgb_decode(values):
 
 
 @pytest.mark.parametrize(
-    ("extension", "uv_scale", "uv_offset", "colorspace"),
+    ("extension", "uv_scale", "uv_offset", "colorspace", "interpolation"),
     [
-        ("repeat", 1.0, 0.0, "linear"),
-        ("repeat", 2.5, -0.3, "linear"),
-        ("extend", 1.6, -0.3, "linear"),
-        ("clip", 1.6, -0.3, "linear"),
-        ("repeat", 1.0, 0.0, "srgb"),
+        ("repeat", 1.0, 0.0, "linear", "linear"),
+        ("repeat", 2.5, -0.3, "linear", "linear"),
+        ("extend", 1.6, -0.3, "linear", "linear"),
+        ("clip", 1.6, -0.3, "linear", "linear"),
+        ("mirror", 2.5, -0.3, "linear", "linear"),
+        ("repeat", 1.0, 0.0, "srgb", "linear"),
+        ("repeat", 2.5, -0.3, "linear", "closest"),
+        ("mirror", 2.5, -0.3, "linear", "closest"),
+        ("clip", 1.6, -0.3, "srgb", "closest"),
     ],
 )
-def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offset, colorspace, rng):
+def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offset, colorspace, interpolation, rng):
     texels = rng.uniform(0.05, 1.0, (5, 7, 3)).astype(np.float32)
     vertices, indices, uvs = quad(uv_scale, uv_offset)
     white = render(vertices, indices)
     textured = render(
         vertices,
         indices,
-        textures=[{"pixels": texels, "extension": extension, "colorspace": colorspace}],
+        textures=[{"pixels": texels, "extension": extension, "colorspace": colorspace, "interpolation": interpolation}],
         base_color_texture=np.array([0], np.int32),
         corner_uvs=uvs,
     )
@@ -93,15 +121,28 @@ def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offse
     # hardly changes across one pixel).
     points = (np.arange(SIZE * SUB) + 0.5) / (SIZE * SUB)
     u, v = np.meshgrid(points * uv_scale + uv_offset, points * uv_scale + uv_offset)
-    fine = bilinear(texels.astype(np.float64), u, v, extension)
+    lookup = closest if interpolation == "closest" else bilinear
+    fine = lookup(texels.astype(np.float64), u, v, extension)
     if colorspace == "srgb":  # decoded after interpolation, as Cycles does
         fine = srgb_decode(fine)
-    expected = fine.reshape(SIZE, SUB, SIZE, SUB, 3).mean(axis=(1, 3))
+    blocks = fine.reshape(SIZE, SUB, SIZE, SUB, 3)
+    expected = blocks.mean(axis=(1, 3))
     assert (white > 1e-4).all()
     ratio = textured / white
-    np.testing.assert_allclose(ratio, expected, atol=0.02)  # measured: at most 0.006
-    # A texel-centre convention off by half a texel would move every edge by about 2 pixels.
-    assert np.abs(ratio - expected).mean() < 0.003  # measured: 0.0009
+    if interpolation == "closest":
+        # A pixel across a texel's edge averages a step, which 64 jittered samples resolve
+        # only to their noise: those are left out here (the mean below keeps them).
+        edges = np.arange(SIZE + 1) / SIZE * uv_scale + uv_offset  # pixel edges in UV (the view is the quad)
+        h, w, _ = texels.shape
+        within_u, within_v = (np.diff(np.floor(edges * n)) == 0 for n in (w, h))
+        inside = within_v[:, None] & within_u[None, :]
+        assert inside.mean() > 0.25
+        np.testing.assert_allclose(ratio[inside], expected[inside], atol=0.02)
+    else:
+        np.testing.assert_allclose(ratio, expected, atol=0.02)  # measured: at most 0.006
+    # A texel-centre convention off by half a texel would move every edge by about 2 pixels
+    # (nearest texels: the steps' noise, measured 0.009).
+    assert np.abs(ratio - expected).mean() < (0.015 if interpolation == "closest" else 0.003)  # measured: 0.0009
 
 
 def test_texture_multiplies_the_base_color_and_rgba_pixels_are_accepted():
@@ -136,7 +177,11 @@ def test_materials_without_a_texture_need_no_uvs():
     [
         ({"textures": [{"pixels": np.ones((2, 2), np.float32)}]}, r"shape \(H, W, 3\)"),
         ({"textures": [{"pixels": np.full((2, 2, 3), np.nan, np.float32)}]}, "non-finite texel"),
-        ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "extension": "mirror"}]}, r"\['extension'\] must be"),
+        ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "extension": "spiral"}]}, r"\['extension'\] must be"),
+        (
+            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "interpolation": "cubic"}]},
+            r"\['interpolation'\] must be 'linear' or 'closest'",
+        ),
         ({"textures": [np.ones((2, 2, 3), np.float32)]}, "must be a dict"),
         ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "colorspace": "aces"}]}, "'linear' or 'srgb'"),
         ({"base_color_texture": np.array([0], np.int32)}, "index into textures"),

@@ -14,7 +14,10 @@ SRGB_SPACES = frozenset({"sRGB"})
 LINEAR_SPACES = frozenset({"Non-Color", "Linear Rec.709", "Linear", "Linear CIE-XYZ E", "Raw"})
 # Data colour spaces: Cycles associates no alpha with their colour.
 DATA_SPACES = frozenset({"Non-Color"})
-EXTENSIONS = {"REPEAT": "repeat", "EXTEND": "extend", "CLIP": "clip"}
+EXTENSIONS = {"REPEAT": "repeat", "EXTEND": "extend", "CLIP": "clip", "MIRROR": "mirror"}
+# The Image Texture node's interpolations Tandem samples as Blender names them; Cubic and
+# Smart are rendered as Linear (with a warning).
+INTERPOLATIONS = {"Linear": "linear", "Closest": "closest"}
 
 
 def _image_alpha(image, pixels):
@@ -89,7 +92,8 @@ def _uv_map_of(node, owner, warnings):
 
 
 class TextureTable:
-    """Textures in the order RenderJob indexes them; an image is read once per extension."""
+    """Textures in the order RenderJob indexes them; an image is read once per extension,
+    interpolation and output."""
 
     def __init__(self):
         self.entries = []
@@ -111,8 +115,10 @@ class TextureTable:
         if output not in ("Color", "Alpha"):
             warnings.append(f"{owner}: {input_name} reads the texture's {output}, using its Color")
             output = "Color"
-        if node.interpolation != "Linear":
+        interpolation = INTERPOLATIONS.get(node.interpolation)
+        if interpolation is None:
             warnings.append(f"{owner}: texture interpolation '{node.interpolation}' is rendered as 'Linear'")
+            interpolation = "linear"
         if node.projection != "FLAT":
             warnings.append(f"{owner}: texture projection '{node.projection}' is rendered as 'Flat'")
         extension = EXTENSIONS.get(node.extension)
@@ -120,12 +126,14 @@ class TextureTable:
             warnings.append(f"{owner}: texture extension '{node.extension}' is rendered as 'Repeat'")
             extension = "repeat"
         alpha_used = output == "Color" and node.outputs["Alpha"].is_linked
-        key = (node.image.as_pointer(), extension, output, alpha_used)
+        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used)
         if key not in self._index:
             read = image_pixels(node.image, warnings, owner, output, alpha_used)
             if read is None:
                 return None
             pixels, encoding = read
             self._index[key] = len(self.entries)
-            self.entries.append({"pixels": pixels, "extension": extension, "colorspace": encoding})
+            self.entries.append(
+                {"pixels": pixels, "extension": extension, "interpolation": interpolation, "colorspace": encoding}
+            )
         return self._index[key], _uv_map_of(node, owner, warnings)

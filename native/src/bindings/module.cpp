@@ -352,7 +352,13 @@ std::vector<Texture> read_textures(nb::handle list) {
         if (extension == "repeat") texture.extension = TextureExtension::Repeat;
         else if (extension == "extend") texture.extension = TextureExtension::Extend;
         else if (extension == "clip") texture.extension = TextureExtension::Clip;
-        else fail(at + "['extension'] must be 'repeat', 'extend' or 'clip', got '" + extension + "'");
+        else if (extension == "mirror") texture.extension = TextureExtension::Mirror;
+        else fail(at + "['extension'] must be 'repeat', 'extend', 'clip' or 'mirror', got '" + extension + "'");
+        const std::string interpolation =
+            entry.contains("interpolation") ? nb::cast<std::string>(entry["interpolation"]) : "linear";
+        if (interpolation == "linear") texture.interpolation = TextureInterpolation::Linear;
+        else if (interpolation == "closest") texture.interpolation = TextureInterpolation::Closest;
+        else fail(at + "['interpolation'] must be 'linear' or 'closest', got '" + interpolation + "'");
         const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
         if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
         texture.srgb = space == "srgb";
@@ -1076,7 +1082,7 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Emission Sampling; off: only rays that hit them see them) (M,), bump_map_correction (bools, default all: "
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
-             "'repeat'|'extend'|'clip', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
+             "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
              "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
              "emission_texture (M,) indices (the texture multiplies emission at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "

@@ -1,5 +1,6 @@
-// Image textures: RGB texels looked up by UV with Blender's Image Texture node conventions (bilinear "Linear" interpolation, texel centres at
-// (i + 0.5) / width, v = 0 at the bottom row; extension Repeat, Extend or Clip).
+// Image textures: RGB texels looked up by UV with Blender's Image Texture node conventions
+// (bilinear "Linear" or nearest "Closest" interpolation, texel centres at (i + 0.5) / width,
+// v = 0 at the bottom row; extension Repeat, Extend, Clip or Mirror).
 // sRGB-encoded images (8-bit sRGB files) are decoded after interpolation, as Cycles does
 // (svm_image.h: interpolate, then color_srgb_to_linear), so its renders and Tandem's agree.
 // On a factor input (Roughness, Metallic, Alpha) a texture gives one number, as Blender
@@ -20,6 +21,12 @@ enum class TextureExtension : std::uint8_t {
     Repeat,  // tile the image (Blender's default)
     Extend,  // repeat the edge texels outside [0, 1]
     Clip,    // black outside [0, 1]
+    Mirror,  // tile the image, every other copy mirrored
+};
+
+enum class TextureInterpolation : std::uint8_t {
+    Linear,   // bilinear between the four nearest texel centres (Blender's default)
+    Closest,  // the texel the point lies in
 };
 
 // Rec. 709 luminance, Blender's default scene-linear space: what Cycles' colour-to-float
@@ -30,6 +37,7 @@ struct Texture {
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
     TextureExtension extension = TextureExtension::Repeat;
+    TextureInterpolation interpolation = TextureInterpolation::Linear;
     bool srgb = false;  // texels are sRGB-encoded: decode the interpolated value
     // Set by prepare(): every texel is grey (r == g == b, as a greyscale image or an
     // image's alpha channel is handed over), so scalar() is the red channel exactly and a
@@ -85,6 +93,10 @@ struct Texture {
             case TextureExtension::Repeat: return ((i % n) + n) % n;
             case TextureExtension::Extend: return std::clamp<std::int64_t>(i, 0, n - 1);
             case TextureExtension::Clip: return i < 0 || i >= n ? -1 : i;
+            case TextureExtension::Mirror: {
+                const std::int64_t m = ((i % (2 * n)) + 2 * n) % (2 * n);
+                return m < n ? m : 2 * n - 1 - m;
+            }
         }
         return 0;
     }
@@ -102,6 +114,15 @@ struct Texture {
         if (extension == TextureExtension::Repeat) {
             fu -= std::floor(fu);
             fv -= std::floor(fv);
+        } else if (extension == TextureExtension::Mirror) {
+            // Over one period of two copies, the second mirrored (resolve mirrors it).
+            fu -= 2.0 * std::floor(fu * 0.5);
+            fv -= 2.0 * std::floor(fv * 0.5);
+        }
+        if (interpolation == TextureInterpolation::Closest) {
+            const std::int64_t tx = resolve(static_cast<std::int64_t>(std::floor(fu * width)), width);
+            const std::int64_t ty = resolve(static_cast<std::int64_t>(std::floor(fv * height)), height);
+            return decoded(tx < 0 || ty < 0 ? Vec3f{0.0f, 0.0f, 0.0f} : texel(tx, ty));
         }
         const double x = fu * width - 0.5, y = fv * height - 0.5;
         const double x0 = std::floor(x), y0 = std::floor(y);
