@@ -270,6 +270,24 @@ def test_roughness_and_metallic_textures_match_cycles(tmp_path):
     assert np.median(changed) > 0.1
 
 
+def test_a_transmission_texture_is_exported_as_a_factor_texture():
+    """An image on the Transmission Weight reaches the renderer as the material's
+    transmission texture (its values replace the constant at each hit, as for Roughness)."""
+    from addon.export import export_scene
+
+    _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    _link_image(
+        material, _factor_image("Glassy", np.linspace(0.0, 1.0, 8, dtype=np.float32)[None, :]), "Transmission Weight"
+    )
+    exported = export_scene(bpy.context.evaluated_depsgraph_get(), SIZE, SIZE)
+    arrays = exported.materials.arrays()
+    index = exported.materials.names.index("Textured")
+    transmission = arrays["factor_textures"]["transmission"][index]
+    assert transmission >= 0 and arrays["textures"][transmission]["pixels"].shape == (1, 8, 3)
+    assert not [w for w in exported.warnings if "Transmission" in w]
+
+
 def test_alpha_from_an_image_s_alpha_output_matches_cycles(tmp_path):
     """A white sheet above the textured plane takes its Alpha from an RGBA image's Alpha
     output (a ramp from 0 to 1, the colour channels elsewhere): the plane shows through

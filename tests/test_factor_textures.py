@@ -38,22 +38,28 @@ def texel_centre_uvs(triangles):
 # textured render leaves those constants, so only the textures can give these).
 ROUGHNESS = [0.0, 0.4, 0.3, 0.3, 0.0]
 METALLIC = [0.0, 0.75, 0.0, 0.5, 0.0]
+TRANSMISSION = [0.0, 0.0, 1.0, 0.25, 0.0]
 ALPHA = [1.0, 1.0, 1.0, 0.5, 1.0]
 SPECULAR_LEVEL = f32([0.5, 0.0, 0.0, 0.5, 0.0])
 
 
 def test_uniform_factor_textures_render_bit_for_bit_as_their_values():
-    """Each material's roughness, metallic and alpha from 1 x 1 textures of the values it
-    had as constants (the inputs left at their defaults): the same image bit for bit,
-    every strategy alike, and the same plan."""
+    """Each material's roughness, metallic, transmission and alpha from 1 x 1 textures of the
+    values it had as constants (the inputs left at their defaults): the same image bit for
+    bit, every strategy alike, and the same plan."""
     reference, reference_stats = render_showcase(
-        "coupled", roughness=f32(ROUGHNESS), metallic=METALLIC, alpha=f32(ALPHA), specular_ior_level=SPECULAR_LEVEL
+        "coupled",
+        roughness=f32(ROUGHNESS),
+        metallic=METALLIC,
+        transmission=TRANSMISSION,
+        alpha=f32(ALPHA),
+        specular_ior_level=SPECULAR_LEVEL,
     )
     assert not np.array_equal(
         reference,
         render_showcase("coupled", roughness=f32(ROUGHNESS), alpha=f32(ALPHA), specular_ior_level=SPECULAR_LEVEL)[0],
     )
-    values = sorted(set(ROUGHNESS + METALLIC + ALPHA))
+    values = sorted(set(ROUGHNESS + METALLIC + TRANSMISSION + ALPHA))
     textures = [grey(v) for v in values]
 
     def indices(column):
@@ -62,6 +68,7 @@ def test_uniform_factor_textures_render_bit_for_bit_as_their_values():
     factor_textures = {
         "roughness": indices(ROUGHNESS),
         "metallic": indices(METALLIC),
+        "transmission": indices(TRANSMISSION),
         "alpha": indices(ALPHA),
     }
     triangles = len(showcase()[1])
@@ -275,7 +282,7 @@ def test_a_uniform_emission_texture_emits_as_its_colour_times_the_strength():
 @pytest.mark.parametrize(
     ("factor_textures", "message"),
     [
-        ({"gloss": np.array([0], np.int32)}, "keys must be 'roughness', 'metallic' or 'alpha'"),
+        ({"gloss": np.array([0], np.int32)}, "keys must be 'roughness', 'metallic', 'transmission' or 'alpha'"),
         ({"alpha": np.array([3], np.int32)}, r"factor_textures\['alpha'\]\[0\] must be -1 or an index"),
         ({"roughness": np.array([0.5], np.float32)}, r"factor_textures\['roughness'\]\[0\] must be -1 or an index"),
         ([np.array([0], np.int32)], "must be a dict"),

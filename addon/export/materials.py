@@ -8,7 +8,7 @@ Roughness 0, GGX lobes above it: single-scatter as Cycles' "GGX" distribution, a
 microfacets, as in Cycles), plus emission, all scaled by Alpha, whose rest passes straight
 through (Cycles' transparency, shadows included). An Image Texture on the Base
 Color is sampled through a UV map (bilinear, Blender's texel centres and extension
-modes); one on Roughness, Metallic or Alpha gives that factor at each point (its grey
+modes); one on Roughness, Metallic, Transmission or Alpha gives that factor at each point (its grey
 value or its colour's luminance, or the image's alpha from the node's Alpha output); a
 tangent-space Normal Map node reading an Image Texture on the Normal input bends the
 shading normal in the frame of the UV map's tangents. An Emission shader is emission
@@ -53,6 +53,7 @@ class SurfaceModel:
     # table, or -1); a textured emission is the strength times the texture.
     roughness_texture: int = -1
     metallic_texture: int = -1
+    transmission_texture: int = -1
     alpha_texture: int = -1
     emission_texture: int = -1
     uv_map: str | None = None  # the UV map the textures read ("" = the active render map); None: no texture
@@ -135,7 +136,12 @@ UNMODELLED_INPUTS = (
 )
 # Inputs an Image Texture may drive: the base colour, and factors by their RenderJob key
 # in factor_textures.
-TEXTURED_FACTORS = {"Roughness": "roughness", "Metallic": "metallic", "Alpha": "alpha"}
+TEXTURED_FACTORS = {
+    "Roughness": "roughness",
+    "Metallic": "metallic",
+    "Transmission Weight": "transmission",
+    "Alpha": "alpha",
+}
 # Inputs that must be unlinked because Tandem reads their value, not a texture (except the
 # Base Color and TEXTURED_FACTORS, which may come from an Image Texture).
 VALUE_INPUTS = (
@@ -259,13 +265,15 @@ def surface_of(material, warnings, textures=None):
     if linked:
         warnings.append(
             f"material '{material.name}': only Image Textures on the Base Color, Roughness, Metallic, "
-            f"Alpha and Emission Color are read so far; using the unlinked values of {', '.join(linked)}"
+            f"Transmission, Alpha and Emission Color are read so far; using the unlinked values of "
+            f"{', '.join(linked)}"
         )
     return SurfaceModel(
         base_color=base_color,
         base_color_texture=texture_of.get("Base Color", -1),
         roughness_texture=texture_of.get("Roughness", -1),
         metallic_texture=texture_of.get("Metallic", -1),
+        transmission_texture=texture_of.get("Transmission Weight", -1),
         alpha_texture=texture_of.get("Alpha", -1),
         uv_map=uv_map,
         normal_map_texture=normal_map[0] if normal_map else -1,

@@ -387,6 +387,7 @@ void read_texture_indices(nb::handle h, const std::string& name, ShadingInputs& 
 constexpr std::pair<const char*, std::int32_t Material::*> kFactorTextureInputs[] = {
     {"roughness", &Material::roughness_texture},
     {"metallic", &Material::metallic_texture},
+    {"transmission", &Material::transmission_texture},
     {"alpha", &Material::alpha_texture},
 };
 
@@ -449,14 +450,15 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
     }
     if (!in.factor_textures.is_none()) {
         if (!nb::isinstance<nb::dict>(in.factor_textures)) {
-            fail("factor_textures must be a dict of (M,) texture indices keyed 'roughness', 'metallic' or 'alpha'");
+            fail("factor_textures must be a dict of (M,) texture indices keyed 'roughness', 'metallic', "
+                 "'transmission' or 'alpha'");
         }
         for (const auto& [key, value] : nb::borrow<nb::dict>(in.factor_textures)) {
             const std::string name = nb::isinstance<nb::str>(key) ? nb::cast<std::string>(key) : std::string();
             const auto input = std::find_if(std::begin(kFactorTextureInputs), std::end(kFactorTextureInputs),
                                             [&](const auto& entry) { return name == entry.first; });
             if (input == std::end(kFactorTextureInputs)) {
-                fail("factor_textures keys must be 'roughness', 'metallic' or 'alpha', got " +
+                fail("factor_textures keys must be 'roughness', 'metallic', 'transmission' or 'alpha', got " +
                      nb::cast<std::string>(nb::repr(key)));
             }
             read_texture_indices(value, "factor_textures['" + name + "']", shading, input->second);
@@ -1083,7 +1085,7 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
-             "'metallic', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
+             "'metallic', 'transmission', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
              "emission_texture (M,) indices (the texture multiplies emission at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
              "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "

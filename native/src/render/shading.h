@@ -46,7 +46,7 @@ struct Material {
     std::int32_t base_color_texture = -1;
     // Images on factor inputs (indices into ShadingInputs::textures, or -1): where one is
     // given its value at the hit replaces the input's (ShadingInputs::material_at).
-    std::int32_t roughness_texture = -1, metallic_texture = -1, alpha_texture = -1;
+    std::int32_t roughness_texture = -1, metallic_texture = -1, transmission_texture = -1, alpha_texture = -1;
     // An image on the Emission Color (an index into ShadingInputs::textures, or -1): it
     // multiplies `emission` (then the strength alone) at each hit, as the base colour's.
     std::int32_t emission_texture = -1;
@@ -103,7 +103,8 @@ struct Material {
     // Whether an input is read from an image at each hit (so this material's values and
     // the predicates above hold only once ShadingInputs::material_at has read them).
     bool has_factor_textures() const {
-        return roughness_texture >= 0 || metallic_texture >= 0 || alpha_texture >= 0 || emission_texture >= 0;
+        return roughness_texture >= 0 || metallic_texture >= 0 || transmission_texture >= 0 || alpha_texture >= 0 ||
+               emission_texture >= 0;
     }
 
 private:
@@ -151,7 +152,8 @@ struct ShadingInputs {
         std::vector<bool> on_a_factor(textures.size(), false);
         for (Material& m : materials) {
             m.prepare();
-            for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.alpha_texture, m.emission_texture}) {
+            for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.transmission_texture, m.alpha_texture,
+                                         m.emission_texture}) {
                 if (t >= 0) on_a_factor[static_cast<std::size_t>(t)] = true;
             }
         }
@@ -208,7 +210,8 @@ struct ShadingInputs {
     template <class Pred>
     bool holds_somewhere(const Material& m, Pred&& pred) const {
         if (!m.has_factor_textures()) return pred(m);
-        const int textured = (m.roughness_texture >= 0) + (m.metallic_texture >= 0) + (m.alpha_texture >= 0) +
+        const int textured = (m.roughness_texture >= 0) + (m.metallic_texture >= 0) + (m.transmission_texture >= 0) +
+                             (m.alpha_texture >= 0) +
                              (m.emission_texture >= 0);
         for (int corner = 0; corner < (1 << textured); ++corner) {
             int bit = 0;
@@ -254,7 +257,7 @@ struct ShadingInputs {
 
 private:
     // `m` with each textured factor set to value(texture index), in the order roughness,
-    // metallic, alpha, and its emission times color(texture index) where that is textured;
+    // metallic, transmission, alpha, and its emission times color(texture index) where that is textured;
     // the result has no such textures and is prepared.
     template <class Value, class Color>
     static Material with_factors(const Material& m, Value&& value, Color&& color) {
@@ -267,6 +270,7 @@ private:
         };
         read(out.roughness_texture, out.roughness);
         read(out.metallic_texture, out.metallic);
+        read(out.transmission_texture, out.transmission);
         read(out.alpha_texture, out.alpha);
         if (out.emission_texture >= 0) {
             // No negative emission from a negative texel (which Tandem does not model).
