@@ -49,6 +49,12 @@ def _textured_plane(make_image, uv_map=None, second_uv_scale=None):
         tiled = obj.data.uv_layers.new(name="Tiled")
         tiled.uv.foreach_set("vector", (corners * second_uv_scale).reshape(-1))
     blender_scenes._add_point_light("Light", (0.3, -0.2, 3.0), 1000.0)
+    _view_from_above(scene, SAMPLES)
+    return scene
+
+
+def _view_from_above(scene, samples):
+    """An orthographic camera over the 4 x 4 plane at z = 0, a black world, Tandem at SIZE²."""
     camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
     camera.data.type = "ORTHO"
     camera.data.ortho_scale = 4.0
@@ -56,8 +62,7 @@ def _textured_plane(make_image, uv_map=None, second_uv_scale=None):
     scene.render.engine = "TANDEM"
     scene.render.resolution_x = scene.render.resolution_y = SIZE
     scene.render.resolution_percentage = 100
-    scene.tandem.samples = SAMPLES
-    return scene
+    scene.tandem.samples = samples
 
 
 def _both(scene, tmp_path):
@@ -497,14 +502,7 @@ def test_emission_color_texture_matches_cycles(tmp_path, rng, shader):
     )
     uv = glow.data.uv_layers.new(name="UVMap")
     uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
-    camera = blender_scenes._add_camera((0, 0, 10), (0, 0, 0), (0, 1, 0))
-    camera.data.type = "ORTHO"
-    camera.data.ortho_scale = 4.0
-    blender_scenes._set_world((0.0, 0.0, 0.0), strength=0.0)
-    scene.render.engine = "TANDEM"
-    scene.render.resolution_x = scene.render.resolution_y = SIZE
-    scene.render.resolution_percentage = 100
-    scene.tandem.samples = 4 * SAMPLES
+    _view_from_above(scene, 4 * SAMPLES)
     tandem = render_to_pixels(scene, tmp_path / "tandem.exr")[..., :3].astype(np.float64)
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
     assert not warnings

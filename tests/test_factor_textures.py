@@ -233,38 +233,32 @@ def _emitter_with_alpha_texture(seed, sampled, textured="alpha", emission=2.0, t
     return render_image(job, 8, 8)[0][..., :3], job.stats()
 
 
-def test_an_emitter_with_an_alpha_texture_is_sampled_where_it_emits():
-    """Its triangles are drawn by the power of their largest alpha and each sample takes
-    the alpha at its point, so sampled, it lights the sheet as the bounces that hit it
-    find it (emission sampling off), over seeds within 4.5 standard errors; and the sheet
-    is brighter under the emitting half."""
-    sampled, unsampled = [], []
-    for seed in range(6):
-        image, stats = _emitter_with_alpha_texture(seed, True)
-        sampled.append(image.mean())
-        unsampled.append(_emitter_with_alpha_texture(seed, False)[0].mean())
-    assert stats["emitter_triangles"] == 2
-    mean_s, error_s = mean_and_standard_error(sampled)
-    mean_u, error_u = mean_and_standard_error(unsampled)
-    assert mean_s > 0.01
-    assert abs(mean_s - mean_u) < 4.5 * math.hypot(error_s, error_u) + 1e-4 * mean_u
-    # The emitter's left half emits; the camera looks down, so image x grows with world x.
-    assert image[:, :3].mean() > 1.5 * image[:, -3:].mean()
-
-
-def test_an_emitter_with_an_emission_texture_is_sampled_where_it_emits():
-    """As for the alpha texture above, with the Emission Color from the texture (which
-    multiplies the emission: here the strength) instead: sampled and found by bounces,
-    the same light over seeds within 4.5 standard errors, brighter under the emitting half."""
-    sampled = [_emitter_with_alpha_texture(seed, True, "emission")[0].mean() for seed in range(6)]
-    found = [_emitter_with_alpha_texture(seed, False, "emission")[0].mean() for seed in range(6)]
-    image, stats = _emitter_with_alpha_texture(0, True, "emission")
+def _assert_sampled_light_matches_found(textured):
+    """The textured emitter sampled lights the sheet as the bounces that hit it find it
+    (emission sampling off), over 6 seeds within 4.5 standard errors; and the sheet is
+    brighter under the emitting half."""
+    sampled = [_emitter_with_alpha_texture(seed, True, textured)[0].mean() for seed in range(6)]
+    found = [_emitter_with_alpha_texture(seed, False, textured)[0].mean() for seed in range(6)]
+    image, stats = _emitter_with_alpha_texture(0, True, textured)
     assert stats["emitter_triangles"] == 2
     mean_s, error_s = mean_and_standard_error(sampled)
     mean_f, error_f = mean_and_standard_error(found)
     assert mean_s > 0.01
     assert abs(mean_s - mean_f) < 4.5 * math.hypot(error_s, error_f) + 1e-4 * mean_f
+    # The emitter's left half emits; the camera looks down, so image x grows with world x.
     assert image[:, :3].mean() > 1.5 * image[:, -3:].mean()
+
+
+def test_an_emitter_with_an_alpha_texture_is_sampled_where_it_emits():
+    """Its triangles are drawn by the power of their largest alpha and each sample takes
+    the alpha at its point, so sampled and found by bounces it gives the same light."""
+    _assert_sampled_light_matches_found("alpha")
+
+
+def test_an_emitter_with_an_emission_texture_is_sampled_where_it_emits():
+    """As for the alpha texture above, with the Emission Color from the texture (which
+    multiplies the emission: here the strength) instead."""
+    _assert_sampled_light_matches_found("emission")
 
 
 def test_a_uniform_emission_texture_emits_as_its_colour_times_the_strength():

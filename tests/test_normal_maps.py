@@ -64,21 +64,27 @@ def sun(toward):
     }
 
 
+def normal_map_inputs(indices, uvs, texel, strength=1.0, sign=1.0, tangents=None):
+    """RenderJob inputs of a 1 x 1 normal map of colour `texel` on the quad, in the frame of
+    its UVs (x + 2) / 4, (y + 2) / 4: tangent +x, bitangent sign * (z x x) = sign * y (or
+    `tangents`, (3T, 6))."""
+    if tangents is None:
+        tangents = np.tile(f32([1.0, 0.0, 0.0, 0.0, sign, 0.0]), (3 * len(indices), 1))
+    return {
+        "textures": [{"pixels": np.asarray(texel, np.float32).reshape(1, 1, 3)}],
+        "normal_map": {"texture": np.array([0], np.int32), "strength": f32([strength])},
+        "corner_tangents": tangents,
+        "corner_uvs": uvs,
+    }
+
+
 def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False, soften=True):
     """The quad's mean radiance under a sun from `toward`, seen from above (or below), with
     a 1 x 1 normal map of colour `texel` (None: no map); `soften`: Bump Map Correction."""
     vertices, indices, uvs = quad()
     options = {}
     if texel is not None:
-        # The frame of UVs (x + 2) / 4, (y + 2) / 4: tangent +x, bitangent sign * (z x x) = sign * y.
-        tangents = np.tile(f32([1.0, 0.0, 0.0, 0.0, sign, 0.0]), (3 * len(indices), 1))
-        options = {
-            "textures": [{"pixels": np.asarray(texel, np.float32).reshape(1, 1, 3)}],
-            "normal_map": {"texture": np.array([0], np.int32), "strength": f32([strength])},
-            "corner_tangents": tangents,
-            "corner_uvs": uvs,
-            "bump_map_correction": [soften],
-        }
+        options = normal_map_inputs(indices, uvs, texel, strength, sign) | {"bump_map_correction": [soften]}
     camera = ortho_down_camera()
     if from_below:
         camera = ortho_down_camera(center=(0.0, 0.0, -10.0))
@@ -175,10 +181,7 @@ def test_ao_light_fades_by_the_shadowing_and_the_ao_pass_does_not():
             samples=64,
             ao_samples=4,
             passes=("ao",),
-            textures=[{"pixels": np.asarray(texel, np.float32).reshape(1, 1, 3)}],
-            normal_map={"texture": np.array([0], np.int32)},
-            corner_tangents=np.tile(f32([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]), (3 * len(indices), 1)),
-            corner_uvs=uvs,
+            **normal_map_inputs(indices, uvs, texel),
         )
         image, passes, _ = render_with_passes(job, SIZE, SIZE)
         return float(image[..., 0].mean()), passes["ao"]
@@ -204,10 +207,7 @@ def test_a_corner_without_a_frame_keeps_the_surface_s_normal():
         lights=sun(LIGHT),
         world_color=(0.0, 0.0, 0.0),
         samples=4,
-        textures=[{"pixels": np.asarray(encoded(tilt), np.float32).reshape(1, 1, 3)}],
-        normal_map={"texture": np.array([0], np.int32)},
-        corner_tangents=np.zeros((3 * len(indices), 6), np.float32),
-        corner_uvs=uvs,
+        **normal_map_inputs(indices, uvs, encoded(tilt), tangents=np.zeros((3 * len(indices), 6), np.float32)),
     )
     assert float(render_image(job, SIZE, SIZE)[0][..., 0].mean()) == pytest.approx(render(LIGHT), rel=1e-6)
 

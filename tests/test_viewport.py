@@ -346,28 +346,25 @@ def test_a_texture_makes_only_its_objects_read_uvs_and_an_image_edit_rereads_no_
     assert session.buffer.image[2, 2, :3] == pytest.approx(corner[::-1], rel=1e-4)
 
 
-def test_an_image_on_roughness_is_read_again_when_painted(recorder):
-    """A texture on a factor input reads UVs and is followed like the Base Color's: an
-    edit of its image reads the material and the image again, and no mesh."""
+def _textured_plane_session(recorder, name, rgba):
+    """The cube scene with UVs on its plane and a 2 x 2 Non-Color float image of colour
+    `rgba` that no material reads yet: (session, recorder, image, the plane's material)."""
     scene_with_cube()
     plane = bpy.data.objects["Plane"]
     uv = plane.data.uv_layers.new(name="UVMap")
     uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
-    image = bpy.data.images.new("Rough", 2, 2, float_buffer=True)
+    image = bpy.data.images.new(name, 2, 2, float_buffer=True)
     image.colorspace_settings.name = "Non-Color"
-    image.pixels.foreach_set(np.tile([0.3, 0.3, 0.3, 1.0], 4).astype(np.float32))
+    image.pixels.foreach_set(np.tile(rgba, 4).astype(np.float32))
     session = ViewportSession(preview_divider=0)
-    rec = session_recorder(recorder, session)
-    grey = bpy.data.materials["Grey"]
+    return session, session_recorder(recorder, session), image, bpy.data.materials["Grey"]
 
-    def add_texture():
-        node = grey.node_tree.nodes.new("ShaderNodeTexImage")
-        node.image = image
-        grey.node_tree.links.new(node.outputs["Color"], bsdf_of(grey).inputs["Roughness"])
 
+def _assert_texture_added_reads_only_the_plane(session, rec, add):
+    """The edit `add` (a texture on the plane's material): its mesh alone is read again,
+    for its UVs (and tangents), as for a Base Color texture."""
     before = counters(session)
-    rec.edit(add_texture)
-    # The plane needs UVs now: its mesh alone is read again, as for a Base Color texture.
+    rec.edit(add)
     assert {
         k: v for k, v in delta(before, counters(session)).items() if k not in ("light_exports", "world_exports")
     } == {
@@ -375,35 +372,44 @@ def test_an_image_on_roughness_is_read_again_when_painted(recorder):
         "mesh_reads": 1,
         "assemblies": 1,
     }
-    inputs = session.cache.job_inputs()
-    index = session.cache.materials.names.index("Grey")
-    assert inputs["factor_textures"]["roughness"][index] == 0 and inputs["base_color_texture"][index] == -1
-    assert inputs["corner_uvs"].shape == (3 * session.cache.mesh.triangle_count, 2)
+
+
+def _assert_painting_rereads_no_mesh(session, rec, image, rgba):
+    """Painting the image reads the material and the image again, and no mesh."""
     before = counters(session)
 
     def paint():
-        image.pixels.foreach_set(np.tile([0.7, 0.7, 0.7, 1.0], 4).astype(np.float32))
+        image.pixels.foreach_set(np.tile(rgba, 4).astype(np.float32))
         image.update_tag()
 
     rec.edit(paint)
     after = counters(session)
     assert after["mesh_reads"] == before["mesh_reads"] and after["material_reads"] > before["material_reads"]
-    assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], 0.7)
+    assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], rgba[:3])
+
+
+def test_an_image_on_roughness_is_read_again_when_painted(recorder):
+    """A texture on a factor input reads UVs and is followed like the Base Color's: an
+    edit of its image reads the material and the image again, and no mesh."""
+    session, rec, image, grey = _textured_plane_session(recorder, "Rough", [0.3, 0.3, 0.3, 1.0])
+
+    def add_texture():
+        node = grey.node_tree.nodes.new("ShaderNodeTexImage")
+        node.image = image
+        grey.node_tree.links.new(node.outputs["Color"], bsdf_of(grey).inputs["Roughness"])
+
+    _assert_texture_added_reads_only_the_plane(session, rec, add_texture)
+    inputs = session.cache.job_inputs()
+    index = session.cache.materials.names.index("Grey")
+    assert inputs["factor_textures"]["roughness"][index] == 0 and inputs["base_color_texture"][index] == -1
+    assert inputs["corner_uvs"].shape == (3 * session.cache.mesh.triangle_count, 2)
+    _assert_painting_rereads_no_mesh(session, rec, image, [0.7, 0.7, 0.7, 1.0])
 
 
 def test_a_normal_map_reads_tangents_and_its_image_is_followed(recorder):
     """A Normal Map node on the Normal input: the plane's mesh alone is read again (for its
     UVs and tangents), and painting the map's image reads the material again, no mesh."""
-    scene_with_cube()
-    plane = bpy.data.objects["Plane"]
-    uv = plane.data.uv_layers.new(name="UVMap")
-    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).reshape(-1))
-    image = bpy.data.images.new("Bumps", 2, 2, float_buffer=True)
-    image.colorspace_settings.name = "Non-Color"
-    image.pixels.foreach_set(np.tile([0.5, 0.5, 1.0, 1.0], 4).astype(np.float32))
-    session = ViewportSession(preview_divider=0)
-    rec = session_recorder(recorder, session)
-    grey = bpy.data.materials["Grey"]
+    session, rec, image, grey = _textured_plane_session(recorder, "Bumps", [0.5, 0.5, 1.0, 1.0])
 
     def add_normal_map():
         tree = grey.node_tree
@@ -413,28 +419,11 @@ def test_a_normal_map_reads_tangents_and_its_image_is_followed(recorder):
         tree.links.new(node.outputs["Color"], normal_map.inputs["Color"])
         tree.links.new(normal_map.outputs["Normal"], bsdf_of(grey).inputs["Normal"])
 
-    before = counters(session)
-    rec.edit(add_normal_map)
-    assert {
-        k: v for k, v in delta(before, counters(session)).items() if k not in ("light_exports", "world_exports")
-    } == {
-        "material_reads": 1,
-        "mesh_reads": 1,
-        "assemblies": 1,
-    }
+    _assert_texture_added_reads_only_the_plane(session, rec, add_normal_map)
     inputs = session.cache.job_inputs()
     assert inputs["normal_map"]["texture"][session.cache.materials.names.index("Grey")] == 0
     assert inputs["corner_tangents"].shape == (3 * session.cache.mesh.triangle_count, 6)
-    before = counters(session)
-
-    def paint():
-        image.pixels.foreach_set(np.tile([0.7, 0.5, 0.9, 1.0], 4).astype(np.float32))
-        image.update_tag()
-
-    rec.edit(paint)
-    after = counters(session)
-    assert after["mesh_reads"] == before["mesh_reads"] and after["material_reads"] > before["material_reads"]
-    assert np.allclose(session.cache.job_inputs()["textures"][0]["pixels"], (0.7, 0.5, 0.9))
+    _assert_painting_rereads_no_mesh(session, rec, image, [0.7, 0.5, 0.9, 1.0])
 
 
 def test_light_and_world_changes_reexport_only_themselves(recorder):

@@ -181,6 +181,15 @@ def _normal_map(material, socket, textures, notes, warnings):
     return found[0], min(max(float(strength.default_value), 0.0), 10.0), node.uv_map, found[1]
 
 
+def _one_map(maps, owner, readers, warnings):
+    """The first of the UV maps `maps` ("" = the active render map), or None when empty;
+    a warning when they differ, as Tandem reads one map per material and object."""
+    maps = list(dict.fromkeys(maps))
+    if len(maps) > 1:
+        warnings.append(f"{owner}: {readers} different UV maps; all use '{maps[0] or 'the active render map'}'")
+    return maps[0] if maps else None
+
+
 def _unit(value):
     return min(max(float(value), 0.0), 1.0)
 
@@ -244,12 +253,7 @@ def surface_of(material, warnings, textures=None):
             normal_map = _normal_map(material, normal, textures, notes, warnings)
             if normal_map is not None:
                 uv_maps.append(normal_map[3])
-    if len(set(uv_maps)) > 1:
-        warnings.append(
-            f"material '{material.name}': its textures read different UV maps; all use "
-            f"'{uv_maps[0] or 'the active render map'}'"
-        )
-    uv_map = uv_maps[0] if uv_maps else None
+    uv_map = _one_map(uv_maps, f"material '{material.name}'", "its textures read", warnings)
     if "Base Color" in texture_of:
         base_color = (1.0, 1.0, 1.0)
     metallic = _unit(values["Metallic"])
@@ -327,26 +331,14 @@ class MaterialTable:
     def uv_map_of(self, obj, warnings):
         """The UV map `obj`'s textured materials read ("" = the active render map), or None
         when none of its materials has a texture (then no UVs are exported for it)."""
-        maps = dict.fromkeys(self.surfaces[i].uv_map for i in self.slots_of(obj) if self.surfaces[i].uv_map is not None)
-        if len(maps) > 1:
-            warnings.append(
-                f"object '{obj.name}': its textures read different UV maps; all use "
-                f"'{next(iter(maps)) or 'the active render map'}'"
-            )
-        return next(iter(maps), None)
+        maps = [self.surfaces[i].uv_map for i in self.slots_of(obj) if self.surfaces[i].uv_map is not None]
+        return _one_map(maps, f"object '{obj.name}'", "its textures read", warnings)
 
     def tangent_map_of(self, obj, warnings):
         """The UV map whose tangents `obj`'s normal maps read ("" = the active render map),
         or None when none of its materials has a normal map (then no tangents are exported)."""
-        maps = dict.fromkeys(
-            self.surfaces[i].tangent_map for i in self.slots_of(obj) if self.surfaces[i].tangent_map is not None
-        )
-        if len(maps) > 1:
-            warnings.append(
-                f"object '{obj.name}': its normal maps read the tangents of different UV maps; all use "
-                f"'{next(iter(maps)) or 'the active render map'}'"
-            )
-        return next(iter(maps), None)
+        maps = [self.surfaces[i].tangent_map for i in self.slots_of(obj) if self.surfaces[i].tangent_map is not None]
+        return _one_map(maps, f"object '{obj.name}'", "its normal maps read the tangents of", warnings)
 
     @property
     def has_textures(self):

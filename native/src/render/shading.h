@@ -186,18 +186,14 @@ struct ShadingInputs {
     // that call it for textured materials stay small for the others.)
     Material material_at(const Material& m, std::uint32_t prim, float u, float v) const;
 
-    // The most a hit on `m` can emit, per channel (Material::emitted at its textures' bounds).
+    // The most a hit on `m` can emit, per channel: Material::emitted with every texture at
+    // its upper bound (alpha and the emission colour, the two that scale it, only grow it).
     Vec3f emitted_high(const Material& m) const {
-        float alpha = m.alpha;
-        if (m.alpha_texture >= 0) {
-            const float high = textures[static_cast<std::size_t>(m.alpha_texture)].scalar_high;
-            alpha = high >= 0.0f ? std::min(high, 1.0f) : 0.0f;
-        }
-        Vec3f emission = m.emission;
-        if (m.emission_texture >= 0) {
-            emission = emission * vmax(textures[static_cast<std::size_t>(m.emission_texture)].color_high, Vec3f(0.0f));
-        }
-        return emission * alpha;
+        if (!m.has_factor_textures()) return m.emitted();
+        return with_factors(
+                   m, [&](std::int32_t t) { return textures[static_cast<std::size_t>(t)].scalar_high; },
+                   [&](std::int32_t t) { return textures[static_cast<std::size_t>(t)].color_high; })
+            .emitted();
     }
 
     // Whether `pred` holds for material `m` at some hit, for the predicates a render plan
