@@ -145,6 +145,71 @@ def test_closest_interpolation_and_mirror_extension_match_cycles(tmp_path, rng, 
     assert np.median(relative) < 0.01
 
 
+def _coordinate_chain(tree, image_node, kind):
+    """Nodes between the UV map and `image_node` that turn, scale and move the UVs:
+    a Mapping node of type `kind` fed by Texture Coordinate's UV (what Node Wrangler's
+    Ctrl+T sets up), or for "chain" the 'Tiled' UV map through a Vector Math Multiply, a
+    reroute, a Point Mapping and a constant minus the result; for "constant" a Mapping
+    with nothing on its Vector."""
+    links = tree.links
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Location"].default_value = (0.3, -0.2, 0.1)
+    mapping.inputs["Rotation"].default_value = (0.3, 0.2, 0.6)
+    mapping.inputs["Scale"].default_value = (2.5, 1.5, 1.3)
+    if kind == "constant":  # the Mapping's Vector unlinked: one point of the image everywhere
+        links.new(mapping.outputs["Vector"], image_node.inputs["Vector"])
+        return
+    if kind != "chain":
+        mapping.vector_type = kind
+        coordinates = tree.nodes.new("ShaderNodeTexCoord")
+        links.new(coordinates.outputs["UV"], mapping.inputs["Vector"])
+        links.new(mapping.outputs["Vector"], image_node.inputs["Vector"])
+        return
+    uv_node = tree.nodes.new("ShaderNodeUVMap")
+    uv_node.uv_map = "Tiled"
+    multiply = tree.nodes.new("ShaderNodeVectorMath")
+    multiply.operation = "MULTIPLY"
+    multiply.inputs[1].default_value = (1.5, 0.7, 1.0)
+    reroute = tree.nodes.new("NodeReroute")
+    subtract = tree.nodes.new("ShaderNodeVectorMath")
+    subtract.operation = "SUBTRACT"
+    subtract.inputs[0].default_value = (0.25, 0.5, 0.0)
+    links.new(uv_node.outputs["UV"], multiply.inputs[0])
+    links.new(multiply.outputs["Vector"], reroute.inputs[0])
+    links.new(reroute.outputs[0], mapping.inputs["Vector"])
+    links.new(mapping.outputs["Vector"], subtract.inputs[1])
+    links.new(subtract.outputs["Vector"], image_node.inputs["Vector"])
+
+
+@pytest.mark.parametrize("kind", ["POINT", "TEXTURE", "VECTOR", "chain", "constant"])
+def test_mapping_and_vector_math_on_texture_coordinates_match_cycles(tmp_path, rng, kind):
+    """Texture coordinates turned (about all three axes), scaled and moved by a Mapping
+    node of each affine type, and by a chain of Vector Math, reroute and Mapping nodes:
+    the image lands where Cycles puts it."""
+    scene = _textured_plane(_float_image(rng, 6, 5), second_uv_scale=1.7 if kind == "chain" else None)
+    tree = bpy.data.materials["Textured"].node_tree
+    image_node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
+    _coordinate_chain(tree, image_node, kind)
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"Mapping {kind}")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.02 and np.percentile(relative, 95) < 0.1
+    # The mapping matters: without it the image lies elsewhere.
+    scene.render.engine = "TANDEM"
+    tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], image_node.inputs["Vector"])
+    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
+    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.1
+    if kind == "constant":
+        # Every point reads the one texel under the Mapping's location: one hue, which the
+        # white light's falloff leaves alone.
+        def hues(pixels):
+            return (pixels / np.maximum(pixels.sum(axis=-1, keepdims=True), 1e-6)).reshape(-1, 3)
+
+        assert hues(tandem).std(axis=0).max() < 0.1 * hues(plain).std(axis=0).max()
+
+
 def test_uv_map_node_selects_the_named_map(tmp_path, rng):
     scene = _textured_plane(_float_image(rng, 4, 4), uv_map="Tiled", second_uv_scale=3.0)
     tandem, cycles, warnings = _both(scene, tmp_path)
@@ -165,12 +230,12 @@ def test_unsupported_texture_setups_warn_once_and_render(tmp_path):
     tree = material.node_tree
     node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
     node.interpolation = "Cubic"
-    mapping = tree.nodes.new("ShaderNodeMapping")
-    tree.links.new(mapping.outputs["Vector"], node.inputs["Vector"])
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    tree.links.new(coordinates.outputs["Generated"], node.inputs["Vector"])
     render_to_pixels(scene, tmp_path / "tandem.exr")
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
     assert any("interpolation 'Cubic'" in w for w in warnings)
-    assert any("'Mapping' node" in w for w in warnings)
+    assert any("'Texture Coordinate' node" in w for w in warnings)
     assert session.LAST_STATS["samples"] == SAMPLES
 
     # A procedural texture on the Base Color: its unlinked value, with a warning.

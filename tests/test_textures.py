@@ -145,6 +145,55 @@ def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offse
     assert np.abs(ratio - expected).mean() < (0.015 if interpolation == "closest" else 0.003)  # measured: 0.0009
 
 
+def test_uv_transform_reads_the_image_where_transformed_uvs_would(rng):
+    """A texture's uv_transform (the Mapping and Vector Math nodes before the image) reads
+    each point where corner UVs carrying the same affine map would: UVs interpolate
+    linearly across a triangle, so mapping before or after agrees to float rounding."""
+    texels = rng.uniform(0.05, 1.0, (5, 7, 3)).astype(np.float32)
+    vertices, indices, uvs = quad()
+    angle = 0.6
+    transform = np.array(
+        [[2.5 * np.cos(angle), -1.5 * np.sin(angle), 0.3], [2.5 * np.sin(angle), 1.5 * np.cos(angle), -0.2]]
+    )
+    for extension in ("repeat", "mirror", "extend", "clip"):
+        mapped = render(
+            vertices,
+            indices,
+            textures=[{"pixels": texels, "extension": extension, "uv_transform": transform}],
+            base_color_texture=np.array([0], np.int32),
+            corner_uvs=uvs,
+        )
+        moved = (uvs.astype(np.float64) @ transform[:, :2].T + transform[:, 2]).astype(np.float32)
+        premapped = render(
+            vertices,
+            indices,
+            textures=[{"pixels": texels, "extension": extension}],
+            base_color_texture=np.array([0], np.int32),
+            corner_uvs=moved,
+        )
+        np.testing.assert_allclose(mapped, premapped, rtol=1e-4, atol=1e-6, err_msg=extension)
+
+
+@pytest.mark.parametrize("extension", ["repeat", "mirror", "extend", "clip"])
+def test_uv_transforms_far_past_the_image_read_texels_of_it(extension):
+    """Mapped coordinates of 1e30 and beyond float (Extend clamps them before the texel
+    index, so no integer overflows): every value is one of the image's (or Clip's black)."""
+    pixels = np.array([[(0.2, 0.2, 0.2), (0.6, 0.6, 0.6)]], np.float32)
+    vertices, indices, uvs = quad()
+    for scale in (1e30, 1e300):
+        image = render(
+            vertices,
+            indices,
+            samples=4,
+            textures=[{"pixels": pixels, "extension": extension, "uv_transform": [[scale, 0, 0], [0, scale, 0]]}],
+            base_color_texture=np.array([0], np.int32),
+            corner_uvs=uvs,
+        )
+        white = render(vertices, indices, samples=4)
+        assert np.isfinite(image).all()
+        assert (image <= 0.6 * white * (1 + 1e-5) + 1e-7).all()
+
+
 def test_texture_multiplies_the_base_color_and_rgba_pixels_are_accepted():
     vertices, indices, uvs = quad()
     pixels = np.ones((2, 2, 4), np.float32)
@@ -183,6 +232,14 @@ def test_materials_without_a_texture_need_no_uvs():
             r"\['interpolation'\] must be 'linear' or 'closest'",
         ),
         ({"textures": [np.ones((2, 2, 3), np.float32)]}, "must be a dict"),
+        (
+            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "uv_transform": np.eye(3)}]},
+            r"\['uv_transform'\] must be a 2 x 3 affine map",
+        ),
+        (
+            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "uv_transform": [[np.inf, 0, 0], [0, 1, 0]]}]},
+            r"\['uv_transform'\] must be finite",
+        ),
         ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "colorspace": "aces"}]}, "'linear' or 'srgb'"),
         ({"base_color_texture": np.array([0], np.int32)}, "index into textures"),
         ({"corner_uvs": np.zeros((5, 2), np.float32)}, "3 rows per triangle"),

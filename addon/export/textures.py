@@ -75,20 +75,155 @@ def image_pixels(image, warnings, owner, output="Color", alpha_used=False):
     return np.ascontiguousarray(rgb, dtype=np.float32), encoding
 
 
-def _uv_map_of(node, owner, warnings):
-    """The UV map an Image Texture node reads: its Vector input's UV Map node, or the
-    active render map ("") when unlinked or fed by Texture Coordinate's UV."""
-    vector = node.inputs.get("Vector")
-    if vector is None or not vector.is_linked:
-        return ""
-    link = vector.links[0]
-    source = link.from_node
-    if source.type == "UVMAP":
-        return source.uv_map
-    if source.type == "TEX_COORD" and link.from_socket.name == "UV":
-        return ""
-    warnings.append(f"{owner}: texture coordinates from a '{source.name}' node are not supported, using the UV map")
-    return ""
+# Longest chain of coordinate nodes followed from an Image Texture back to its UV map
+# (node trees have no cycles; this only bounds the walk).
+MAX_COORDINATE_NODES = 64
+# Vector Math operations that are affine in the vector they are given, the other operand
+# unlinked.
+AFFINE_VECTOR_MATH = frozenset({"ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "SCALE"})
+
+
+def _incoming(socket):
+    """The link into `socket` from a node that is not a reroute (followed through), or
+    None when it is unlinked, its link muted, or a reroute chain ends unlinked."""
+    for _ in range(MAX_COORDINATE_NODES):
+        if not socket.is_linked or socket.links[0].is_muted:
+            return None
+        link = socket.links[0]
+        if link.from_node.type != "REROUTE":
+            return link
+        socket = link.from_node.inputs[0]
+    return None
+
+
+def _euler_xyz(rotation):
+    """The rotation matrix of Euler angles in XYZ order (Rz Ry Rx), as Cycles'
+    euler_to_transform makes it for the Mapping node."""
+    cx, cy, cz = np.cos(rotation)
+    sx, sy, sz = np.sin(rotation)
+    return np.array(
+        [
+            [cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz],
+            [cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz],
+            [-sy, cy * sx, cy * cx],
+        ]
+    )
+
+
+def _safe_reciprocal(values):
+    """1 / v per component, 0 where v is 0: Cycles' safe_divide by a vector."""
+    values = np.asarray(values, np.float64)
+    return np.divide(1.0, values, out=np.zeros(3), where=values != 0.0)
+
+
+def _affine(linear, offset=(0.0, 0.0, 0.0)):
+    m = np.eye(4)
+    m[:3, :3] = linear
+    m[:3, 3] = offset
+    return m
+
+
+def _unlinked_value(node, name, owner, warnings):
+    socket = node.inputs[name]
+    if _incoming(socket) is not None:
+        warnings.append(f"{owner}: the {name} of '{node.name}' is linked; using its unlinked value")
+    return np.array(socket.default_value[:], np.float64) if socket.type == "VECTOR" else float(socket.default_value)
+
+
+def _mapping_affine(node, owner, warnings):
+    """The Mapping node as a 4 x 4 affine map of its Vector (Cycles' svm_mapping), or None
+    (with a warning) for the Normal type, which normalizes."""
+    kind = node.vector_type
+    if kind == "NORMAL":
+        warnings.append(f"{owner}: a Normal Mapping node on texture coordinates is not supported; using the UV map")
+        return None
+    rotation = _euler_xyz(_unlinked_value(node, "Rotation", owner, warnings))
+    scale = _unlinked_value(node, "Scale", owner, warnings)
+    if kind == "TEXTURE":
+        # The inverse of Point: v' = (R^T (v - L)) / S.
+        location = _unlinked_value(node, "Location", owner, warnings)
+        linear = _safe_reciprocal(scale)[:, None] * rotation.T
+        return _affine(linear, -linear @ location)
+    location = _unlinked_value(node, "Location", owner, warnings) if kind == "POINT" else np.zeros(3)
+    return _affine(rotation * scale[None, :], location)
+
+
+def _vector_math_affine(node, socket, owner, warnings):
+    """A Vector Math node as an affine map of its input `socket` (the other one unlinked),
+    or None (with a warning) when the operation is not affine in it."""
+    operation = node.operation
+    through_first = socket == node.inputs[0]
+    if operation not in AFFINE_VECTOR_MATH or (not through_first and operation in ("SCALE", "DIVIDE")):
+        role = "the divisor of " if operation == "DIVIDE" else ""
+        warnings.append(
+            f"{owner}: texture coordinates as {role}a Vector Math '{operation.title()}' are not supported, "
+            "using the UV map"
+        )
+        return None
+    if operation == "SCALE":
+        return _affine(np.eye(3) * _unlinked_value(node, "Scale", owner, warnings))
+    constant = np.array(node.inputs[1 if through_first else 0].default_value[:], np.float64)
+    if operation == "ADD":
+        return _affine(np.eye(3), constant)
+    if operation == "SUBTRACT":
+        return _affine(np.eye(3), -constant) if through_first else _affine(-np.eye(3), constant)
+    if operation == "MULTIPLY":
+        return _affine(np.diag(constant))
+    return _affine(np.diag(_safe_reciprocal(constant)))  # DIVIDE: Cycles' safe_divide, 0 where the divisor is
+
+
+def _texture_coordinates(node, owner, warnings):
+    """(UV map, 2 x 3 UV transform or None) an Image Texture node reads: the UV map of its
+    Vector input's UV Map node, or the active render map ("") when unlinked or fed by
+    Texture Coordinate's UV; through any chain of Mapping and Vector Math nodes, as the
+    affine map of (u, v) the image reads (x and y of the chain's result on (u, v, 0))."""
+    transform = np.eye(4)  # image coordinates from the vector the walk has reached
+    socket = node.inputs.get("Vector")
+    if socket is None:
+        return "", None
+    uv_map = ""
+    for _ in range(MAX_COORDINATE_NODES):
+        link = _incoming(socket)
+        if link is None:
+            if socket != node.inputs["Vector"]:
+                # An unlinked vector input along the chain: its value, at every point.
+                constant = transform @ np.append(np.array(socket.default_value[:], np.float64), 1.0)
+                transform = _affine(np.zeros((3, 3)), constant[:3])
+            break
+        source = link.from_node
+        if source.type == "UVMAP":
+            uv_map = source.uv_map
+            break
+        if source.type == "TEX_COORD" and link.from_socket.name == "UV":
+            break
+        if source.type not in ("MAPPING", "VECT_MATH"):
+            warnings.append(
+                f"{owner}: texture coordinates from a '{source.name}' node are not supported, using the UV map"
+            )
+            return "", None
+        if source.mute:  # a muted node passes its first input through
+            socket = source.inputs[0]
+            continue
+        if source.type == "MAPPING":
+            affine, socket = _mapping_affine(source, owner, warnings), source.inputs["Vector"]
+        else:
+            linked = [s for s in source.inputs[:2] if _incoming(s) is not None]
+            if len(linked) == 2:
+                warnings.append(
+                    f"{owner}: texture coordinates through a Vector Math node with both vectors linked are not "
+                    "supported, using the UV map"
+                )
+                return "", None
+            socket = linked[0] if linked else source.inputs[0]
+            affine = _vector_math_affine(source, socket, owner, warnings)
+        if affine is None:
+            return "", None
+        transform = transform @ affine
+    # The image reads x and y; the UV's z is 0.
+    uv_transform = transform[:2][:, [0, 1, 3]]
+    if np.array_equal(uv_transform, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])):
+        return uv_map, None
+    return uv_map, uv_transform
 
 
 class TextureTable:
@@ -126,14 +261,17 @@ class TextureTable:
             warnings.append(f"{owner}: texture extension '{node.extension}' is rendered as 'Repeat'")
             extension = "repeat"
         alpha_used = output == "Color" and node.outputs["Alpha"].is_linked
-        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used)
+        uv_map, uv_transform = _texture_coordinates(node, owner, warnings)
+        mapped = None if uv_transform is None else tuple(uv_transform.reshape(-1).tolist())
+        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used, mapped)
         if key not in self._index:
             read = image_pixels(node.image, warnings, owner, output, alpha_used)
             if read is None:
                 return None
             pixels, encoding = read
             self._index[key] = len(self.entries)
-            self.entries.append(
-                {"pixels": pixels, "extension": extension, "interpolation": interpolation, "colorspace": encoding}
-            )
-        return self._index[key], _uv_map_of(node, owner, warnings)
+            entry = {"pixels": pixels, "extension": extension, "interpolation": interpolation, "colorspace": encoding}
+            if uv_transform is not None:
+                entry["uv_transform"] = uv_transform
+            self.entries.append(entry)
+        return self._index[key], uv_map

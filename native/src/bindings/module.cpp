@@ -7,6 +7,7 @@
 #include <nanobind/stl/vector.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -317,8 +318,10 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
 }
 
 // `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows
-// bottom-up; "extension": "repeat" (default), "extend" or "clip"; "colorspace": "linear"
-// (default) or "srgb" (decoded after interpolation)}. Alpha is ignored.
+// bottom-up; "extension": "repeat" (default), "extend", "clip" or "mirror";
+// "interpolation": "linear" (default) or "closest"; "colorspace": "linear" (default) or
+// "srgb" (decoded after interpolation); "uv_transform": optional 2 x 3 affine map, the
+// image read at (x, y) = M (u, v, 1)}. Alpha is ignored.
 std::vector<Texture> read_textures(nb::handle list) {
     std::vector<Texture> textures;
     if (list.is_none()) return textures;
@@ -362,6 +365,21 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
         if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
         texture.srgb = space == "srgb";
+        if (entry.contains("uv_transform") && !entry["uv_transform"].is_none()) {
+            const nb::object m = numpy.attr("asarray")(entry["uv_transform"], "float64");
+            const auto m_shape = nb::cast<nb::tuple>(m.attr("shape"));
+            if (m_shape.size() != 2 || nb::cast<std::size_t>(m_shape[0]) != 2 || nb::cast<std::size_t>(m_shape[1]) != 3) {
+                fail(at + "['uv_transform'] must be a 2 x 3 affine map");
+            }
+            const nb::object flat = m.attr("reshape")(-1);
+            for (std::size_t i = 0; i < 6; ++i) {
+                const double value = nb::cast<double>(flat[nb::int_(i)]);
+                if (!std::isfinite(value)) fail(at + "['uv_transform'] must be finite");
+                texture.uv_transform[i] = value;
+            }
+            constexpr std::array<double, 6> kIdentity{1.0, 0.0, 0.0, 0.0, 1.0, 0.0};
+            texture.uv_transformed = texture.uv_transform != kIdentity;
+        }
         textures.push_back(std::move(texture));
     }
     return textures;

@@ -1,6 +1,7 @@
 // Image textures: RGB texels looked up by UV with Blender's Image Texture node conventions
 // (bilinear "Linear" or nearest "Closest" interpolation, texel centres at (i + 0.5) / width,
-// v = 0 at the bottom row; extension Repeat, Extend, Clip or Mirror).
+// v = 0 at the bottom row; extension Repeat, Extend, Clip or Mirror), after an affine map
+// of the UV (the Mapping and Vector Math nodes between the UV map and the image node).
 // sRGB-encoded images (8-bit sRGB files) are decoded after interpolation, as Cycles does
 // (svm_image.h: interpolate, then color_srgb_to_linear), so its renders and Tandem's agree.
 // On a factor input (Roughness, Metallic, Alpha) a texture gives one number, as Blender
@@ -8,6 +9,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -39,6 +41,12 @@ struct Texture {
     TextureExtension extension = TextureExtension::Repeat;
     TextureInterpolation interpolation = TextureInterpolation::Linear;
     bool srgb = false;  // texels are sRGB-encoded: decode the interpolated value
+    // Where the image is read at a point of UV (u, v): (x, y) = (m[0] u + m[1] v + m[2],
+    // m[3] u + m[4] v + m[5]). The nodes that turn, scale and move the UVs before the
+    // Image Texture node (Mapping, Vector Math) act on (u, v, 0) affinely, and the image
+    // reads x and y of their result: any chain of them is this one map.
+    std::array<double, 6> uv_transform{1.0, 0.0, 0.0, 0.0, 1.0, 0.0};
+    bool uv_transformed = false;  // uv_transform is not the identity
     // Set by prepare(): every texel is grey (r == g == b, as a greyscale image or an
     // image's alpha channel is handed over), so scalar() is the red channel exactly and a
     // texel of 1 is exactly 1 (luminance weights round to a sum just below it).
@@ -103,14 +111,19 @@ struct Texture {
 
     Vec3f sample(float u, float v) const {
         if (texels.empty()) return {0.0f, 0.0f, 0.0f};
-        // A UV past float (interpolated from huge ones) reads the first texel: any texel keeps
-        // the value within the bounds prepare() states.
-        if (!std::isfinite(u) || !std::isfinite(v)) u = v = 0.0f;
-        if (extension == TextureExtension::Clip && (u < 0.0f || u > 1.0f || v < 0.0f || v > 1.0f)) {
+        double fu = static_cast<double>(u), fv = static_cast<double>(v);
+        if (uv_transformed) {
+            const double x = uv_transform[0] * fu + uv_transform[1] * fv + uv_transform[2];
+            fv = uv_transform[3] * fu + uv_transform[4] * fv + uv_transform[5];
+            fu = x;
+        }
+        // A UV past float (interpolated from huge ones, or mapped there) reads the first
+        // texel: any texel keeps the value within the bounds prepare() states.
+        if (!std::isfinite(fu) || !std::isfinite(fv)) fu = fv = 0.0;
+        if (extension == TextureExtension::Clip && (fu < 0.0 || fu > 1.0 || fv < 0.0 || fv > 1.0)) {
             return {0.0f, 0.0f, 0.0f};
         }
         // Wrap first in double: a UV of 1e6 keeps its fraction; texel centres sit at +0.5.
-        double fu = static_cast<double>(u), fv = static_cast<double>(v);
         if (extension == TextureExtension::Repeat) {
             fu -= std::floor(fu);
             fv -= std::floor(fv);
@@ -118,6 +131,11 @@ struct Texture {
             // Over one period of two copies, the second mirrored (resolve mirrors it).
             fu -= 2.0 * std::floor(fu * 0.5);
             fv -= 2.0 * std::floor(fv * 0.5);
+        } else if (extension == TextureExtension::Extend) {
+            // Past the edge every point reads the edge texels; kept near, so the texel
+            // index below stays far inside an integer.
+            fu = std::clamp(fu, -1.0, 2.0);
+            fv = std::clamp(fv, -1.0, 2.0);
         }
         if (interpolation == TextureInterpolation::Closest) {
             const std::int64_t tx = resolve(static_cast<std::int64_t>(std::floor(fu * width)), width);
