@@ -317,6 +317,7 @@ SANITIZED_TESTS = (
     "test_emitters.py",
     "test_textures.py",
     "test_factor_textures.py",
+    "test_texture_ops.py",
     "test_normal_maps.py",
     "test_robustness.py",
 )

@@ -406,6 +406,30 @@ def test_an_image_on_roughness_is_read_again_when_painted(recorder):
     _assert_painting_rereads_no_mesh(session, rec, image, [0.7, 0.7, 0.7, 1.0])
 
 
+def test_an_image_behind_colour_nodes_is_followed(recorder):
+    """An image on the Roughness through an Invert and a reroute: its ops reach the job,
+    and painting the image reads the material and the image again, no mesh."""
+    session, rec, image, grey = _textured_plane_session(recorder, "Gloss", [0.3, 0.3, 0.3, 1.0])
+
+    def add_texture():
+        tree = grey.node_tree
+        node = tree.nodes.new("ShaderNodeTexImage")
+        node.image = image
+        invert = tree.nodes.new("ShaderNodeInvert")
+        reroute = tree.nodes.new("NodeReroute")
+        tree.links.new(node.outputs["Color"], invert.inputs["Color"])
+        tree.links.new(invert.outputs["Color"], reroute.inputs[0])
+        tree.links.new(reroute.outputs[0], bsdf_of(grey).inputs["Roughness"])
+
+    _assert_texture_added_reads_only_the_plane(session, rec, add_texture)
+    inputs = session.cache.job_inputs()
+    assert inputs["factor_textures"]["roughness"][session.cache.materials.names.index("Grey")] == 0
+    (invert_step,) = inputs["textures"][0]["ops"]
+    np.testing.assert_allclose(invert_step["matrix"], -np.eye(3))
+    np.testing.assert_allclose(invert_step["offset"], np.ones(3))
+    _assert_painting_rereads_no_mesh(session, rec, image, [0.7, 0.7, 0.7, 1.0])
+
+
 def test_a_normal_map_reads_tangents_and_its_image_is_followed(recorder):
     """A Normal Map node on the Normal input: the plane's mesh alone is read again (for its
     UVs and tangents), and painting the map's image reads the material again, no mesh."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import _nothing_to_render
 from .changes import KINDS
+from .colour_nodes import image_chain
 from .errors import ExportError
 from .lights import LightsExport, export_lights
 from .materials import TEXTURED_FACTORS, MaterialTable, _surface_node, surface_of
@@ -81,9 +82,9 @@ class CachedMaterialTable(MaterialTable):
 
 
 def _texture_images(material):
-    """The names of the images Image Textures feed `material` with: on the Base Color, the
-    textured factors, the Emission Color, the normal map (through a Normal Map node's
-    Color), or an Emission shader's Color."""
+    """The names of the images Image Textures feed `material` with (through the colour and
+    math nodes Tandem reads): on the Base Color, the textured factors, the Emission Color,
+    the normal map (through a Normal Map node's Color), or an Emission shader's Color."""
     node = _surface_node(material)
     if node is None or node.type not in ("BSDF_PRINCIPLED", "EMISSION"):
         return set()
@@ -98,8 +99,9 @@ def _texture_images(material):
     for socket in sockets:
         if socket is None or not socket.is_linked:
             continue
-        source = socket.links[0].from_node
-        image = getattr(source, "image", None) if source.type == "TEX_IMAGE" else None
+        link, ops = image_chain(socket.links[0])
+        source = link.from_node
+        image = source.image if ops is not None else None
         if image is not None:
             names.add(image.name_full)
     return names

@@ -7,6 +7,8 @@ Alpha output is used, which Cycles takes as the sign to give the colour unassoci
 
 import numpy as np
 
+from .colour_nodes import image_chain, incoming
+
 # Image colour spaces whose byte values are sRGB-encoded (decoded after interpolation by
 # the renderer); float images are scene-linear in Blender's buffers already.
 SRGB_SPACES = frozenset({"sRGB"})
@@ -83,19 +85,6 @@ MAX_COORDINATE_NODES = 64
 AFFINE_VECTOR_MATH = frozenset({"ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "SCALE"})
 
 
-def _incoming(socket):
-    """The link into `socket` from a node that is not a reroute (followed through), or
-    None when it is unlinked, its link muted, or a reroute chain ends unlinked."""
-    for _ in range(MAX_COORDINATE_NODES):
-        if not socket.is_linked or socket.links[0].is_muted:
-            return None
-        link = socket.links[0]
-        if link.from_node.type != "REROUTE":
-            return link
-        socket = link.from_node.inputs[0]
-    return None
-
-
 def _euler_xyz(rotation):
     """The rotation matrix of Euler angles in XYZ order (Rz Ry Rx), as Cycles'
     euler_to_transform makes it for the Mapping node."""
@@ -125,7 +114,7 @@ def _affine(linear, offset=(0.0, 0.0, 0.0)):
 
 def _unlinked_value(node, name, owner, warnings):
     socket = node.inputs[name]
-    if _incoming(socket) is not None:
+    if incoming(socket) is not None:
         warnings.append(f"{owner}: the {name} of '{node.name}' is linked; using its unlinked value")
     return np.array(socket.default_value[:], np.float64) if socket.type == "VECTOR" else float(socket.default_value)
 
@@ -183,7 +172,7 @@ def _texture_coordinates(node, owner, warnings):
         return "", None
     uv_map = ""
     for _ in range(MAX_COORDINATE_NODES):
-        link = _incoming(socket)
+        link = incoming(socket)
         if link is None:
             if socket != node.inputs["Vector"]:
                 # An unlinked vector input along the chain: its value, at every point.
@@ -207,7 +196,7 @@ def _texture_coordinates(node, owner, warnings):
         if source.type == "MAPPING":
             affine, socket = _mapping_affine(source, owner, warnings), source.inputs["Vector"]
         else:
-            linked = [s for s in source.inputs[:2] if _incoming(s) is not None]
+            linked = [s for s in source.inputs[:2] if incoming(s) is not None]
             if len(linked) == 2:
                 warnings.append(
                     f"{owner}: texture coordinates through a Vector Math node with both vectors linked are not "
@@ -226,9 +215,20 @@ def _texture_coordinates(node, owner, warnings):
     return uv_map, uv_transform
 
 
+def _ops_key(ops):
+    """A hashable form of texture ops (equal for equal steps)."""
+    return tuple(
+        tuple(
+            (name, np.asarray(value).tobytes() if not isinstance(value, (str, bool)) else value)
+            for name, value in sorted(step.items())
+        )
+        for step in ops
+    )
+
+
 class TextureTable:
     """Textures in the order RenderJob indexes them; an image is read once per extension,
-    interpolation and output."""
+    interpolation, output, coordinate map and chain of colour nodes."""
 
     def __init__(self):
         self.entries = []
@@ -236,11 +236,13 @@ class TextureTable:
 
     def image_texture(self, material, input_name, link, warnings):
         """(texture index, UV map) of the Image Texture feeding the link into `input_name`
-        (its Color, or its Alpha output), or None (with a warning) when the link is
-        something else or the image is unusable."""
+        (its Color, or its Alpha output, through the colour and math nodes colour_nodes
+        reads), or None (with a warning) when the link is something else or the image
+        is unusable."""
         owner = f"material '{material.name}'"
+        link, ops = image_chain(link)
         node = link.from_node
-        if node.type != "TEX_IMAGE" or node.image is None:
+        if ops is None or node.image is None:
             what = "an empty Image Texture" if node.type == "TEX_IMAGE" else f"a '{node.name}' node"
             warnings.append(
                 f"{owner}: {input_name} comes from {what}, which is not supported; using the unlinked value"
@@ -263,7 +265,7 @@ class TextureTable:
         alpha_used = output == "Color" and node.outputs["Alpha"].is_linked
         uv_map, uv_transform = _texture_coordinates(node, owner, warnings)
         mapped = None if uv_transform is None else tuple(uv_transform.reshape(-1).tolist())
-        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used, mapped)
+        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used, mapped, _ops_key(ops))
         if key not in self._index:
             read = image_pixels(node.image, warnings, owner, output, alpha_used)
             if read is None:
@@ -273,5 +275,7 @@ class TextureTable:
             entry = {"pixels": pixels, "extension": extension, "interpolation": interpolation, "colorspace": encoding}
             if uv_transform is not None:
                 entry["uv_transform"] = uv_transform
+            if ops:
+                entry["ops"] = ops
             self.entries.append(entry)
         return self._index[key], uv_map

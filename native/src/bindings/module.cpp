@@ -317,11 +317,69 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
     colour_rows(in.specular_tint, "specular_tint", &Material::specular_tint);
 }
 
+// A texture's "ops": dicts {"kind": "affine", "matrix": 3 x 3, "offset": (3,), "low": float,
+// "high": float (optional clamp)}, {"kind": "grey"} (a colour into a float socket), or
+// {"kind": "ramp", "table": (N >= 2, 3) for Fac 0 .. 1, "interpolate": bool}.
+std::vector<TextureOp> read_texture_ops(nb::handle list, const std::string& at) {
+    std::vector<TextureOp> ops;
+    const nb::object numpy = nb::module_::import_("numpy");
+    const auto finite_floats = [&](nb::handle h, std::size_t n, const std::string& name) {
+        const nb::object a = numpy.attr("asarray")(h, "float64").attr("reshape")(-1);
+        if (nb::cast<std::size_t>(a.attr("size")) != n) fail(name + " must have " + std::to_string(n) + " numbers");
+        std::vector<float> out(n);
+        for (std::size_t i = 0; i < n; ++i) {
+            const double v = nb::cast<double>(a[nb::int_(i)]);
+            if (!std::isfinite(v) || std::fabs(v) > std::numeric_limits<float>::max()) fail(name + " must be finite");
+            out[i] = static_cast<float>(v);
+        }
+        return out;
+    };
+    std::size_t k = 0;
+    for (nb::handle item : list) {
+        const std::string op_at = at + "['ops'][" + std::to_string(k++) + "]";
+        if (!nb::isinstance<nb::dict>(item) || !nb::borrow<nb::dict>(item).contains("kind")) {
+            fail(op_at + " must be a dict with a 'kind'");
+        }
+        const nb::dict entry = nb::borrow<nb::dict>(item);
+        const std::string kind = nb::cast<std::string>(entry["kind"]);
+        TextureOp op;
+        if (kind == "grey") {
+            op.kind = TextureOp::Kind::Grey;
+        } else if (kind == "affine") {
+            if (!entry.contains("matrix") || !entry.contains("offset")) fail(op_at + " needs 'matrix' and 'offset'");
+            const std::vector<float> m = finite_floats(entry["matrix"], 9, op_at + "['matrix']");
+            const std::vector<float> b = finite_floats(entry["offset"], 3, op_at + "['offset']");
+            std::copy(m.begin(), m.end(), op.matrix.begin());
+            op.offset = {b[0], b[1], b[2]};
+            if (entry.contains("low")) op.low = finite_floats(entry["low"], 1, op_at + "['low']")[0];
+            if (entry.contains("high")) op.high = finite_floats(entry["high"], 1, op_at + "['high']")[0];
+            if (!(op.low <= op.high)) fail(op_at + "['low'] must not exceed ['high']");
+        } else if (kind == "ramp") {
+            if (!entry.contains("table")) fail(op_at + " needs 'table', (N, 3) colours for Fac 0 .. 1");
+            const nb::object table = numpy.attr("asarray")(entry["table"], "float64");
+            const auto shape = nb::cast<nb::tuple>(table.attr("shape"));
+            const std::size_t n = shape.size() == 2 && nb::cast<std::size_t>(shape[1]) == 3
+                                      ? nb::cast<std::size_t>(shape[0])
+                                      : 0;
+            if (n < 2 || n > 4096) fail(op_at + "['table'] must have shape (N, 3) with 2 <= N <= 4096");
+            const std::vector<float> t = finite_floats(table, 3 * n, op_at + "['table']");
+            op.kind = TextureOp::Kind::Ramp;
+            for (std::size_t i = 0; i < n; ++i) op.ramp.push_back({t[3 * i], t[3 * i + 1], t[3 * i + 2]});
+            op.interpolate = !entry.contains("interpolate") || nb::cast<bool>(entry["interpolate"]);
+        } else {
+            fail(op_at + "['kind'] must be 'affine', 'grey' or 'ramp', got '" + kind + "'");
+        }
+        ops.push_back(std::move(op));
+    }
+    return ops;
+}
+
 // `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows
 // bottom-up; "extension": "repeat" (default), "extend", "clip" or "mirror";
 // "interpolation": "linear" (default) or "closest"; "colorspace": "linear" (default) or
 // "srgb" (decoded after interpolation); "uv_transform": optional 2 x 3 affine map, the
-// image read at (x, y) = M (u, v, 1)}. Alpha is ignored.
+// image read at (x, y) = M (u, v, 1); "ops": optional list of the steps applied to each
+// decoded lookup in order (read_texture_ops)}. Alpha is ignored.
 std::vector<Texture> read_textures(nb::handle list) {
     std::vector<Texture> textures;
     if (list.is_none()) return textures;
@@ -380,6 +438,7 @@ std::vector<Texture> read_textures(nb::handle list) {
             constexpr std::array<double, 6> kIdentity{1.0, 0.0, 0.0, 0.0, 1.0, 0.0};
             texture.uv_transformed = texture.uv_transform != kIdentity;
         }
+        if (entry.contains("ops") && !entry["ops"].is_none()) texture.ops = read_texture_ops(entry["ops"], at);
         textures.push_back(std::move(texture));
     }
     return textures;

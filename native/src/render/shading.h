@@ -177,7 +177,8 @@ struct ShadingInputs {
         if (m.base_color_texture < 0) return m.base_color;
         float tu, tv;
         texture_uv(prim, u, v, tu, tv);
-        return m.base_color * textures[static_cast<std::size_t>(m.base_color_texture)].sample(tu, tv);
+        // No negative albedo from the nodes after the image (Cycles takes max(color, 0)).
+        return m.base_color * vmax(textures[static_cast<std::size_t>(m.base_color_texture)].sample(tu, tv), Vec3f(0.0f));
     }
 
     // Material `m` with its factor textures read at barycentrics (u, v) of triangle `prim`:

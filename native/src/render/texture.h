@@ -5,7 +5,8 @@
 // sRGB-encoded images (8-bit sRGB files) are decoded after interpolation, as Cycles does
 // (svm_image.h: interpolate, then color_srgb_to_linear), so its renders and Tandem's agree.
 // On a factor input (Roughness, Metallic, Alpha) a texture gives one number, as Blender
-// converts a colour linked to a float socket: its luminance (scalar()).
+// converts a colour linked to a float socket: its luminance (scalar()). Colour and math
+// nodes after the image apply to the decoded value (texture_ops.h).
 #pragma once
 
 #include <algorithm>
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "../core/vec.h"
+#include "texture_ops.h"
 
 namespace tandem {
 
@@ -31,10 +33,6 @@ enum class TextureInterpolation : std::uint8_t {
     Closest,  // the texel the point lies in
 };
 
-// Rec. 709 luminance, Blender's default scene-linear space: what Cycles' colour-to-float
-// conversion takes (linear_rgb_to_gray, OpenColorIO's coefficients for Linear Rec.709).
-constexpr Vec3f kLuminanceWeights{0.2126729f, 0.7151522f, 0.0721750f};
-
 struct Texture {
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
@@ -47,6 +45,9 @@ struct Texture {
     // reads x and y of their result: any chain of them is this one map.
     std::array<double, 6> uv_transform{1.0, 0.0, 0.0, 0.0, 1.0, 0.0};
     bool uv_transformed = false;  // uv_transform is not the identity
+    // The colour and math nodes between the image and the input (texture_ops.h), applied
+    // in order to each decoded lookup.
+    std::vector<TextureOp> ops;
     // Set by prepare(): every texel is grey (r == g == b, as a greyscale image or an
     // image's alpha channel is handed over), so scalar() is the red channel exactly and a
     // texel of 1 is exactly 1 (luminance weights round to a sum just below it).
@@ -74,8 +75,26 @@ struct Texture {
         }
         color_low = decoded(low);
         color_high = decoded(high);
+        if (!ops.empty()) bound_ops();
         scalar_low = to_scalar(color_low);
         scalar_high = to_scalar(color_high);
+    }
+
+    // Carries color_low/high and grey through the ops. A value past float on the way (huge
+    // texels scaled up) is 0 in the end (apply_texture_ops): where a bound leaves float,
+    // the bounds become all of float.
+    void bound_ops() {
+        bool finite = true;
+        for (const TextureOp& op : ops) {
+            op.bound(color_low, color_high, grey);
+            finite = finite && all_finite(color_low) && all_finite(color_high);
+        }
+        if (!finite) {
+            constexpr float kMax = std::numeric_limits<float>::max();
+            color_low = Vec3f(-kMax);
+            color_high = Vec3f(kMax);
+            grey = false;
+        }
     }
 
     Vec3f decoded(const Vec3f& c) const {
@@ -85,6 +104,12 @@ struct Texture {
 
     // The value on a factor input at (u, v).
     float scalar(float u, float v) const { return to_scalar(sample(u, v)); }
+
+    // The value at (u, v): the image's, then the ops'.
+    Vec3f sample(float u, float v) const {
+        const Vec3f c = lookup(u, v);
+        return ops.empty() ? c : apply_texture_ops(ops, c);
+    }
 
     static float srgb_to_linear(float c) {
         return c <= 0.04045f ? c * (1.0f / 12.92f) : std::pow((c + 0.055f) * (1.0f / 1.055f), 2.4f);
@@ -109,7 +134,8 @@ struct Texture {
         return 0;
     }
 
-    Vec3f sample(float u, float v) const {
+    // The image's decoded value at (u, v).
+    Vec3f lookup(float u, float v) const {
         if (texels.empty()) return {0.0f, 0.0f, 0.0f};
         double fu = static_cast<double>(u), fv = static_cast<double>(v);
         if (uv_transformed) {
