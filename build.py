@@ -319,6 +319,7 @@ SANITIZED_TESTS = (
     "test_factor_textures.py",
     "test_texture_ops.py",
     "test_normal_maps.py",
+    "test_bump.py",
     "test_robustness.py",
 )
 

@@ -180,6 +180,22 @@ def _clamp_range(tree, colour):
     return node.outputs[0]
 
 
+def _muted_invert(tree, colour):
+    node = tree.nodes.new("ShaderNodeInvert")
+    node.mute = True  # passes its Color through, as Cycles does
+    tree.links.new(colour, _socket(node, "Color"))
+    return node.outputs["Color"]
+
+
+def _ramp_alpha(tree, colour):
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    stops = ramp.color_ramp.elements
+    stops[0].position, stops[0].color = 0.2, (1.0, 0.5, 0.0, 0.1)
+    stops[1].position, stops[1].color = 0.9, (0.0, 0.5, 1.0, 0.9)
+    tree.links.new(colour, _socket(ramp, "Fac"))
+    return ramp.outputs["Alpha"]
+
+
 SINGLE_NODES = {
     "Mix Add (B)": _mix_on("ADD", "B"),
     "Mix Subtract (B)": _mix_on("SUBTRACT", "B"),
@@ -190,6 +206,9 @@ SINGLE_NODES = {
     "Math Subtract (second)": _math_on("SUBTRACT", 1, 0.9),
     "Invert by its factor": _invert_by,
     "Clamp Range (Min above Max)": _clamp_range,
+    "Math Multiply Add (addend)": _math_on("MULTIPLY_ADD", 2, 0.7),
+    "a muted Invert": _muted_invert,
+    "Color Ramp Alpha": _ramp_alpha,
 }
 
 
@@ -205,6 +224,48 @@ def test_each_affine_node_matches_cycles(tmp_path, rng, label):
     means, relative = _compare(tandem, cycles, label)
     assert np.abs(means - 1).max() < 0.01, means
     assert np.median(relative) < 0.03
+
+
+def test_a_constant_colour_ramp_steps_where_cycles_table_does(tmp_path):
+    """A Constant ramp stepping from black to white at Fac 0.4995 over an image of 0.501:
+    Cycles reads its table of 257 entries at i / 256, whose entry below 0.501 (0.5) is
+    past the step: white (a 256-entry table at i / 255 would read 0.498, black)."""
+
+    def grey_image():
+        image = bpy.data.images.new("Grey", 4, 4, float_buffer=True)
+        image.colorspace_settings.name = "Non-Color"
+        pixels = np.ones((4, 4, 4), np.float32)
+        pixels[..., :3] = 0.501
+        image.pixels.foreach_set(pixels.reshape(-1))
+        image.pack()
+        return image
+
+    scene = _textured_plane(grey_image)
+    tree, bsdf, image = _nodes()
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.interpolation = "CONSTANT"
+    stops = ramp.color_ramp.elements
+    stops[0].position, stops[0].color = 0.0, (0.0, 0.0, 0.0, 1.0)
+    stops[1].position, stops[1].color = 0.4995, (1.0, 1.0, 1.0, 1.0)
+    tree.links.new(image.outputs["Color"], _socket(ramp, "Fac"))
+    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, _ = _compare(tandem, cycles, "Constant Color Ramp")
+    assert cycles.mean() > 0.1  # the white side
+    assert np.abs(means - 1).max() < 0.01, means
+
+
+def test_a_divide_by_a_denormal_renders(tmp_path, rng):
+    """Math Divide by 1e-40 into the Roughness: a slope past float, kept at float's largest
+    (the roughness then clamps to 1, as in Cycles) rather than refused."""
+    scene = _textured_plane(_float_image(rng, 4, 4))
+    tree, bsdf, image = _nodes()
+    divide = _math_on("DIVIDE", 0, 1e-40)(tree, image.outputs["Color"])
+    tree.links.new(divide, bsdf.inputs["Roughness"])
+    render_to_pixels(scene, tmp_path / "tandem.exr")
+    assert not [m for level, m in session.LAST_REPORTS if level == "ERROR"]
+    assert session.LAST_STATS["samples"] == 32
 
 
 def test_colour_nodes_tandem_does_not_read_warn_and_use_the_input_s_value(tmp_path, rng):

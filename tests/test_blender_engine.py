@@ -131,8 +131,8 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     bsdf.inputs["Coat Weight"].default_value = 0.5
     bsdf.inputs["Anisotropic"].default_value = 0.3
     bsdf.inputs["Specular Tint"].default_value = (1.0, 0.5, 0.5, 1.0)
-    bump = material.node_tree.nodes.new("ShaderNodeBump")
-    material.node_tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    geometry = material.node_tree.nodes.new("ShaderNodeNewGeometry")  # its Normal: not read
+    material.node_tree.links.new(geometry.outputs["Normal"], bsdf.inputs["Normal"])
     scene.collection.objects.link(bpy.data.objects["Plane"].copy())  # a second user of the material
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     notes = [w for w in exported.warnings if "'Grey'" in w]
@@ -160,7 +160,7 @@ def test_unmodelled_principled_inputs_are_reported_once_per_material():
     bsdf.inputs["Coat Weight"].default_value = 0.0
     bsdf.inputs["Anisotropic"].default_value = 0.0
     bsdf.inputs["Specular Tint"].default_value = (1.0, 1.0, 1.0, 1.0)
-    material.node_tree.nodes.remove(bump)
+    material.node_tree.nodes.remove(geometry)
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert not [w for w in exported.warnings if "'Grey'" in w]
     bsdf.inputs["Metallic"].default_value = 0.0

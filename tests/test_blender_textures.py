@@ -495,9 +495,81 @@ def test_tangent_space_normal_map_matches_cycles(tmp_path, label, rotation, scal
     assert np.median(changed) > 0.05
 
 
+def _height_image(size=64):
+    """A float Non-Color image of heights: a smooth egg-crate, 3 by 2 bumps over the UVs."""
+    u, v = np.meshgrid((np.arange(size) + 0.5) / size, (np.arange(size) + 0.5) / size, indexing="xy")
+    height = 0.5 + 0.5 * np.sin(2 * np.pi * 3 * u) * np.sin(2 * np.pi * 2 * v)
+    image = bpy.data.images.new("Egg crate", size, size, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    pixels = np.ones((size, size, 4), np.float32)
+    pixels[..., :3] = height[..., None]
+    image.pixels.foreach_set(pixels.reshape(-1))
+    image.pack()
+    return image
+
+
+@pytest.mark.parametrize(
+    ("label", "invert", "strength", "metallic", "over_normal_map", "scale", "flipped"),
+    [
+        ("diffuse", False, 1.0, 0.0, False, (1.0, 1.0, 1.0), False),
+        ("inverted, strength 0.6", True, 0.6, 0.0, False, (1.0, 1.0, 1.0), False),
+        ("rough metal", False, 1.0, 1.0, False, (1.0, 1.0, 1.0), False),
+        ("over a normal map", False, 1.0, 0.0, True, (1.0, 1.0, 1.0), False),
+        ("stretched", False, 1.0, 0.0, False, (1.6, 0.8, 1.0), False),
+        ("back face", False, 1.0, 0.0, False, (1.0, 1.0, 1.0), True),
+    ],
+)
+def test_bump_node_matches_cycles(tmp_path, label, invert, strength, metallic, over_normal_map, scale, flipped):
+    """A plane whose Normal comes from a Bump node reading a float height image (Distance
+    0.08 m), under a point light off to the side: the shading follows the bumps' slopes as
+    in Cycles, inverted, at part strength, on rough metal, over a normal map, on a plane
+    stretched unevenly (the slope per metre changes, the heights per UV do not), and on
+    its back face (turned over, seen from above). Measured: means within 0.06 %, rough
+    metal 0.31 % (Cycles' forward differences a tenth of a pixel long bend the slope of
+    curved heights; on a constant slope it agrees within 0.04 %)."""
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(bsdf.inputs["Base Color"].links):
+        tree.links.remove(link)
+    bsdf.inputs["Metallic"].default_value = metallic
+    bsdf.inputs["Roughness"].default_value = 0.4
+    bsdf.distribution = "GGX"
+    image = tree.nodes.new("ShaderNodeTexImage")
+    image.image = _height_image()
+    bump = tree.nodes.new("ShaderNodeBump")
+    bump.invert = invert
+    bump.inputs["Strength"].default_value = strength
+    bump.inputs["Distance"].default_value = 0.08
+    tree.links.new(image.outputs["Color"], bump.inputs["Height"])
+    tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    if over_normal_map:
+        ripples = tree.nodes.new("ShaderNodeTexImage")
+        ripples.image = _normal_map_image()
+        normal_map = tree.nodes.new("ShaderNodeNormalMap")
+        tree.links.new(ripples.outputs["Color"], normal_map.inputs["Color"])
+        tree.links.new(normal_map.outputs["Normal"], bump.inputs["Normal"])
+    bpy.data.objects["Plane"].scale = scale
+    if flipped:
+        bpy.data.objects["Plane"].rotation_euler = (np.pi, 0.0, 0.0)
+    bpy.data.objects["Light"].location = (2.5, -1.5, 2.0)
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"bump, {label}")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.02 and np.percentile(relative, 95) < 0.06
+    # The bumps show: without them the plane is far smoother.
+    tree.links.remove(bsdf.inputs["Normal"].links[0])
+    scene.render.engine = "TANDEM"
+    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
+    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.05
+
+
 def test_unsupported_normal_inputs_warn_and_render(tmp_path):
-    """A Bump node or an object-space Normal Map on the Normal input is reported and left
-    out (the surface's own normal); a normal map on an n-gon, which MikkTSpace cannot
+    """A Geometry node's normal or an object-space Normal Map on the Normal input is
+    reported and left out (the surface's own normal); a normal map on an n-gon, which MikkTSpace cannot
     frame, is reported too; each render still completes."""
     scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
     material = bpy.data.materials["Textured"]
@@ -512,8 +584,8 @@ def test_unsupported_normal_inputs_warn_and_render(tmp_path):
         assert session.LAST_STATS["samples"] == SAMPLES
         return [m for level, m in session.LAST_REPORTS if level == "WARNING"]
 
-    bump = tree.nodes.new("ShaderNodeBump")
-    assert any("normal input from a 'Bump' node" in w for w in warnings_with(bump))
+    geometry = tree.nodes.new("ShaderNodeNewGeometry")
+    assert any("normal input from a 'Geometry' node" in w for w in warnings_with(geometry))
     image = tree.nodes.new("ShaderNodeTexImage")
     image.image = _normal_map_image()
     normal_map = tree.nodes.new("ShaderNodeNormalMap")

@@ -8,8 +8,8 @@ from render_inputs import make_job, render_image
 from test_factor_textures import LUMINANCE, f32, texel_centre_uvs
 from test_textures import quad, render
 
-# Cycles' Color Ramp table size (addon/export/colour_nodes.RAMP_TABLE_SIZE).
-RAMP_ENTRIES = 256
+# Entries of a Color Ramp table as Cycles makes it (RAMP_TABLE_SIZE + 1, colour_nodes.py).
+RAMP_ENTRIES = 257
 
 
 def affine(matrix, offset, low=None, high=None):
@@ -100,6 +100,13 @@ def test_the_base_colour_is_never_negative():
     colour = base_colour_of((0.2, 0.5, 0.9), [affine(np.eye(3), [-0.6] * 3)])
     assert colour[0] == 0.0 and colour[1] == 0.0
     np.testing.assert_allclose(colour[2], 0.3, rtol=1e-5)
+
+
+def test_a_nan_from_terms_past_float_takes_the_clamp_s_low_end():
+    """2 r - 2 g of texels at 3e38 is inf - inf: the step gives its clamp's low end (within
+    the bounds the plan reads), not NaN."""
+    colour = base_colour_of((3e38, 3e38, 3e38), [affine([[2.0, -2.0, 0.0]] * 3, [0.0] * 3, 0.25, 0.75)])
+    np.testing.assert_allclose(colour, [0.25] * 3, rtol=1e-6)
 
 
 def _left_out(alpha_texels, ops):

@@ -192,6 +192,8 @@ def test_uv_transforms_far_past_the_image_read_texels_of_it(extension):
         white = render(vertices, indices, samples=4)
         assert np.isfinite(image).all()
         assert (image <= 0.6 * white * (1 + 1e-5) + 1e-7).all()
+        if extension != "clip":  # texels of the image, not black (Clip is black out there)
+            assert (image >= 0.2 * white * (1 - 1e-5) - 1e-7).all()
 
 
 def test_texture_multiplies_the_base_color_and_rgba_pixels_are_accepted():

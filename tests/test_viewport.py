@@ -450,6 +450,25 @@ def test_a_normal_map_reads_tangents_and_its_image_is_followed(recorder):
     _assert_painting_rereads_no_mesh(session, rec, image, [0.7, 0.5, 0.9, 1.0])
 
 
+def test_a_bump_s_height_image_is_followed(recorder):
+    """A Bump node whose Height reads an image: the job gets the bump, and painting the
+    image reads the material again, no mesh."""
+    session, rec, image, grey = _textured_plane_session(recorder, "Heights", [0.5, 0.5, 0.5, 1.0])
+
+    def add_bump():
+        tree = grey.node_tree
+        node = tree.nodes.new("ShaderNodeTexImage")
+        node.image = image
+        bump = tree.nodes.new("ShaderNodeBump")
+        tree.links.new(node.outputs["Color"], bump.inputs["Height"])
+        tree.links.new(bump.outputs["Normal"], bsdf_of(grey).inputs["Normal"])
+
+    _assert_texture_added_reads_only_the_plane(session, rec, add_bump)
+    inputs = session.cache.job_inputs()
+    assert inputs["bump"]["texture"][session.cache.materials.names.index("Grey")] == 0
+    _assert_painting_rereads_no_mesh(session, rec, image, [0.7, 0.7, 0.7, 1.0])
+
+
 def test_light_and_world_changes_reexport_only_themselves(recorder):
     scene = scene_with_cube()
     session = ViewportSession()

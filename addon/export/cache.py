@@ -17,7 +17,7 @@ import numpy as np
 
 from . import _nothing_to_render
 from .changes import KINDS
-from .colour_nodes import image_chain
+from .colour_nodes import image_chain, incoming
 from .errors import ExportError
 from .lights import LightsExport, export_lights
 from .materials import TEXTURED_FACTORS, MaterialTable, _surface_node, surface_of
@@ -84,7 +84,8 @@ class CachedMaterialTable(MaterialTable):
 def _texture_images(material):
     """The names of the images Image Textures feed `material` with (through the colour and
     math nodes Tandem reads): on the Base Color, the textured factors, the Emission Color,
-    the normal map (through a Normal Map node's Color), or an Emission shader's Color."""
+    the normal map (through a Normal Map node's Color), a Bump's Height, or an Emission
+    shader's Color."""
     node = _surface_node(material)
     if node is None or node.type not in ("BSDF_PRINCIPLED", "EMISSION"):
         return set()
@@ -93,13 +94,18 @@ def _texture_images(material):
     else:
         sockets = [node.inputs.get(name) for name in ("Base Color", *TEXTURED_FACTORS, "Emission Color")]
         normal = node.inputs.get("Normal")
-        if normal is not None and normal.is_linked and normal.links[0].from_node.type == "NORMAL_MAP":
-            sockets.append(normal.links[0].from_node.inputs["Color"])
+        source = incoming(normal) if normal is not None else None
+        if source is not None and source.from_node.type == "BUMP":
+            sockets.append(source.from_node.inputs["Height"])
+            source = incoming(source.from_node.inputs["Normal"])
+        if source is not None and source.from_node.type == "NORMAL_MAP":
+            sockets.append(source.from_node.inputs["Color"])
     names = set()
     for socket in sockets:
-        if socket is None or not socket.is_linked:
+        link = incoming(socket) if socket is not None else None
+        if link is None:
             continue
-        link, ops = image_chain(socket.links[0])
+        link, ops = image_chain(link)
         source = link.from_node
         image = source.image if ops is not None else None
         if image is not None:

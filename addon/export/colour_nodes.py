@@ -14,9 +14,14 @@ Cycles converts it. The affine maps are taken from the node's formula itself, ev
 
 import numpy as np
 
-# Cycles' RAMP_TABLE_SIZE: the Color Ramp is evaluated at this many evenly spaced Fac
-# values (BKE_colorband_evaluate through ColorRamp.evaluate) and read between them.
+# Cycles' RAMP_TABLE_SIZE: the Color Ramp is evaluated at RAMP_TABLE_SIZE + 1 evenly
+# spaced Fac values, i / RAMP_TABLE_SIZE (colorramp_to_array, through ColorRamp.evaluate),
+# and read between them.
 RAMP_TABLE_SIZE = 256
+# Affine coefficients are kept within float (a Divide by a denormal, an extreme
+# Brightness/Contrast): saturated there they stay monotone, and the renderer's values
+# past float become 0 as Cycles' inf would make them useless anyway.
+FLOAT_MAX = float(np.finfo(np.float32).max)
 # Longest chain of nodes followed from an input back to its image (node trees have no
 # cycles; this only bounds the walk).
 MAX_CHAIN_NODES = 64
@@ -74,7 +79,11 @@ def _affine_step(evaluate, colour_input, low=None, high=None):
         matrix[np.arange(3), np.arange(3)] = at_one - at_zero
     else:
         matrix[:, 0] = at_one - at_zero
-    step = {"kind": "affine", "matrix": matrix, "offset": at_zero}
+    step = {
+        "kind": "affine",
+        "matrix": np.clip(np.nan_to_num(matrix), -FLOAT_MAX, FLOAT_MAX),
+        "offset": np.clip(np.nan_to_num(at_zero), -FLOAT_MAX, FLOAT_MAX),
+    }
     if low is not None:
         step["low"] = low
     if high is not None:
@@ -227,10 +236,18 @@ def _colour_ramp(node, output_name):
     if incoming(socket) is None:
         raise UnsupportedNodeError("no linked input")
     ramp = node.color_ramp
-    table = np.array([ramp.evaluate(i / (RAMP_TABLE_SIZE - 1)) for i in range(RAMP_TABLE_SIZE)], np.float64)
+    table = np.array([ramp.evaluate(i / RAMP_TABLE_SIZE) for i in range(RAMP_TABLE_SIZE + 1)], np.float64)
     values = table[:, :3] if output_name == "Color" else np.repeat(table[:, 3:4], 3, axis=1)
     step = {"kind": "ramp", "table": values, "interpolate": ramp.interpolation != "CONSTANT"}
     return _Walk(socket, False, [step])
+
+
+def _muted(node, output):
+    """A muted node passes the input its internal link joins to `output` on unchanged."""
+    through = next((internal for internal in node.internal_links if internal.to_socket == output), None)
+    if through is None or incoming(through.from_socket) is None:
+        raise UnsupportedNodeError("a muted node with nothing passed through")
+    return _Walk(through.from_socket, through.from_socket.type != "VALUE", [])
 
 
 def _step_through(node, output_name):
@@ -282,10 +299,10 @@ def incoming(socket):
 def image_chain(link):
     """(the link out of the Image Texture node, the texture ops in the order they apply)
     for the link into an input, through the colour and math nodes Tandem reads (and
-    reroutes); or (the link out of the first node it cannot read, None), muted nodes
-    included."""
+    reroutes, and muted nodes, which pass their input on); or (the link out of the first
+    node it cannot read, None)."""
     steps = []  # from the input back toward the image: each node's steps, then a conversion into it
-    for _ in range(MAX_CHAIN_NODES):
+    for _ in range(MAX_CHAIN_NODES):  # past that, as a node Tandem cannot read
         node = link.from_node
         if node.type == "TEX_IMAGE":
             ops = [step for node_steps in reversed(steps) for step in node_steps]
@@ -297,9 +314,7 @@ def image_chain(link):
             link = upstream
             continue
         try:
-            if node.mute:
-                raise UnsupportedNodeError("muted")
-            walk = _step_through(node, link.from_socket.identifier)
+            walk = _muted(node, link.from_socket) if node.mute else _step_through(node, link.from_socket.identifier)
         except UnsupportedNodeError:
             return link, None
         steps.append(walk.steps)

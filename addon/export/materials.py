@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .colour_nodes import incoming
 from .textures import TextureTable
 
 # Blender's default surface colour for objects without a material.
@@ -62,6 +63,11 @@ class SurfaceModel:
     normal_map_texture: int = -1
     normal_map_strength: float = 1.0
     tangent_map: str | None = None
+    # A Bump node on the Normal input (over the normal map where its Normal is one): the
+    # image its Height reads, Strength, and Distance (negative when inverted).
+    bump_texture: int = -1
+    bump_strength: float = 1.0
+    bump_distance: float = 0.0
 
 
 def _surface_node(material):
@@ -106,11 +112,11 @@ def _emission_surface(material, node, warnings, textures):
     reflected."""
     colour = node.inputs["Color"].default_value
     texture, uv_map = -1, None
-    if node.inputs["Color"].is_linked and textures is not None:
-        found = textures.image_texture(material, "Color", node.inputs["Color"].links[0], warnings)
+    if incoming(node.inputs["Color"]) is not None and textures is not None:
+        found = textures.image_texture(material, "Color", incoming(node.inputs["Color"]), warnings)
         if found is not None:
             (texture, uv_map), colour = found, (1.0, 1.0, 1.0)
-    elif node.inputs["Color"].is_linked:
+    elif incoming(node.inputs["Color"]) is not None:
         warnings.append(f"material '{material.name}': the Emission Color is linked; using its unlinked value")
     if node.inputs["Strength"].is_linked:
         warnings.append(f"material '{material.name}': the Emission Strength is linked; using its unlinked value")
@@ -163,22 +169,56 @@ def _normal_map(material, socket, textures, notes, warnings):
     node reading an Image Texture on the Normal input `socket`, or None for any other link
     (named in `notes`, what the material leaves out) or an unusable image (a warning)."""
     owner = f"material '{material.name}'"
-    node = socket.links[0].from_node
+    node = incoming(socket).from_node
     if node.type != "NORMAL_MAP" or node.space != "TANGENT":
         what = f"a '{node.name}' node" if node.type != "NORMAL_MAP" else f"a Normal Map in {node.space.lower()} space"
         notes.append(f"normal input from {what}")
         return None
     color = node.inputs["Color"]
-    if not color.is_linked:
+    if incoming(color) is None:
         notes.append("a Normal Map without an image on its Color")
         return None
-    found = textures.image_texture(material, "Normal Map Color", color.links[0], warnings)
+    found = textures.image_texture(material, "Normal Map Color", incoming(color), warnings)
     if found is None:
         return None
     strength = node.inputs["Strength"]
     if strength.is_linked:
         warnings.append(f"{owner}: the Normal Map's Strength is linked; using its unlinked value")
     return found[0], min(max(float(strength.default_value), 0.0), 10.0), node.uv_map, found[1]
+
+
+def _bump(material, node, textures, warnings):
+    """(texture index, Strength, Distance (negative when inverted), image UV map) of a Bump
+    node whose Height reads an Image Texture, or None: an unlinked Height (no slope, no
+    bump) or one Tandem cannot read (a warning). Its Filter Width only sets how far apart
+    Cycles takes its finite differences; Tandem takes their limit, the UV derivative."""
+    owner = f"material '{material.name}'"
+    height = incoming(node.inputs["Height"])
+    if height is None:
+        return None
+    found = textures.image_texture(material, "Bump Height", height, warnings)
+    if found is None:
+        return None
+    for name in ("Strength", "Distance"):
+        if incoming(node.inputs[name]) is not None:
+            warnings.append(f"{owner}: the Bump's {name} is linked; using its unlinked value")
+    distance = float(node.inputs["Distance"].default_value)
+    return found[0], _unit(node.inputs["Strength"].default_value), -distance if node.invert else distance, found[1]
+
+
+def _normal_input(material, socket, textures, notes, warnings):
+    """(normal map, bump) on the Normal input `socket`: _normal_map's and _bump's results
+    (each None where absent), a Bump's own Normal input read as the Normal input is."""
+    link = incoming(socket)
+    if link is None:
+        return None, None
+    if link.from_node.type != "BUMP":
+        return _normal_map(material, socket, textures, notes, warnings), None
+    bump_node = link.from_node
+    bump = _bump(material, bump_node, textures, warnings)
+    under = bump_node.inputs["Normal"]
+    normal_map = _normal_map(material, under, textures, notes, warnings) if incoming(under) is not None else None
+    return normal_map, bump
 
 
 def _one_map(maps, owner, readers, warnings):
@@ -231,7 +271,8 @@ def surface_of(material, warnings, textures=None):
             roughness=_unit(material.roughness),
         )
     notes = [label for name, neutral, label in UNMODELLED_INPUTS if _differs(node.inputs.get(name), neutral)]
-    linked = [name for name in VALUE_INPUTS if node.inputs[name].is_linked]
+    # A muted link leaves its input at the unlinked value, as Cycles reads it.
+    linked = [name for name in VALUE_INPUTS if incoming(node.inputs[name]) is not None]
     values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
     base_color = tuple(values["Base Color"][:3])
     texture_of = {}  # input name -> texture index
@@ -240,19 +281,18 @@ def surface_of(material, warnings, textures=None):
         if name not in linked or textures is None:
             continue
         linked.remove(name)  # the texture table says what it cannot read
-        found = textures.image_texture(material, name, node.inputs[name].links[0], warnings)
+        found = textures.image_texture(material, name, incoming(node.inputs[name]), warnings)
         if found is not None:
             texture_of[name] = found[0]
             uv_maps.append(found[1])
-    normal_map = None
+    normal_map = bump = None
     normal = node.inputs.get("Normal")
-    if normal is not None and normal.is_linked:
+    if normal is not None and incoming(normal) is not None:
         if textures is None:
             notes.append("normal input")
         else:
-            normal_map = _normal_map(material, normal, textures, notes, warnings)
-            if normal_map is not None:
-                uv_maps.append(normal_map[3])
+            normal_map, bump = _normal_input(material, normal, textures, notes, warnings)
+            uv_maps.extend(found[3] for found in (normal_map, bump) if found is not None)
     uv_map = _one_map(uv_maps, f"material '{material.name}'", "its textures read", warnings)
     if "Base Color" in texture_of:
         base_color = (1.0, 1.0, 1.0)
@@ -283,6 +323,9 @@ def surface_of(material, warnings, textures=None):
         normal_map_texture=normal_map[0] if normal_map else -1,
         normal_map_strength=normal_map[1] if normal_map else 1.0,
         tangent_map=normal_map[2] if normal_map else None,
+        bump_texture=bump[0] if bump else -1,
+        bump_strength=bump[1] if bump else 1.0,
+        bump_distance=bump[2] if bump else 0.0,
         metallic=metallic,
         transmission=transmission,
         ior=min(max(float(values["IOR"]), 1.0), 1000.0),
@@ -373,6 +416,12 @@ class MaterialTable:
                 key: np.array([getattr(s, f"{key}_texture") for s in self.surfaces], np.int32)
                 for key in TEXTURED_FACTORS.values()
             }
+            if any(s.bump_texture >= 0 for s in self.surfaces):
+                arrays["bump"] = {
+                    "texture": np.array([s.bump_texture for s in self.surfaces], np.int32),
+                    "strength": column("bump_strength"),
+                    "distance": column("bump_distance"),
+                }
             if any(s.normal_map_texture >= 0 for s in self.surfaces):
                 arrays["normal_map"] = {
                     "texture": np.array([s.normal_map_texture for s in self.surfaces], np.int32),

@@ -196,7 +196,7 @@ def _texture_coordinates(node, owner, warnings):
         if source.type == "MAPPING":
             affine, socket = _mapping_affine(source, owner, warnings), source.inputs["Vector"]
         else:
-            linked = [s for s in source.inputs[:2] if incoming(s) is not None]
+            linked = [s for s in source.inputs[:2] if s.enabled and incoming(s) is not None]
             if len(linked) == 2:
                 warnings.append(
                     f"{owner}: texture coordinates through a Vector Math node with both vectors linked are not "
@@ -208,6 +208,11 @@ def _texture_coordinates(node, owner, warnings):
         if affine is None:
             return "", None
         transform = transform @ affine
+    else:
+        warnings.append(
+            f"{owner}: texture coordinates through more than {MAX_COORDINATE_NODES} nodes, using the UV map"
+        )
+        return "", None
     # The image reads x and y; the UV's z is 0.
     uv_transform = transform[:2][:, [0, 1, 3]]
     if np.array_equal(uv_transform, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])):

@@ -245,6 +245,7 @@ struct MaterialInputs {
     nb::handle textures, base_color_texture, corner_uvs;  // image textures on the base colour
     nb::handle factor_textures, emission_texture;         // and on Roughness, Metallic, Alpha, Emission
     nb::handle normal_map, corner_tangents;               // tangent-space normal maps
+    nb::handle bump;                                      // Bump nodes' heights
 };
 
 // Options of the tracer proper: strategy and which secondary ray types to trace.
@@ -514,6 +515,70 @@ void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingIn
         }
         shading.corner_tangents[c] = t;
         shading.corner_bitangents[c] = b;
+    }
+}
+
+// `bump`: {"texture": (M,) indices (-1: none), "strength": (M,) in [0, 1], default 1,
+// "distance": (M,), default 0}, with corner_uvs; the surface derivatives along the UVs
+// (ShadingInputs::surface_du, surface_dv) come from the scene's triangles and those UVs.
+void read_bumps(const MaterialInputs& in, const Scene& scene, ShadingInputs& shading) {
+    if (!nb::isinstance<nb::dict>(in.bump)) {
+        fail("bump must be a dict with 'texture' (M,) indices and optional 'strength' and 'distance' (M,)");
+    }
+    const nb::dict bumps = nb::borrow<nb::dict>(in.bump);
+    for (const auto& [key, value] : bumps) {
+        const std::string name = nb::isinstance<nb::str>(key) ? nb::cast<std::string>(key) : std::string();
+        if (name != "texture" && name != "strength" && name != "distance") {
+            fail("bump keys must be 'texture', 'strength' or 'distance', got " + nb::cast<std::string>(nb::repr(key)));
+        }
+    }
+    if (!bumps.contains("texture")) fail("bump needs 'texture', (M,) texture indices");
+    read_texture_indices(bumps["texture"], "bump['texture']", shading, &Material::bump_texture);
+    const std::size_t count = shading.materials.size();
+    if (bumps.contains("strength")) {
+        const std::vector<float> strength = float_per_row(bumps["strength"], "bump['strength']", count);
+        for (std::size_t m = 0; m < count; ++m) {
+            // Blender's Strength socket is a factor in [0, 1].
+            if (!(strength[m] >= 0.0f && strength[m] <= 1.0f)) {
+                fail("bump['strength'][" + std::to_string(m) + "] must lie in [0, 1]");
+            }
+            shading.materials[m].bump_strength = strength[m];
+        }
+    }
+    if (bumps.contains("distance")) {
+        const std::vector<float> distance = float_per_row(bumps["distance"], "bump['distance']", count);
+        for (std::size_t m = 0; m < count; ++m) {
+            if (!std::isfinite(distance[m])) fail("bump['distance'][" + std::to_string(m) + "] must be finite");
+            shading.materials[m].bump_distance = distance[m];
+        }
+    }
+    const bool bumped = std::any_of(shading.materials.begin(), shading.materials.end(),
+                                    [](const Material& m) { return m.bump_texture >= 0; });
+    if (!bumped) return;
+    if (shading.corner_uvs.empty()) fail("a material with a bump needs corner_uvs (3T, 2)");
+    const std::span<const Vec3f> vertices = scene.vertices();
+    const std::span<const std::uint32_t> indices = scene.indices();
+    const std::size_t triangles = scene.triangle_count();
+    shading.surface_du.assign(triangles, Vec3f(0.0f));
+    shading.surface_dv.assign(triangles, Vec3f(0.0f));
+    for (std::size_t t = 0; t < triangles; ++t) {
+        const auto widen = [](const Vec3f& p) { return std::array<double, 3>{p.x, p.y, p.z}; };
+        const auto p0 = widen(vertices[indices[3 * t]]), p1 = widen(vertices[indices[3 * t + 1]]),
+                   p2 = widen(vertices[indices[3 * t + 2]]);
+        const float* uv = &shading.corner_uvs[6 * t];
+        const double du1 = double(uv[2]) - uv[0], dv1 = double(uv[3]) - uv[1];
+        const double du2 = double(uv[4]) - uv[0], dv2 = double(uv[5]) - uv[1];
+        const double det = du1 * dv2 - du2 * dv1;
+        if (!(det != 0.0) || !std::isfinite(det)) continue;  // UVs of no area: no slope to follow
+        Vec3f pu, pv;
+        for (int a = 0; a < 3; ++a) {
+            const double e1 = p1[a] - p0[a], e2 = p2[a] - p0[a];
+            pu[a] = static_cast<float>((e1 * dv2 - e2 * dv1) / det);
+            pv[a] = static_cast<float>((e2 * du1 - e1 * du2) / det);
+        }
+        if (!all_finite(pu) || !all_finite(pv)) continue;
+        shading.surface_du[t] = pu;
+        shading.surface_dv[t] = pv;
     }
 }
 
@@ -806,6 +871,7 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
     }
     read_material_inputs(material_inputs, shading.materials);
     read_texture_inputs(material_inputs, scene.scene->triangle_count(), shading);
+    if (!material_inputs.bump.is_none()) read_bumps(material_inputs, *scene.scene, shading);
     std::size_t tri_rows = 0;
     shading.triangle_material =
         index_rows(triangle_material, "triangle_material", 1, tri_rows, material_count, "material count");
@@ -1121,7 +1187,7 @@ NB_MODULE(tandem_core, m) {
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
                 nb::handle bump_map_correction, nb::handle factor_textures, nb::handle emission_texture,
                 nb::handle normal_map,
-                nb::handle corner_tangents, std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                nb::handle corner_tangents, nb::handle bump, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
@@ -1131,7 +1197,7 @@ NB_MODULE(tandem_core, m) {
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
                       specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs,
-                      factor_textures, emission_texture, normal_map, corner_tangents},
+                      factor_textures, emission_texture, normal_map, corner_tangents, bump},
                      triangle_material, lights, world_color, corner_normals, terminator_offset, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -1146,7 +1212,7 @@ NB_MODULE(tandem_core, m) {
              "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
              "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "emission_texture"_a = nb::none(),
              "normal_map"_a = nb::none(),
-             "corner_tangents"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "corner_tangents"_a = nb::none(), "bump"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -1161,11 +1227,16 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Emission Sampling; off: only rays that hit them see them) (M,), bump_map_correction (bools, default all: "
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
-             "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest', 'colorspace': 'linear'|'srgb'}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
+             "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest', 'colorspace': 'linear'|'srgb', "
+             "'uv_transform': 2 x 3 affine map of the UV, 'ops': the colour and math nodes after the image, a list of "
+             "{'kind': 'affine', 'matrix', 'offset', 'low', 'high'} | {'kind': 'grey'} | {'kind': 'ramp', 'table', "
+             "'interpolate'}}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
              "'metallic', 'transmission', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
              "emission_texture (M,) indices (the texture multiplies emission at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
-             "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
+             "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), bump ({'texture': (M,) "
+             "indices, 'strength': (M,) in [0, 1], 'distance': (M,), negative for Invert}: Blender's Bump node on the Normal "
+             "input, over the normal map), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "
              "facet's plane start from the round surface its corner_normals describe; default none). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

@@ -311,7 +311,7 @@ void Integrator::shade_wave(const Wave& wave, std::vector<float>& accum, TileScr
         const bool from_back = dot(n, d) > 0.0f;
         if (from_back) n = -n;  // the side the ray arrives from
         const Vec3f ns = shading_.surface_normal(m, prim, hit.u, hit.v, n, from_back);
-        const Vec3f smooth = m.normal_map_texture >= 0 ? shading_.shading_normal(prim, hit.u, hit.v, n) : ns;
+        const Vec3f smooth = m.perturbs_normal() ? shading_.shading_normal(prim, hit.u, hit.v, n) : ns;
         const Vec3f p = scene_.surface_point(prim, hit.u, hit.v);
         const Vec3f base = shading_.base_color(m, prim, hit.u, hit.v);
         RoughLobes lobes;

@@ -10,6 +10,51 @@ Material ShadingInputs::material_at(const Material& m, std::uint32_t prim, float
         [&](std::int32_t texture) { return textures[static_cast<std::size_t>(texture)].sample(tu, tv); });
 }
 
+Vec3f ShadingInputs::perturbed_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
+                                      bool backfacing) const {
+    const Vec3f n = m.normal_map_texture >= 0 && !corner_tangents.empty()
+                        ? mapped_normal(m, prim, u, v, facing, backfacing)
+                        : shading_normal(prim, u, v, facing);
+    if (m.bump_texture < 0 || surface_du.empty()) return n;
+    // On a back face the bump acts on the front's normal and its result is negated, as the
+    // normal map's (Cycles negates dPdu and dPdv there, so its heights' differences, taken
+    // along them, change sign with the normal: the bump seen from behind).
+    if (!backfacing) return bumped_normal(m, prim, u, v, n);
+    return -bumped_normal(m, prim, u, v, -n);
+}
+
+// Cycles' Bump node (svm_node_set_bump): with Rx = dPdy x N, Ry = N x dPdx and det =
+// dPdx . Rx, the normal |det| N - distance sign(det) (h_x Rx + h_y Ry), where h_x and h_y
+// are the height's changes along the surface differentials dPdx and dPdy. Cycles takes
+// those from the ray's footprint; the result is the same for any two directions in the
+// triangle's plane (both terms change by the same determinant), so Tandem takes the
+// derivatives along u and v of the UVs, where the heights' changes are their UV
+// derivatives: the limit Cycles' finite differences, a tenth of a pixel apart, approach.
+Vec3f ShadingInputs::bumped_normal(const Material& m, std::uint32_t prim, float u, float v,
+                                   const Vec3f& normal) const {
+    const Vec3f& du = surface_du[prim];
+    const Vec3f& dv = surface_dv[prim];
+    const Vec3f zero(0.0f);
+    if (du == zero && dv == zero) return normal;
+    float tu, tv;
+    texture_uv(prim, u, v, tu, tv);
+    const Texture& height = textures[static_cast<std::size_t>(m.bump_texture)];
+    const double step = height.derivative_step();
+    const double at = height.scalar_at(tu, tv);
+    const auto h_u = static_cast<float>((height.scalar_at(tu + step, tv) - at) / step);
+    const auto h_v = static_cast<float>((height.scalar_at(tu, tv + step) - at) / step);
+    const Vec3f rx = cross(dv, normal);
+    const Vec3f ry = cross(normal, du);
+    const float det = dot(du, rx);
+    const float sign = det < 0.0f ? -1.0f : 1.0f;
+    const Vec3f tilted = normal * std::fabs(det) - (rx * h_u + ry * h_v) * (m.bump_distance * sign);
+    const float length2 = dot(tilted, tilted);
+    if (!(length2 > 0.0f) || !std::isfinite(length2)) return normal;
+    const Vec3f out = tilted * (1.0f / std::sqrt(length2));
+    const Vec3f mixed = normalize(out * m.bump_strength + normal * (1.0f - m.bump_strength));
+    return all_finite(mixed) && dot(mixed, mixed) > 0.0f ? mixed : normal;
+}
+
 Vec3f ShadingInputs::mapped_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
                                    bool backfacing) const {
     const std::size_t i = 3 * static_cast<std::size_t>(prim);

@@ -54,6 +54,12 @@ struct Material {
     // reads (an index into ShadingInputs::textures, or -1) and its Strength.
     std::int32_t normal_map_texture = -1;
     float normal_map_strength = 1.0f;
+    // A Bump node on the Normal input (over the normal map, where its Normal is one): the
+    // image its Height reads (an index into ShadingInputs::textures, or -1), its Strength
+    // in [0, 1] and its Distance (negated by Invert), in world units per unit of height.
+    std::int32_t bump_texture = -1;
+    float bump_strength = 1.0f;
+    float bump_distance = 0.0f;
     // Cycles' Bump Map Correction (on by default): the specular lobes take a shading normal
     // turned toward the geometric one where their mirror image of the view would leave
     // the surface too low (valid_specular_normal); the diffuse base keeps it as it is.
@@ -100,6 +106,8 @@ struct Material {
         return dot(n, wi) > 0.0f ? n : ng;
     }
     bool is_sampled_emitter() const { return emission_sampled && is_emissive(); }
+    // A normal map or a bump turns the shading normal away from the interpolated one.
+    bool perturbs_normal() const { return normal_map_texture >= 0 || bump_texture >= 0; }
     // Whether an input is read from an image at each hit (so this material's values and
     // the predicates above hold only once ShadingInputs::material_at has read them).
     bool has_factor_textures() const {
@@ -137,6 +145,10 @@ struct ShadingInputs {
     // none to give): the normal map is left out there.
     std::vector<Vec3f> corner_tangents;
     std::vector<Vec3f> corner_bitangents;
+    // Per triangle, the world-space derivatives of its points along u and along v of its
+    // UVs (where a bump's heights change), or empty: only given when a material has a
+    // bump. Zero for a triangle whose UVs span no area.
+    std::vector<Vec3f> surface_du, surface_dv;
     // Per triangle, its object's shadow terminator Geometry Offset (terminator.h; Cycles'
     // default 0.1), or empty: 0, no lift, as for flat shading.
     std::vector<float> terminator_offset;
@@ -153,7 +165,7 @@ struct ShadingInputs {
         for (Material& m : materials) {
             m.prepare();
             for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.transmission_texture, m.alpha_texture,
-                                         m.emission_texture}) {
+                                         m.emission_texture, m.bump_texture}) {
                 if (t >= 0) on_a_factor[static_cast<std::size_t>(t)] = true;
             }
         }
@@ -233,15 +245,16 @@ struct ShadingInputs {
     // whether that is the triangle's back: the interpolated normal turned to that side
     // (shading_normal), or where `m` has a normal map, the map's normal about it, turned
     // as the triangle is (Cycles: negated on back faces, not per direction).
+    // With a bump, that normal (or the map's) tilted by the slope of its heights.
     Vec3f surface_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
                          bool backfacing) const {
-        if (m.normal_map_texture < 0 || corner_tangents.empty()) return shading_normal(prim, u, v, facing);
-        return mapped_normal(m, prim, u, v, facing, backfacing);
+        if (!m.perturbs_normal()) return shading_normal(prim, u, v, facing);
+        return perturbed_normal(m, prim, u, v, facing, backfacing);
     }
 
-    // surface_normal's normal map (out of line, shading.cpp, as material_at).
-    Vec3f mapped_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
-                        bool backfacing) const;
+    // surface_normal's normal map and bump (out of line, shading.cpp, as material_at).
+    Vec3f perturbed_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
+                           bool backfacing) const;
 
     // The shading normal at barycentrics (u, v), turned to the side of `facing`.
     Vec3f shading_normal(std::uint32_t prim, float u, float v, const Vec3f& facing) const {
@@ -253,6 +266,10 @@ struct ShadingInputs {
     }
 
 private:
+    Vec3f mapped_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
+                        bool backfacing) const;
+    Vec3f bumped_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& normal) const;
+
     // `m` with each textured factor set to value(texture index), in the order roughness,
     // metallic, transmission, alpha, and its emission times color(texture index) where that is textured;
     // the result has no such textures and is prepared.

@@ -106,9 +106,24 @@ struct Texture {
     float scalar(float u, float v) const { return to_scalar(sample(u, v)); }
 
     // The value at (u, v): the image's, then the ops'.
-    Vec3f sample(float u, float v) const {
+    Vec3f sample(float u, float v) const { return sample_at(u, v); }
+    Vec3f sample_at(double u, double v) const {
         const Vec3f c = lookup(u, v);
         return ops.empty() ? c : apply_texture_ops(ops, c);
+    }
+    // scalar() at UVs in double, where a bump's small steps stay exact.
+    float scalar_at(double u, double v) const { return to_scalar(sample_at(u, v)); }
+
+    // A UV step for derivatives of the value: a sixteenth of a texel after the UV
+    // transform, so a bilinear image's slope is that of the cell the point lies in.
+    double derivative_step() const {
+        constexpr double kStepsPerTexel = 16.0;
+        double stretch = 1.0;
+        if (uv_transformed) {
+            stretch = std::max({stretch, std::fabs(uv_transform[0]) + std::fabs(uv_transform[1]),
+                                std::fabs(uv_transform[3]) + std::fabs(uv_transform[4])});
+        }
+        return 1.0 / (kStepsPerTexel * std::max(width, height) * stretch);
     }
 
     static float srgb_to_linear(float c) {
@@ -135,9 +150,9 @@ struct Texture {
     }
 
     // The image's decoded value at (u, v).
-    Vec3f lookup(float u, float v) const {
+    Vec3f lookup(double u, double v) const {
         if (texels.empty()) return {0.0f, 0.0f, 0.0f};
-        double fu = static_cast<double>(u), fv = static_cast<double>(v);
+        double fu = u, fv = v;
         if (uv_transformed) {
             const double x = uv_transform[0] * fu + uv_transform[1] * fv + uv_transform[2];
             fv = uv_transform[3] * fu + uv_transform[4] * fv + uv_transform[5];

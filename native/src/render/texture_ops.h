@@ -128,9 +128,11 @@ struct TextureOp {
 private:
     // Row r of the affine step at (x, y, z), clamped: the one expression apply() and
     // bound() both evaluate.
+    // A NaN (inf - inf from terms past float) becomes `low`: within the bounds, whose ends
+    // then lie past float themselves unless `low` is finite.
     float row(int r, float x, float y, float z) const {
         const float v = matrix[3 * r] * x + matrix[3 * r + 1] * y + matrix[3 * r + 2] * z + offset[r];
-        return std::min(std::max(v, low), high);
+        return std::min(std::max(low, v), high);
     }
 };
 
