@@ -4,7 +4,7 @@ RenderJob's texture `ops` apply to each looked-up value (native/src/render/textu
 Each node Tandem reads has one linked input on the way to the image and its others
 unlinked, and is then, as Cycles computes it (svm_color_util.h, svm_math_util.h,
 svm_ramp_util.h), an affine map of that input, clamped where the node clamps, or for the
-Color Ramp its 256-entry table: Mix (Mix, Add, Multiply, Subtract, Screen, Divide, Linear
+Color Ramp its 257-entry table: Mix (Mix, Add, Multiply, Subtract, Screen, Divide, Linear
 Light on colours; Mix on floats), the legacy MixRGB, Invert, Math (Add, Subtract,
 Multiply, Divide, Multiply Add), Brightness/Contrast, Separate Color (RGB), Clamp and
 Color Ramp. A colour entering a float socket becomes its luminance (a "grey" step), as
