@@ -91,6 +91,7 @@ def render_frame(engine, depsgraph):
         terminator_offset=exported.mesh.terminator_offset,
         corner_uvs=exported.mesh.corner_uvs,
         corner_tangents=exported.mesh.corner_tangents,
+        corner_coords=exported.mesh.corner_coords,
         samples=settings.samples,
         time_limit=settings.time_limit,
         noise_threshold=settings.noise_threshold,

@@ -210,6 +210,43 @@ def test_mapping_and_vector_math_on_texture_coordinates_match_cycles(tmp_path, r
         assert hues(tandem).std(axis=0).max() < 0.1 * hues(plain).std(axis=0).max()
 
 
+@pytest.mark.parametrize("output", ["Generated", "Object"])
+def test_generated_and_object_coordinates_match_cycles(tmp_path, rng, output):
+    """An image read at Texture Coordinate's Generated (the mesh's bounds mapped to 0..1)
+    or Object coordinates (its own space, tiled by the Repeat extension), through a
+    Mapping, on a plane whose mesh is off-centre and whose object is turned and scaled:
+    the image lies where Cycles puts it."""
+    scene = _textured_plane(_float_image(rng, 6, 5))
+    plane = bpy.data.objects["Plane"]
+    for vertex, co in zip(
+        plane.data.vertices, [(-1.5, -2.5, 0), (2.5, -2.5, 0), (2.5, 1.5, 0), (-1.5, 1.5, 0)], strict=True
+    ):
+        vertex.co = co
+    plane.location = (-0.5, 0.5, 0.0)
+    plane.rotation_euler = (0.0, 0.0, 0.3)
+    plane.scale = (1.1, 0.9, 1.0)
+    tree = bpy.data.materials["Textured"].node_tree
+    image_node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.4)
+    mapping.inputs["Scale"].default_value = (1.5, 1.2, 1.0)
+    tree.links.new(coordinates.outputs[output], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], image_node.inputs["Vector"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"{output} coordinates")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.02 and np.percentile(relative, 95) < 0.1
+    # The coordinates matter: through the other kind the image lies elsewhere (the UVs
+    # span the quad as its Generated coordinates do).
+    scene.render.engine = "TANDEM"
+    tree.links.new(coordinates.outputs["Object" if output == "Generated" else "Generated"], mapping.inputs["Vector"])
+    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
+    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.1
+
+
 def test_uv_map_node_selects_the_named_map(tmp_path, rng):
     scene = _textured_plane(_float_image(rng, 4, 4), uv_map="Tiled", second_uv_scale=3.0)
     tandem, cycles, warnings = _both(scene, tmp_path)
@@ -231,11 +268,11 @@ def test_unsupported_texture_setups_warn_once_and_render(tmp_path):
     node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
     node.interpolation = "Cubic"
     coordinates = tree.nodes.new("ShaderNodeTexCoord")
-    tree.links.new(coordinates.outputs["Generated"], node.inputs["Vector"])
+    tree.links.new(coordinates.outputs["Camera"], node.inputs["Vector"])
     render_to_pixels(scene, tmp_path / "tandem.exr")
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
     assert any("interpolation 'Cubic'" in w for w in warnings)
-    assert any("'Texture Coordinate' node" in w for w in warnings)
+    assert any("Texture Coordinate's Camera are not supported" in w for w in warnings)
     assert session.LAST_STATS["samples"] == SAMPLES
 
     # A procedural texture on the Base Color: its unlinked value, with a warning.

@@ -127,7 +127,6 @@ def test_a_bump_over_a_normal_map_tilts_the_mapped_normal():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"bump": {"texture": np.array([0], np.int32)}}, r"needs corner_uvs"),
         ({"bump": {"height": np.array([0], np.int32)}}, r"keys must be 'texture', 'strength' or 'distance'"),
         ({"bump": {"distance": f32([1.0])}}, r"needs 'texture'"),
         ({"bump": np.array([0], np.int32)}, "must be a dict"),

@@ -145,8 +145,14 @@ def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offse
     assert np.abs(ratio - expected).mean() < (0.015 if interpolation == "closest" else 0.003)  # measured: 0.0009
 
 
-def test_uv_transform_reads_the_image_where_transformed_uvs_would(rng):
-    """A texture's uv_transform (the Mapping and Vector Math nodes before the image) reads
+def affine_of(uv_map):
+    """The 3 x 4 texture transform of a 2 x 3 map of (u, v, 1) (z passed through)."""
+    m = np.asarray(uv_map, np.float64)
+    return np.array([[m[0, 0], m[0, 1], 0, m[0, 2]], [m[1, 0], m[1, 1], 0, m[1, 2]], [0, 0, 1, 0]])
+
+
+def test_a_transform_reads_the_image_where_transformed_uvs_would(rng):
+    """A texture's transform (the Mapping and Vector Math nodes before the image) reads
     each point where corner UVs carrying the same affine map would: UVs interpolate
     linearly across a triangle, so mapping before or after agrees to float rounding."""
     texels = rng.uniform(0.05, 1.0, (5, 7, 3)).astype(np.float32)
@@ -159,7 +165,7 @@ def test_uv_transform_reads_the_image_where_transformed_uvs_would(rng):
         mapped = render(
             vertices,
             indices,
-            textures=[{"pixels": texels, "extension": extension, "uv_transform": transform}],
+            textures=[{"pixels": texels, "extension": extension, "transform": affine_of(transform)}],
             base_color_texture=np.array([0], np.int32),
             corner_uvs=uvs,
         )
@@ -174,6 +180,26 @@ def test_uv_transform_reads_the_image_where_transformed_uvs_would(rng):
         np.testing.assert_allclose(mapped, premapped, rtol=1e-4, atol=1e-6, err_msg=extension)
 
 
+def test_a_texture_of_corner_coordinates_reads_their_transformed_point(rng):
+    """Source "coordinates": the texture reads corner_coords (Blender's Generated or Object)
+    through its 3 x 4 transform; coordinates (2u, 5, v) taken to (u, v) read the image as
+    the UVs do."""
+    texels = rng.uniform(0.05, 1.0, (5, 7, 3)).astype(np.float32)
+    vertices, indices, uvs = quad()
+    coords = np.stack([2.0 * uvs[:, 0], np.full(len(uvs), 5.0), uvs[:, 1]], axis=1).astype(np.float32)
+    transform = np.array([[0.5, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]])
+    base = {"base_color_texture": np.array([0], np.int32)}
+    from_coords = render(
+        vertices,
+        indices,
+        textures=[{"pixels": texels, "source": "coordinates", "transform": transform}],
+        corner_coords=coords,
+        **base,
+    )
+    from_uvs = render(vertices, indices, textures=[{"pixels": texels}], corner_uvs=uvs, **base)
+    np.testing.assert_allclose(from_coords, from_uvs, rtol=1e-5, atol=1e-7)
+
+
 @pytest.mark.parametrize("extension", ["repeat", "mirror", "extend", "clip"])
 def test_uv_transforms_far_past_the_image_read_texels_of_it(extension):
     """Mapped coordinates of 1e30 and beyond float (Extend clamps them before the texel
@@ -185,7 +211,9 @@ def test_uv_transforms_far_past_the_image_read_texels_of_it(extension):
             vertices,
             indices,
             samples=4,
-            textures=[{"pixels": pixels, "extension": extension, "uv_transform": [[scale, 0, 0], [0, scale, 0]]}],
+            textures=[
+                {"pixels": pixels, "extension": extension, "transform": affine_of([[scale, 0, 0], [0, scale, 0]])}
+            ],
             base_color_texture=np.array([0], np.int32),
             corner_uvs=uvs,
         )
@@ -235,17 +263,27 @@ def test_materials_without_a_texture_need_no_uvs():
         ),
         ({"textures": [np.ones((2, 2, 3), np.float32)]}, "must be a dict"),
         (
-            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "uv_transform": np.eye(3)}]},
-            r"\['uv_transform'\] must be a 2 x 3 affine map",
+            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "transform": np.eye(3)}]},
+            r"\['transform'\] must be a 3 x 4 affine map",
         ),
         (
-            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "uv_transform": [[np.inf, 0, 0], [0, 1, 0]]}]},
-            r"\['uv_transform'\] must be finite",
+            {
+                "textures": [
+                    {"pixels": np.ones((2, 2, 3), np.float32), "transform": affine_of([[np.inf, 0, 0], [0, 1, 0]])}
+                ]
+            },
+            r"\['transform'\] must be finite",
+        ),
+        (
+            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "source": "generated"}]},
+            r"\['source'\] must be 'uv' or 'coordinates'",
         ),
         ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "colorspace": "aces"}]}, "'linear' or 'srgb'"),
         ({"base_color_texture": np.array([0], np.int32)}, "index into textures"),
         ({"corner_uvs": np.zeros((5, 2), np.float32)}, "3 rows per triangle"),
         ({"corner_uvs": np.full((6, 2), np.inf, np.float32)}, "not finite"),
+        ({"corner_coords": np.zeros((5, 3), np.float32)}, "corner_coords must have 3 rows per triangle"),
+        ({"corner_coords": np.full((6, 3), np.nan, np.float32)}, "corner_coords row 0 is not finite"),
     ],
 )
 def test_bad_texture_input_raises_value_error(kwargs, message):

@@ -62,7 +62,8 @@ class CachedMaterialTable(MaterialTable):
 
     def refresh(self, material):
         """Reads `material` again if the table has it. Returns None if it has not, else
-        whether the UV map its textures read, or its normal map's tangents, changed."""
+        whether the UV map its textures read, its normal map's tangents, or the corner
+        coordinates its textures read changed."""
         key = self.key_of(material)
         index = self._index.get(key)
         if index is None:
@@ -70,7 +71,11 @@ class CachedMaterialTable(MaterialTable):
         before = self.surfaces[index]
         self._read(index, key, material)
         after = self.surfaces[index]
-        return (after.uv_map, after.tangent_map) != (before.uv_map, before.tangent_map)
+        return (after.uv_map, after.tangent_map, after.coordinates) != (
+            before.uv_map,
+            before.tangent_map,
+            before.coordinates,
+        )
 
     def uses_images(self, names):
         """Whether a material of the table reads one of the images `names`."""
@@ -303,6 +308,7 @@ class ExportCache:
             "terminator_offset": self.mesh.terminator_offset,
             "corner_uvs": self.mesh.corner_uvs,
             "corner_tangents": self.mesh.corner_tangents,
+            "corner_coords": self.mesh.corner_coords,
             "lights": self.lights.arrays(),
             "world_color": self.world_color,
         }

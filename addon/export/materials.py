@@ -58,6 +58,8 @@ class SurfaceModel:
     alpha_texture: int = -1
     emission_texture: int = -1
     uv_map: str | None = None  # the UV map the textures read ("" = the active render map); None: no texture
+    # The corner coordinates textures read ("generated" or "object"; None: none do).
+    coordinates: str | None = None
     # A tangent-space Normal Map node on the Normal input: its image, Strength, and the UV
     # map whose tangents frame it ("" = the active render map; None: no normal map).
     normal_map_texture: int = -1
@@ -111,11 +113,11 @@ def _emission_surface(material, node, warnings, textures):
     """An Emission shader: light of Color (a value, or an Image Texture) * Strength, nothing
     reflected."""
     colour = node.inputs["Color"].default_value
-    texture, uv_map = -1, None
+    texture, reads = -1, None
     if incoming(node.inputs["Color"]) is not None and textures is not None:
         found = textures.image_texture(material, "Color", incoming(node.inputs["Color"]), warnings)
         if found is not None:
-            (texture, uv_map), colour = found, (1.0, 1.0, 1.0)
+            (texture, reads), colour = found, (1.0, 1.0, 1.0)
     elif incoming(node.inputs["Color"]) is not None:
         warnings.append(f"material '{material.name}': the Emission Color is linked; using its unlinked value")
     if node.inputs["Strength"].is_linked:
@@ -125,7 +127,8 @@ def _emission_surface(material, node, warnings, textures):
         emission=_emitted(material, colour, node.inputs["Strength"].default_value, warnings),
         emission_sampled=_emission_sampled(material),
         emission_texture=texture,
-        uv_map=uv_map,
+        uv_map=reads.uv_map if reads else None,
+        coordinates=reads.coordinates if reads else None,
     )
 
 
@@ -165,7 +168,7 @@ VALUE_INPUTS = (
 
 
 def _normal_map(material, socket, textures, notes, warnings):
-    """(texture index, Strength, tangent UV map, image UV map) of a tangent-space Normal Map
+    """(texture index, Strength, tangent UV map, the image's TextureReads) of a tangent-space Normal Map
     node reading an Image Texture on the Normal input `socket`, or None for any other link
     (named in `notes`, what the material leaves out) or an unusable image (a warning)."""
     owner = f"material '{material.name}'"
@@ -188,7 +191,7 @@ def _normal_map(material, socket, textures, notes, warnings):
 
 
 def _bump(material, node, textures, warnings):
-    """(texture index, Strength, Distance (negative when inverted), image UV map) of a Bump
+    """(texture index, Strength, Distance (negative when inverted), TextureReads) of a Bump
     node whose Height reads an Image Texture, or None: an unlinked Height (no slope, no
     bump) or one Tandem cannot read (a warning). Its Filter Width only sets how far apart
     Cycles takes its finite differences; Tandem takes their limit, the UV derivative."""
@@ -228,6 +231,16 @@ def _one_map(maps, owner, readers, warnings):
     if len(maps) > 1:
         warnings.append(f"{owner}: {readers} different UV maps; all use '{maps[0] or 'the active render map'}'")
     return maps[0] if maps else None
+
+
+def _one_kind(kinds, owner, warnings):
+    """The first of the corner coordinate kinds `kinds`, or None when empty; a warning when
+    they differ, as Tandem gives a triangle one kind of corner coordinates."""
+    kinds = list(dict.fromkeys(kinds))
+    if len(kinds) > 1:
+        names = " and ".join(k.title() for k in kinds)
+        warnings.append(f"{owner}: its textures read {names} coordinates; all read {kinds[0].title()}")
+    return kinds[0] if kinds else None
 
 
 def _unit(value):
@@ -276,7 +289,7 @@ def surface_of(material, warnings, textures=None):
     values = {name: node.inputs[name].default_value for name in VALUE_INPUTS}
     base_color = tuple(values["Base Color"][:3])
     texture_of = {}  # input name -> texture index
-    uv_maps = []
+    reads = []  # where each texture is read
     for name in ("Base Color", *TEXTURED_FACTORS, "Emission Color"):
         if name not in linked or textures is None:
             continue
@@ -284,7 +297,7 @@ def surface_of(material, warnings, textures=None):
         found = textures.image_texture(material, name, incoming(node.inputs[name]), warnings)
         if found is not None:
             texture_of[name] = found[0]
-            uv_maps.append(found[1])
+            reads.append(found[1])
     normal_map = bump = None
     normal = node.inputs.get("Normal")
     if normal is not None and incoming(normal) is not None:
@@ -292,8 +305,10 @@ def surface_of(material, warnings, textures=None):
             notes.append("normal input")
         else:
             normal_map, bump = _normal_input(material, normal, textures, notes, warnings)
-            uv_maps.extend(found[3] for found in (normal_map, bump) if found is not None)
-    uv_map = _one_map(uv_maps, f"material '{material.name}'", "its textures read", warnings)
+            reads.extend(found[3] for found in (normal_map, bump) if found is not None)
+    owner = f"material '{material.name}'"
+    uv_map = _one_map([r.uv_map for r in reads if r.uv_map is not None], owner, "its textures read", warnings)
+    coordinates = _one_kind([r.coordinates for r in reads if r.coordinates is not None], owner, warnings)
     if "Base Color" in texture_of:
         base_color = (1.0, 1.0, 1.0)
     metallic = _unit(values["Metallic"])
@@ -320,6 +335,7 @@ def surface_of(material, warnings, textures=None):
         transmission_texture=texture_of.get("Transmission Weight", -1),
         alpha_texture=texture_of.get("Alpha", -1),
         uv_map=uv_map,
+        coordinates=coordinates,
         normal_map_texture=normal_map[0] if normal_map else -1,
         normal_map_strength=normal_map[1] if normal_map else 1.0,
         tangent_map=normal_map[2] if normal_map else None,
@@ -385,7 +401,11 @@ class MaterialTable:
 
     @property
     def has_textures(self):
-        return any(s.uv_map is not None for s in self.surfaces)
+        return any(s.uv_map is not None or s.coordinates is not None for s in self.surfaces)
+
+    def coordinate_kinds(self):
+        """Per material index, the corner coordinates its textures read (None: none)."""
+        return [s.coordinates for s in self.surfaces]
 
     def arrays(self):
         """The RenderJob keyword arguments of the table (textures only when one is used)."""

@@ -24,6 +24,20 @@ class LocalMesh:
     corner_uvs: np.ndarray | None = None  # (3T, 2) float32 when a texture needs them
     # (3T, 4) float32 when a normal map needs them: MikkTSpace tangent, bitangent sign
     corner_tangents: np.ndarray | None = None
+    # The mesh's texture space (location, size: the half extent), which Generated
+    # coordinates map to [0, 1] (Blender's auto texture space: the bounds).
+    texspace: tuple = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+    def corner_coordinates(self, kind):
+        """(3T, 3) float32 corner coordinates of `kind`: "object" (the mesh's own space) or
+        "generated" ((p - location) / (2 size) + 1/2, as Cycles makes them from the texture
+        space; 1/2 along an axis of size 0)."""
+        corners = self.vertices[self.triangles.reshape(-1)].astype(np.float64)
+        if kind == "generated":
+            location, size = (np.asarray(v, np.float64) for v in self.texspace)
+            scale = np.divide(0.5, size, out=np.zeros(3), where=size != 0.0)
+            corners = (corners - location) * scale + 0.5
+        return corners.astype(np.float32)
 
 
 @dataclass
@@ -39,6 +53,8 @@ class MeshExport:
     faceless: tuple = ()  # names of visible mesh objects with no faces (only vertices or edges)
     non_finite: tuple = ()  # names of objects left out: NaN or infinite transform, or vertices beyond 1e30
     corner_uvs: np.ndarray | None = None  # (3M, 2) float32, only when a material has a texture
+    # (3M, 3) float32, only when a texture reads Generated or Object coordinates
+    corner_coords: np.ndarray | None = None
     # (3M, 6) float32, world space (tangent, bitangent; normal_map.h), only when a material
     # has a normal map
     corner_tangents: np.ndarray | None = None
@@ -58,6 +74,7 @@ class MeshExport:
             self.terminator_offset,
             self.corner_uvs,
             self.corner_tangents,
+            self.corner_coords,
         )
         return sum(a.nbytes for a in arrays if a is not None)
 
@@ -125,10 +142,11 @@ def _read_local_mesh(obj, uv_map=None, warnings=None, tangent_map=None):
         tangents = None
         if tangent_map is not None:
             tangents = _read_corner_tangents(mesh, tangent_map, corners, obj.name, warnings)
+        texspace = (tuple(mesh.texspace_location), tuple(mesh.texspace_size))
     finally:
         obj.to_mesh_clear()
     triangles = triangles.reshape(-1, 3).astype(np.uint32)
-    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents)
+    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents, texspace)
 
 
 def _mesh_key(obj):
@@ -158,7 +176,7 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
 
     unique = {}  # the evaluated meshes used: one shared by instances counts once
     parts_vertices, parts_indices, parts_material, parts_normals, parts_uvs, parts_offset = [], [], [], [], [], []
-    parts_tangents = []
+    parts_tangents, parts_coords = [], []
     vertex_offset = 0
     instances = 0
     faceless = {}  # dicts as ordered sets of object names
@@ -206,6 +224,8 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         # Smooth faces only, as Cycles: a flat face's round surface is its own plane.
         parts_offset.append(np.where(local.smooth, np.float32(terminator_offset(obj, warnings)), np.float32(0.0)))
         parts_uvs.append(None if local.corner_uvs is None else turn(local.corner_uvs))
+        kinds = materials.coordinate_kinds()  # the table grows as objects name their materials
+        parts_coords.append(_corner_coordinates(local, [kinds[m] for m in slot_to_material[slot]], turn))
         tangents = local.corner_tangents
         parts_tangents.append(
             None if tangents is None else turn(_world_tangent_frames(tangents, local.corner_normals, matrix[:3, :3]))
@@ -237,6 +257,14 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
                 for uvs, i in zip(parts_uvs, parts_indices, strict=True)
             ]
         )
+    corner_coords = None
+    if any(c is not None for c in parts_coords):
+        corner_coords = np.concatenate(
+            [
+                np.zeros((3 * len(i), 3), np.float32) if c is None else c
+                for c, i in zip(parts_coords, parts_indices, strict=True)
+            ]
+        )
     corner_tangents = None
     if any(t is not None for t in parts_tangents):
         # Meshes without tangents get a zero frame: the normal map is left out on them.
@@ -257,7 +285,23 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         **left_out,
         corner_uvs=corner_uvs,
         corner_tangents=corner_tangents,
+        corner_coords=corner_coords,
     )
+
+
+def _corner_coordinates(local, triangle_kinds, turn):
+    """(3T, 3) corner coordinates of an instance's triangles, each of the kind its
+    material's textures read (`triangle_kinds`, None: zeros), or None when none reads any.
+    Object coordinates are the mesh's own space, whatever the instance's transform."""
+    wanted = set(triangle_kinds) - {None}
+    if not wanted:
+        return None
+    coords = np.zeros((3 * len(triangle_kinds), 3), np.float32)
+    per_corner = np.repeat(np.array(triangle_kinds, dtype=object), 3)
+    for kind in wanted:
+        rows = per_corner == kind
+        coords[rows] = local.corner_coordinates(kind)[rows]
+    return turn(coords)
 
 
 def terminator_offset(obj, warnings):

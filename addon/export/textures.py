@@ -5,6 +5,8 @@ after interpolation, as Cycles does; alpha is never encoded. The Color of an 8-b
 with alpha is associated with it (premultiplied) as Cycles makes it, unless the node's
 Alpha output is used, which Cycles takes as the sign to give the colour unassociated."""
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .colour_nodes import image_chain, incoming
@@ -161,16 +163,31 @@ def _vector_math_affine(node, socket, owner, warnings):
     return _affine(np.diag(_safe_reciprocal(constant)))  # DIVIDE: Cycles' safe_divide, 0 where the divisor is
 
 
+# Texture Coordinate outputs Tandem reads, by the source they give: the UV map, or the
+# corner coordinates of this kind (mesh.py makes them per triangle).
+COORDINATE_OUTPUTS = {"UV": None, "Generated": "generated", "Object": "object"}
+
+
+@dataclass(frozen=True)
+class TextureReads:
+    """Where a texture is read: a UV map ("" = the active render map), or corner
+    coordinates of a kind ("generated" or "object"); exactly one is set."""
+
+    uv_map: str | None = ""
+    coordinates: str | None = None
+
+
 def _texture_coordinates(node, owner, warnings):
-    """(UV map, 2 x 3 UV transform or None) an Image Texture node reads: the UV map of its
-    Vector input's UV Map node, or the active render map ("") when unlinked or fed by
-    Texture Coordinate's UV; through any chain of Mapping and Vector Math nodes, as the
-    affine map of (u, v) the image reads (x and y of the chain's result on (u, v, 0))."""
-    transform = np.eye(4)  # image coordinates from the vector the walk has reached
+    """(TextureReads, 3 x 4 transform or None) of a texture node's Vector input: the UV map
+    of a UV Map node, the active render map when unlinked or fed by Texture Coordinate's UV,
+    or Texture Coordinate's Generated or Object coordinates; through any chain of Mapping
+    and Vector Math nodes, as the affine map of the source point they make (the UV as
+    (u, v, 0))."""
+    transform = np.eye(4)  # the texture's point from the vector the walk has reached
     socket = node.inputs.get("Vector")
     if socket is None:
-        return "", None
-    uv_map = ""
+        return TextureReads(), None
+    reads = TextureReads()
     for _ in range(MAX_COORDINATE_NODES):
         link = incoming(socket)
         if link is None:
@@ -181,15 +198,26 @@ def _texture_coordinates(node, owner, warnings):
             break
         source = link.from_node
         if source.type == "UVMAP":
-            uv_map = source.uv_map
+            reads = TextureReads(uv_map=source.uv_map)
             break
-        if source.type == "TEX_COORD" and link.from_socket.name == "UV":
+        if source.type == "TEX_COORD" and link.from_socket.name in COORDINATE_OUTPUTS:
+            kind = COORDINATE_OUTPUTS[link.from_socket.name]
+            if kind is not None:
+                reads = TextureReads(uv_map=None, coordinates=kind)
+            if kind == "object" and source.object is not None:
+                warnings.append(
+                    f"{owner}: Object coordinates of another object ('{source.object.name}') are not supported; "
+                    "using each object's own"
+                )
             break
         if source.type not in ("MAPPING", "VECT_MATH"):
-            warnings.append(
-                f"{owner}: texture coordinates from a '{source.name}' node are not supported, using the UV map"
+            what = (
+                f"Texture Coordinate's {link.from_socket.name}"
+                if source.type == "TEX_COORD"
+                else f"a '{source.name}' node"
             )
-            return "", None
+            warnings.append(f"{owner}: texture coordinates from {what} are not supported, using the UV map")
+            return TextureReads(), None
         if source.mute:  # a muted node passes its first input through
             socket = source.inputs[0]
             continue
@@ -202,22 +230,20 @@ def _texture_coordinates(node, owner, warnings):
                     f"{owner}: texture coordinates through a Vector Math node with both vectors linked are not "
                     "supported, using the UV map"
                 )
-                return "", None
+                return TextureReads(), None
             socket = linked[0] if linked else source.inputs[0]
             affine = _vector_math_affine(source, socket, owner, warnings)
         if affine is None:
-            return "", None
+            return TextureReads(), None
         transform = transform @ affine
     else:
         warnings.append(
             f"{owner}: texture coordinates through more than {MAX_COORDINATE_NODES} nodes, using the UV map"
         )
-        return "", None
-    # The image reads x and y; the UV's z is 0.
-    uv_transform = transform[:2][:, [0, 1, 3]]
-    if np.array_equal(uv_transform, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])):
-        return uv_map, None
-    return uv_map, uv_transform
+        return TextureReads(), None
+    if np.array_equal(transform, np.eye(4)):
+        return reads, None
+    return reads, transform[:3]
 
 
 def _ops_key(ops):
@@ -240,7 +266,7 @@ class TextureTable:
         self._index = {}
 
     def image_texture(self, material, input_name, link, warnings):
-        """(texture index, UV map) of the Image Texture feeding the link into `input_name`
+        """(texture index, TextureReads) of the Image Texture feeding the link into `input_name`
         (its Color, or its Alpha output, through the colour and math nodes colour_nodes
         reads), or None (with a warning) when the link is something else or the image
         is unusable."""
@@ -268,9 +294,10 @@ class TextureTable:
             warnings.append(f"{owner}: texture extension '{node.extension}' is rendered as 'Repeat'")
             extension = "repeat"
         alpha_used = output == "Color" and node.outputs["Alpha"].is_linked
-        uv_map, uv_transform = _texture_coordinates(node, owner, warnings)
-        mapped = None if uv_transform is None else tuple(uv_transform.reshape(-1).tolist())
-        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used, mapped, _ops_key(ops))
+        reads, transform = _texture_coordinates(node, owner, warnings)
+        mapped = None if transform is None else tuple(transform.reshape(-1).tolist())
+        source = "uv" if reads.coordinates is None else "coordinates"
+        key = (node.image.as_pointer(), extension, interpolation, output, alpha_used, source, mapped, _ops_key(ops))
         if key not in self._index:
             read = image_pixels(node.image, warnings, owner, output, alpha_used)
             if read is None:
@@ -278,9 +305,10 @@ class TextureTable:
             pixels, encoding = read
             self._index[key] = len(self.entries)
             entry = {"pixels": pixels, "extension": extension, "interpolation": interpolation, "colorspace": encoding}
-            if uv_transform is not None:
-                entry["uv_transform"] = uv_transform
+            entry["source"] = source
+            if transform is not None:
+                entry["transform"] = transform
             if ops:
                 entry["ops"] = ops
             self.entries.append(entry)
-        return self._index[key], uv_map
+        return self._index[key], reads

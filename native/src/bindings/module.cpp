@@ -246,6 +246,7 @@ struct MaterialInputs {
     nb::handle factor_textures, emission_texture;         // and on Roughness, Metallic, Alpha, Emission
     nb::handle normal_map, corner_tangents;               // tangent-space normal maps
     nb::handle bump;                                      // Bump nodes' heights
+    nb::handle corner_coords;                             // Generated / Object texture coordinates
 };
 
 // Options of the tracer proper: strategy and which secondary ray types to trace.
@@ -378,8 +379,9 @@ std::vector<TextureOp> read_texture_ops(nb::handle list, const std::string& at) 
 // `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows
 // bottom-up; "extension": "repeat" (default), "extend", "clip" or "mirror";
 // "interpolation": "linear" (default) or "closest"; "colorspace": "linear" (default) or
-// "srgb" (decoded after interpolation); "uv_transform": optional 2 x 3 affine map, the
-// image read at (x, y) = M (u, v, 1); "ops": optional list of the steps applied to each
+// "srgb" (decoded after interpolation); "source": "uv" (default: the point (u, v, 0)) or
+// "coordinates" (corner_coords); "transform": optional 3 x 4 affine map of that point, the
+// image read at x and y of M (p, 1); "ops": optional list of the steps applied to each
 // decoded lookup in order (read_texture_ops)}. Alpha is ignored.
 std::vector<Texture> read_textures(nb::handle list) {
     std::vector<Texture> textures;
@@ -424,21 +426,25 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
         if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
         texture.srgb = space == "srgb";
-        if (entry.contains("uv_transform") && !entry["uv_transform"].is_none()) {
-            const nb::object m = numpy.attr("asarray")(entry["uv_transform"], "float64");
+        if (entry.contains("transform") && !entry["transform"].is_none()) {
+            const nb::object m = numpy.attr("asarray")(entry["transform"], "float64");
             const auto m_shape = nb::cast<nb::tuple>(m.attr("shape"));
-            if (m_shape.size() != 2 || nb::cast<std::size_t>(m_shape[0]) != 2 || nb::cast<std::size_t>(m_shape[1]) != 3) {
-                fail(at + "['uv_transform'] must be a 2 x 3 affine map");
+            if (m_shape.size() != 2 || nb::cast<std::size_t>(m_shape[0]) != 3 || nb::cast<std::size_t>(m_shape[1]) != 4) {
+                fail(at + "['transform'] must be a 3 x 4 affine map");
             }
             const nb::object flat = m.attr("reshape")(-1);
-            for (std::size_t i = 0; i < 6; ++i) {
+            for (std::size_t i = 0; i < 12; ++i) {
                 const double value = nb::cast<double>(flat[nb::int_(i)]);
-                if (!std::isfinite(value)) fail(at + "['uv_transform'] must be finite");
-                texture.uv_transform[i] = value;
+                if (!std::isfinite(value)) fail(at + "['transform'] must be finite");
+                texture.transform[i] = value;
             }
-            constexpr std::array<double, 6> kIdentity{1.0, 0.0, 0.0, 0.0, 1.0, 0.0};
-            texture.uv_transformed = texture.uv_transform != kIdentity;
+            constexpr std::array<double, 12> kIdentity{1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0};
+            texture.transformed = texture.transform != kIdentity;
         }
+        const std::string source = entry.contains("source") ? nb::cast<std::string>(entry["source"]) : "uv";
+        if (source == "uv") texture.source = TextureSource::Uv;
+        else if (source == "coordinates") texture.source = TextureSource::Coordinates;
+        else fail(at + "['source'] must be 'uv' or 'coordinates', got '" + source + "'");
         if (entry.contains("ops") && !entry["ops"].is_none()) texture.ops = read_texture_ops(entry["ops"], at);
         textures.push_back(std::move(texture));
     }
@@ -519,8 +525,8 @@ void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingIn
 }
 
 // `bump`: {"texture": (M,) indices (-1: none), "strength": (M,) in [0, 1], default 1,
-// "distance": (M,), default 0}, with corner_uvs; the surface derivatives along the UVs
-// (ShadingInputs::surface_du, surface_dv) come from the scene's triangles and those UVs.
+// "distance": (M,), default 0}; the triangles' edges (ShadingInputs::surface_du, surface_dv)
+// come from the scene.
 void read_bumps(const MaterialInputs& in, const Scene& scene, ShadingInputs& shading) {
     if (!nb::isinstance<nb::dict>(in.bump)) {
         fail("bump must be a dict with 'texture' (M,) indices and optional 'strength' and 'distance' (M,)");
@@ -555,30 +561,15 @@ void read_bumps(const MaterialInputs& in, const Scene& scene, ShadingInputs& sha
     const bool bumped = std::any_of(shading.materials.begin(), shading.materials.end(),
                                     [](const Material& m) { return m.bump_texture >= 0; });
     if (!bumped) return;
-    if (shading.corner_uvs.empty()) fail("a material with a bump needs corner_uvs (3T, 2)");
     const std::span<const Vec3f> vertices = scene.vertices();
     const std::span<const std::uint32_t> indices = scene.indices();
     const std::size_t triangles = scene.triangle_count();
-    shading.surface_du.assign(triangles, Vec3f(0.0f));
-    shading.surface_dv.assign(triangles, Vec3f(0.0f));
+    shading.surface_du.resize(triangles);
+    shading.surface_dv.resize(triangles);
     for (std::size_t t = 0; t < triangles; ++t) {
-        const auto widen = [](const Vec3f& p) { return std::array<double, 3>{p.x, p.y, p.z}; };
-        const auto p0 = widen(vertices[indices[3 * t]]), p1 = widen(vertices[indices[3 * t + 1]]),
-                   p2 = widen(vertices[indices[3 * t + 2]]);
-        const float* uv = &shading.corner_uvs[6 * t];
-        const double du1 = double(uv[2]) - uv[0], dv1 = double(uv[3]) - uv[1];
-        const double du2 = double(uv[4]) - uv[0], dv2 = double(uv[5]) - uv[1];
-        const double det = du1 * dv2 - du2 * dv1;
-        if (!(det != 0.0) || !std::isfinite(det)) continue;  // UVs of no area: no slope to follow
-        Vec3f pu, pv;
-        for (int a = 0; a < 3; ++a) {
-            const double e1 = p1[a] - p0[a], e2 = p2[a] - p0[a];
-            pu[a] = static_cast<float>((e1 * dv2 - e2 * dv1) / det);
-            pv[a] = static_cast<float>((e2 * du1 - e1 * du2) / det);
-        }
-        if (!all_finite(pu) || !all_finite(pv)) continue;
-        shading.surface_du[t] = pu;
-        shading.surface_dv[t] = pv;
+        const Vec3f& p0 = vertices[indices[3 * t]];
+        shading.surface_du[t] = vertices[indices[3 * t + 1]] - p0;
+        shading.surface_dv[t] = vertices[indices[3 * t + 2]] - p0;
     }
 }
 
@@ -607,6 +598,19 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
         }
     }
     if (!in.normal_map.is_none()) read_normal_maps(in, triangles, shading);
+    if (!in.corner_coords.is_none()) {
+        std::size_t corners = 0;
+        const std::vector<float> coords = float_rows(in.corner_coords, "corner_coords", 3, corners);
+        if (corners != 3 * triangles) {
+            fail("corner_coords must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
+                 std::to_string(corners));
+        }
+        shading.corner_coords.resize(corners);
+        for (std::size_t c = 0; c < corners; ++c) {
+            shading.corner_coords[c] = {coords[3 * c], coords[3 * c + 1], coords[3 * c + 2]};
+            if (!all_finite(shading.corner_coords[c])) fail("corner_coords row " + std::to_string(c) + " is not finite");
+        }
+    }
     if (!in.corner_uvs.is_none()) {
         std::size_t corners = 0;
         shading.corner_uvs = float_rows(in.corner_uvs, "corner_uvs", 2, corners);
@@ -1187,7 +1191,7 @@ NB_MODULE(tandem_core, m) {
                 nb::handle specular_ior_level, nb::handle specular_tint, nb::handle emission_sampling,
                 nb::handle bump_map_correction, nb::handle factor_textures, nb::handle emission_texture,
                 nb::handle normal_map,
-                nb::handle corner_tangents, nb::handle bump, std::uint32_t samples, std::uint32_t seed, unsigned threads,
+                nb::handle corner_tangents, nb::handle bump, nb::handle corner_coords, std::uint32_t samples, std::uint32_t seed, unsigned threads,
                 std::uint32_t tile_size, bool transparent_background, double time_limit, double noise_threshold,
                 const std::string& strategy,
                 std::uint32_t max_depth, std::uint32_t ao_samples, float ao_distance, std::uint32_t gi_bounces,
@@ -1197,7 +1201,7 @@ NB_MODULE(tandem_core, m) {
                      scene, width, height, camera, base_colors,
                      {metallic, transmission, ior, roughness, alpha, emission, multiscatter, specular_ior_level,
                       specular_tint, emission_sampling, bump_map_correction, textures, base_color_texture, corner_uvs,
-                      factor_textures, emission_texture, normal_map, corner_tangents, bump},
+                      factor_textures, emission_texture, normal_map, corner_tangents, bump, corner_coords},
                      triangle_material, lights, world_color, corner_normals, terminator_offset, samples, seed, threads, tile_size, transparent_background,
                      {time_limit, noise_threshold, strategy, max_depth, ao_samples, ao_distance, gi_bounces}, passes,
                      pass_alpha_threshold, region);
@@ -1212,7 +1216,7 @@ NB_MODULE(tandem_core, m) {
              "specular_ior_level"_a = nb::none(), "specular_tint"_a = nb::none(), "emission_sampling"_a = nb::none(),
              "bump_map_correction"_a = nb::none(), "factor_textures"_a = nb::none(), "emission_texture"_a = nb::none(),
              "normal_map"_a = nb::none(),
-             "corner_tangents"_a = nb::none(), "bump"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
+             "corner_tangents"_a = nb::none(), "bump"_a = nb::none(), "corner_coords"_a = nb::none(), "samples"_a = 1u, "seed"_a = 0u, "threads"_a = 0u,
              "tile_size"_a = 32u, "transparent_background"_a = false, "time_limit"_a = 0.0,
              "noise_threshold"_a = 0.0, "strategy"_a = "coupled", "max_depth"_a = 1u,
              "ao_samples"_a = 0u, "ao_distance"_a = 10.0f, "gi_bounces"_a = 0u, "passes"_a = nb::tuple(),
@@ -1228,7 +1232,7 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
              "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest', 'colorspace': 'linear'|'srgb', "
-             "'uv_transform': 2 x 3 affine map of the UV, 'ops': the colour and math nodes after the image, a list of "
+             "'source': 'uv'|'coordinates' (corner_coords), 'transform': 3 x 4 affine map of that point, 'ops': the colour and math nodes after the image, a list of "
              "{'kind': 'affine', 'matrix', 'offset', 'low', 'high'} | {'kind': 'grey'} | {'kind': 'ramp', 'table', "
              "'interpolate'}}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
              "'metallic', 'transmission', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
@@ -1236,7 +1240,8 @@ NB_MODULE(tandem_core, m) {
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
              "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), bump ({'texture': (M,) "
              "indices, 'strength': (M,) in [0, 1], 'distance': (M,), negative for Invert}: Blender's Bump node on the Normal "
-             "input, over the normal map), and corner_uvs (3T, 2). terminator_offset (T,): per triangle, its "
+             "input, over the normal map), corner_uvs (3T, 2) and corner_coords (3T, 3: the points textures of source "
+             "'coordinates' read, e.g. Blender's Generated or Object). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "
              "facet's plane start from the round surface its corner_normals describe; default none). lights: None or a dict of per-light arrays (see LIGHT_KEYS): 'type' ('point', 'spot', "
              "'sun', 'area'), 'position' (L, 3) and 'color' (L, 3) in W/sr (point, spot), W/m^2 (sun) or "

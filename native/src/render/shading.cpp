@@ -3,11 +3,9 @@
 namespace tandem {
 
 Material ShadingInputs::material_at(const Material& m, std::uint32_t prim, float u, float v) const {
-    float tu, tv;
-    texture_uv(prim, u, v, tu, tv);
     return with_factors(
-        m, [&](std::int32_t texture) { return textures[static_cast<std::size_t>(texture)].scalar(tu, tv); },
-        [&](std::int32_t texture) { return textures[static_cast<std::size_t>(texture)].sample(tu, tv); });
+        m, [&](std::int32_t texture) { return textures[static_cast<std::size_t>(texture)].to_scalar(texture_value(texture, prim, u, v)); },
+        [&](std::int32_t texture) { return texture_value(texture, prim, u, v); });
 }
 
 Vec3f ShadingInputs::perturbed_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& facing,
@@ -28,21 +26,23 @@ Vec3f ShadingInputs::perturbed_normal(const Material& m, std::uint32_t prim, flo
 // are the height's changes along the surface differentials dPdx and dPdy. Cycles takes
 // those from the ray's footprint; the result is the same for any two directions in the
 // triangle's plane (both terms change by the same determinant), so Tandem takes the
-// derivatives along u and v of the UVs, where the heights' changes are their UV
-// derivatives: the limit Cycles' finite differences, a tenth of a pixel apart, approach.
+// triangle's edges, the derivatives of its points along its barycentric coordinates, and
+// the heights' derivatives along the same: the limit Cycles' finite differences, a tenth
+// of a pixel apart, approach, whatever the texture reads (UVs or corner coordinates).
 Vec3f ShadingInputs::bumped_normal(const Material& m, std::uint32_t prim, float u, float v,
                                    const Vec3f& normal) const {
+    const Texture& height = textures[static_cast<std::size_t>(m.bump_texture)];
+    const TexturePoint c0 = texture_point(height, prim, 0.0, 0.0);
+    const TexturePoint c1 = texture_point(height, prim, 1.0, 0.0);
+    const TexturePoint c2 = texture_point(height, prim, 0.0, 1.0);
+    const double step = height.derivative_step({c1.x - c0.x, c1.y - c0.y, c1.z - c0.z},
+                                               {c2.x - c0.x, c2.y - c0.y, c2.z - c0.z});
+    if (!(step > 0.0)) return normal;  // the heights do not change across the triangle
+    const double at = height.scalar(texture_point(height, prim, u, v));
+    const auto h_u = static_cast<float>((height.scalar(texture_point(height, prim, u + step, v)) - at) / step);
+    const auto h_v = static_cast<float>((height.scalar(texture_point(height, prim, u, v + step)) - at) / step);
     const Vec3f& du = surface_du[prim];
     const Vec3f& dv = surface_dv[prim];
-    const Vec3f zero(0.0f);
-    if (du == zero && dv == zero) return normal;
-    float tu, tv;
-    texture_uv(prim, u, v, tu, tv);
-    const Texture& height = textures[static_cast<std::size_t>(m.bump_texture)];
-    const double step = height.derivative_step();
-    const double at = height.scalar_at(tu, tv);
-    const auto h_u = static_cast<float>((height.scalar_at(tu + step, tv) - at) / step);
-    const auto h_v = static_cast<float>((height.scalar_at(tu, tv + step) - at) / step);
     const Vec3f rx = cross(dv, normal);
     const Vec3f ry = cross(normal, du);
     const float det = dot(du, rx);
@@ -68,9 +68,7 @@ Vec3f ShadingInputs::mapped_normal(const Material& m, std::uint32_t prim, float 
     const Vec3f normal = corner_normals.empty()
                              ? outward
                              : corner_normals[i] * w + corner_normals[i + 1] * u + corner_normals[i + 2] * v;
-    float tu, tv;
-    texture_uv(prim, u, v, tu, tv);
-    const Vec3f color = textures[static_cast<std::size_t>(m.normal_map_texture)].sample(tu, tv);
+    const Vec3f color = texture_value(m.normal_map_texture, prim, u, v);
     const Vec3f n = tangent_space_normal(color, m.normal_map_strength, tangent, bitangent, normal);
     if (!all_finite(n) || dot(n, n) == 0.0f) return shading_normal(prim, u, v, facing);
     return backfacing ? -n : n;

@@ -145,9 +145,13 @@ struct ShadingInputs {
     // none to give): the normal map is left out there.
     std::vector<Vec3f> corner_tangents;
     std::vector<Vec3f> corner_bitangents;
-    // Per triangle, the world-space derivatives of its points along u and along v of its
-    // UVs (where a bump's heights change), or empty: only given when a material has a
-    // bump. Zero for a triangle whose UVs span no area.
+    // The 3D texture coordinates at the 3 corners of every triangle (Texture Coordinate's
+    // Generated or Object, whichever its material's textures read), or empty: only given
+    // when a texture reads them (TextureSource::Coordinates).
+    std::vector<Vec3f> corner_coords;
+    // Per triangle, its edges p1 - p0 and p2 - p0 in world space: the derivatives of its
+    // points along its barycentric coordinates, along which a bump takes its heights'
+    // slopes; or empty: only given when a material has a bump.
     std::vector<Vec3f> surface_du, surface_dv;
     // Per triangle, its object's shadow terminator Geometry Offset (terminator.h; Cycles'
     // default 0.1), or empty: 0, no lift, as for flat shading.
@@ -174,23 +178,34 @@ struct ShadingInputs {
         }
     }
 
-    // The texture coordinates at barycentrics (u, v) of triangle `prim` ((0, 0) without UVs).
-    void texture_uv(std::uint32_t prim, float u, float v, float& tu, float& tv) const {
-        tu = tv = 0.0f;
-        if (corner_uvs.empty()) return;
-        const std::size_t i = 6 * static_cast<std::size_t>(prim);
-        const float w = 1.0f - u - v;
-        tu = corner_uvs[i] * w + corner_uvs[i + 2] * u + corner_uvs[i + 4] * v;
-        tv = corner_uvs[i + 1] * w + corner_uvs[i + 3] * u + corner_uvs[i + 5] * v;
+    // The point of texture `t`'s source at barycentrics (u, v) of triangle `prim`: its UV
+    // as (u, v, 0), or its corner coordinates; the origin without them.
+    TexturePoint texture_point(const Texture& t, std::uint32_t prim, double u, double v) const {
+        const std::size_t i = 3 * static_cast<std::size_t>(prim);
+        const double w = 1.0 - u - v;
+        if (t.source == TextureSource::Coordinates) {
+            if (corner_coords.empty()) return {};
+            const Vec3f& a = corner_coords[i];
+            const Vec3f& b = corner_coords[i + 1];
+            const Vec3f& c = corner_coords[i + 2];
+            return {a.x * w + b.x * u + c.x * v, a.y * w + b.y * u + c.y * v, a.z * w + b.z * u + c.z * v};
+        }
+        if (corner_uvs.empty()) return {};
+        const float* uv = &corner_uvs[2 * i];
+        return {uv[0] * w + uv[2] * u + uv[4] * v, uv[1] * w + uv[3] * u + uv[5] * v, 0.0};
+    }
+
+    // Texture `index` at barycentrics (u, v) of triangle `prim`.
+    Vec3f texture_value(std::int32_t index, std::uint32_t prim, float u, float v) const {
+        const Texture& t = textures[static_cast<std::size_t>(index)];
+        return t.sample(texture_point(t, prim, u, v));
     }
 
     // The base colour of material `m` at barycentrics (u, v) of triangle `prim`.
     Vec3f base_color(const Material& m, std::uint32_t prim, float u, float v) const {
         if (m.base_color_texture < 0) return m.base_color;
-        float tu, tv;
-        texture_uv(prim, u, v, tu, tv);
         // No negative albedo from the nodes after the image (Cycles takes max(color, 0)).
-        return m.base_color * vmax(textures[static_cast<std::size_t>(m.base_color_texture)].sample(tu, tv), Vec3f(0.0f));
+        return m.base_color * vmax(texture_value(m.base_color_texture, prim, u, v), Vec3f(0.0f));
     }
 
     // Material `m` with its factor textures read at barycentrics (u, v) of triangle `prim`:

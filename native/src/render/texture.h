@@ -33,18 +33,31 @@ enum class TextureInterpolation : std::uint8_t {
     Closest,  // the texel the point lies in
 };
 
+// A point in a texture's source space, in double: tiled UVs far from 0 and the small
+// steps of a bump's derivatives keep their fractions.
+struct TexturePoint {
+    double x = 0.0, y = 0.0, z = 0.0;
+};
+
+// Where a texture is read (Texture::source).
+enum class TextureSource : std::uint8_t {
+    Uv,           // the UV map: (u, v, 0)
+    Coordinates,  // the corner coordinates (ShadingInputs::corner_coords)
+};
+
 struct Texture {
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
     TextureExtension extension = TextureExtension::Repeat;
     TextureInterpolation interpolation = TextureInterpolation::Linear;
     bool srgb = false;  // texels are sRGB-encoded: decode the interpolated value
-    // Where the image is read at a point of UV (u, v): (x, y) = (m[0] u + m[1] v + m[2],
-    // m[3] u + m[4] v + m[5]). The nodes that turn, scale and move the UVs before the
-    // Image Texture node (Mapping, Vector Math) act on (u, v, 0) affinely, and the image
-    // reads x and y of their result: any chain of them is this one map.
-    std::array<double, 6> uv_transform{1.0, 0.0, 0.0, 0.0, 1.0, 0.0};
-    bool uv_transformed = false;  // uv_transform is not the identity
+    // What the texture is read at: the point of its source (the UV map's (u, v, 0), or the
+    // corner coordinates: Texture Coordinate's Generated or Object), moved by `transform`
+    // (3 x 4, row-major): the Mapping and Vector Math nodes before the texture node act on
+    // that vector affinely, so any chain of them is this one map. An image reads x and y.
+    TextureSource source = TextureSource::Uv;
+    std::array<double, 12> transform{1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0};
+    bool transformed = false;  // transform is not the identity
     // The colour and math nodes between the image and the input (texture_ops.h), applied
     // in order to each decoded lookup.
     std::vector<TextureOp> ops;
@@ -102,28 +115,40 @@ struct Texture {
     }
     float to_scalar(const Vec3f& c) const { return grey ? c.x : dot(c, kLuminanceWeights); }
 
-    // The value on a factor input at (u, v).
-    float scalar(float u, float v) const { return to_scalar(sample(u, v)); }
+    // `p` (a point of the source) moved by the transform.
+    TexturePoint mapped(const TexturePoint& p) const {
+        if (!transformed) return p;
+        const auto& m = transform;
+        return {m[0] * p.x + m[1] * p.y + m[2] * p.z + m[3], m[4] * p.x + m[5] * p.y + m[6] * p.z + m[7],
+                m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]};
+    }
 
-    // The value at (u, v): the image's, then the ops'.
-    Vec3f sample(float u, float v) const { return sample_at(u, v); }
-    Vec3f sample_at(double u, double v) const {
-        const Vec3f c = lookup(u, v);
+    // The value at source point `p`: the image's, then the ops'.
+    Vec3f sample(const TexturePoint& p) const {
+        const TexturePoint q = mapped(p);
+        const Vec3f c = lookup(q.x, q.y);
         return ops.empty() ? c : apply_texture_ops(ops, c);
     }
-    // scalar() at UVs in double, where a bump's small steps stay exact.
-    float scalar_at(double u, double v) const { return to_scalar(sample_at(u, v)); }
+    // The value on a factor input at `p`.
+    float scalar(const TexturePoint& p) const { return to_scalar(sample(p)); }
 
-    // A UV step for derivatives of the value: a sixteenth of a texel after the UV
-    // transform, so a bilinear image's slope is that of the cell the point lies in.
-    double derivative_step() const {
+    // A step of barycentric coordinates for derivatives of the value on a triangle whose
+    // source points change by d1 and d2 along its two barycentric directions: a sixteenth
+    // of a texel there (so a bilinear image's slope is that of the cell the point lies in),
+    // or 0 where neither moves the image (a constant value: no slope).
+    double derivative_step(const TexturePoint& d1, const TexturePoint& d2) const {
         constexpr double kStepsPerTexel = 16.0;
-        double stretch = 1.0;
-        if (uv_transformed) {
-            stretch = std::max({stretch, std::fabs(uv_transform[0]) + std::fabs(uv_transform[1]),
-                                std::fabs(uv_transform[3]) + std::fabs(uv_transform[4])});
-        }
-        return 1.0 / (kStepsPerTexel * std::max(width, height) * stretch);
+        const auto span = [&](const TexturePoint& d) {
+            TexturePoint q = d;
+            if (transformed) {  // the linear part only: a difference of points
+                const auto& m = transform;
+                q = {m[0] * d.x + m[1] * d.y + m[2] * d.z, m[4] * d.x + m[5] * d.y + m[6] * d.z, 0.0};
+            }
+            return std::max(std::fabs(q.x), std::fabs(q.y));
+        };
+        const double longest = std::max(span(d1), span(d2));
+        if (!(longest > 0.0) || !std::isfinite(longest)) return 0.0;
+        return 1.0 / (kStepsPerTexel * std::max(width, height) * longest);
     }
 
     static float srgb_to_linear(float c) {
@@ -149,15 +174,10 @@ struct Texture {
         return 0;
     }
 
-    // The image's decoded value at (u, v).
+    // The image's decoded value at image coordinates (u, v).
     Vec3f lookup(double u, double v) const {
         if (texels.empty()) return {0.0f, 0.0f, 0.0f};
         double fu = u, fv = v;
-        if (uv_transformed) {
-            const double x = uv_transform[0] * fu + uv_transform[1] * fv + uv_transform[2];
-            fv = uv_transform[3] * fu + uv_transform[4] * fv + uv_transform[5];
-            fu = x;
-        }
         // A UV past float (interpolated from huge ones, or mapped there) reads the first
         // texel: any texel keeps the value within the bounds prepare() states.
         if (!std::isfinite(fu) || !std::isfinite(fv)) fu = fv = 0.0;
