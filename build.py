@@ -320,6 +320,7 @@ SANITIZED_TESTS = (
     "test_texture_ops.py",
     "test_normal_maps.py",
     "test_bump.py",
+    "test_procedural.py",
     "test_robustness.py",
 )
 

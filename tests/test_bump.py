@@ -131,7 +131,7 @@ def test_a_bump_over_a_normal_map_tilts_the_mapped_normal():
         ({"bump": {"distance": f32([1.0])}}, r"needs 'texture'"),
         ({"bump": np.array([0], np.int32)}, "must be a dict"),
         ({"bump": {"texture": np.array([3], np.int32)}}, r"bump\['texture'\]\[0\] must be -1 or an index"),
-        ({"bump": {"texture": np.array([0], np.int32), "strength": f32([1.5])}}, r"must lie in \[0, 1\]"),
+        ({"bump": {"texture": np.array([0], np.int32), "strength": f32([-0.5])}}, r"must be finite and >= 0"),
         ({"bump": {"texture": np.array([0], np.int32), "distance": f32([np.inf])}}, "must be finite"),
     ],
 )

@@ -101,7 +101,8 @@ def _texture_images(material):
         normal = node.inputs.get("Normal")
         source = incoming(normal) if normal is not None else None
         if source is not None and source.from_node.type == "BUMP":
-            sockets.append(source.from_node.inputs["Height"])
+            if not source.from_node.mute:
+                sockets.append(source.from_node.inputs["Height"])
             source = incoming(source.from_node.inputs["Normal"])
         if source is not None and source.from_node.type == "NORMAL_MAP":
             sockets.append(source.from_node.inputs["Color"])
@@ -112,7 +113,7 @@ def _texture_images(material):
             continue
         link, ops = image_chain(link)
         source = link.from_node
-        image = source.image if ops is not None else None
+        image = getattr(source, "image", None) if ops is not None else None
         if image is not None:
             names.add(image.name_full)
     return names

@@ -26,6 +26,8 @@ FLOAT_MAX = float(np.finfo(np.float32).max)
 # cycles; this only bounds the walk).
 MAX_CHAIN_NODES = 64
 ONE = np.ones(3)
+# The texture nodes a chain of colour nodes starts from (textures.py reads each).
+TEXTURE_NODES = ("TEX_IMAGE", "TEX_CHECKER", "TEX_NOISE")
 
 
 class UnsupportedNodeError(Exception):
@@ -278,7 +280,7 @@ def _output_is_colour(node, output_name):
         return False
     if node.type == "MIX":
         return node.data_type == "RGBA"
-    if node.type in ("VALTORGB", "TEX_IMAGE"):
+    if node.type in ("VALTORGB", *TEXTURE_NODES):
         return output_name == "Color"
     return True
 
@@ -297,14 +299,14 @@ def incoming(socket):
 
 
 def image_chain(link):
-    """(the link out of the Image Texture node, the texture ops in the order they apply)
+    """(the link out of the texture node (TEXTURE_NODES), the texture ops in the order they apply)
     for the link into an input, through the colour and math nodes Tandem reads (and
     reroutes, and muted nodes, which pass their input on); or (the link out of the first
     node it cannot read, None)."""
     steps = []  # from the input back toward the image: each node's steps, then a conversion into it
     for _ in range(MAX_CHAIN_NODES):  # past that, as a node Tandem cannot read
         node = link.from_node
-        if node.type == "TEX_IMAGE":
+        if node.type in TEXTURE_NODES and not node.mute:
             ops = [step for node_steps in reversed(steps) for step in node_steps]
             return link, ops
         if node.type == "REROUTE":

@@ -173,6 +173,8 @@ def _normal_map(material, socket, textures, notes, warnings):
     (named in `notes`, what the material leaves out) or an unusable image (a warning)."""
     owner = f"material '{material.name}'"
     node = incoming(socket).from_node
+    if node.type == "NORMAL_MAP" and node.mute:  # passes no normal on: the surface's own
+        return None
     if node.type != "NORMAL_MAP" or node.space != "TANGENT":
         what = f"a '{node.name}' node" if node.type != "NORMAL_MAP" else f"a Normal Map in {node.space.lower()} space"
         notes.append(f"normal input from {what}")
@@ -202,11 +204,18 @@ def _bump(material, node, textures, warnings):
     found = textures.image_texture(material, "Bump Height", height, warnings)
     if found is None:
         return None
+    if textures.entries[found[0]].get("interpolation") == "closest":
+        warnings.append(
+            f"{owner}: the Bump's Height comes from a Closest image, whose heights are flat within each texel "
+            "(Tandem takes their slope at the point: none; Cycles a tenth of a pixel's steps)"
+        )
     for name in ("Strength", "Distance"):
         if incoming(node.inputs[name]) is not None:
             warnings.append(f"{owner}: the Bump's {name} is linked; using its unlinked value")
     distance = float(node.inputs["Distance"].default_value)
-    return found[0], _unit(node.inputs["Strength"].default_value), -distance if node.invert else distance, found[1]
+    # Cycles takes max(Strength, 0): above 1 the tilt is extrapolated.
+    strength = max(float(node.inputs["Strength"].default_value), 0.0)
+    return found[0], strength, -distance if node.invert else distance, found[1]
 
 
 def _normal_input(material, socket, textures, notes, warnings):
@@ -218,6 +227,9 @@ def _normal_input(material, socket, textures, notes, warnings):
     if link.from_node.type != "BUMP":
         return _normal_map(material, socket, textures, notes, warnings), None
     bump_node = link.from_node
+    if bump_node.mute:  # passes its Normal on
+        under = bump_node.inputs["Normal"]
+        return (_normal_map(material, under, textures, notes, warnings) if incoming(under) else None), None
     bump = _bump(material, bump_node, textures, warnings)
     under = bump_node.inputs["Normal"]
     normal_map = _normal_map(material, under, textures, notes, warnings) if incoming(under) is not None else None

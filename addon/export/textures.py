@@ -177,17 +177,19 @@ class TextureReads:
     coordinates: str | None = None
 
 
-def _texture_coordinates(node, owner, warnings):
+def _texture_coordinates(node, owner, warnings, default=None):
     """(TextureReads, 3 x 4 transform or None) of a texture node's Vector input: the UV map
-    of a UV Map node, the active render map when unlinked or fed by Texture Coordinate's UV,
-    or Texture Coordinate's Generated or Object coordinates; through any chain of Mapping
+    of a UV Map node, the active render map when fed by Texture Coordinate's UV, `default`
+    when unlinked (the active render map if None), or Texture Coordinate's Generated or
+    Object coordinates; through any chain of Mapping
     and Vector Math nodes, as the affine map of the source point they make (the UV as
     (u, v, 0))."""
     transform = np.eye(4)  # the texture's point from the vector the walk has reached
+    default = default or TextureReads()  # an unlinked Vector: an image's UVs, a pattern's Generated
     socket = node.inputs.get("Vector")
     if socket is None:
-        return TextureReads(), None
-    reads = TextureReads()
+        return default, None
+    reads = default
     for _ in range(MAX_COORDINATE_NODES):
         link = incoming(socket)
         if link is None:
@@ -246,6 +248,25 @@ def _texture_coordinates(node, owner, warnings):
     return reads, transform[:3]
 
 
+# Procedural texture nodes: their kind in RenderJob's textures and the inputs read, each
+# (node input, entry key); other inputs linked are reported.
+PROCEDURAL_NODES = {
+    "TEX_CHECKER": ("checker", (("Color1", "color1"), ("Color2", "color2"), ("Scale", "scale"))),
+    "TEX_NOISE": (
+        "noise",
+        (
+            ("Scale", "scale"),
+            ("Detail", "detail"),
+            ("Roughness", "roughness"),
+            ("Lacunarity", "lacunarity"),
+            ("Distortion", "distortion"),
+        ),
+    ),
+}
+# Where an unlinked Vector reads a procedural texture: Generated coordinates, as in Cycles.
+GENERATED = TextureReads(uv_map=None, coordinates="generated")
+
+
 def _ops_key(ops):
     """A hashable form of texture ops (equal for equal steps)."""
     return tuple(
@@ -273,6 +294,8 @@ class TextureTable:
         owner = f"material '{material.name}'"
         link, ops = image_chain(link)
         node = link.from_node
+        if ops is not None and node.type in PROCEDURAL_NODES:
+            return self._procedural(node, link.from_socket.identifier, ops, owner, input_name, warnings)
         if ops is None or node.image is None:
             what = "an empty Image Texture" if node.type == "TEX_IMAGE" else f"a '{node.name}' node"
             warnings.append(
@@ -310,5 +333,42 @@ class TextureTable:
                 entry["transform"] = transform
             if ops:
                 entry["ops"] = ops
+            self.entries.append(entry)
+        return self._index[key], reads
+
+    def _procedural(self, node, output, ops, owner, input_name, warnings):
+        """(texture index, TextureReads) of a Checker or Noise Texture, or None (with a
+        warning) for settings Tandem does not render."""
+        kind, inputs = PROCEDURAL_NODES[node.type]
+        if kind == "noise" and (node.noise_dimensions != "3D" or node.noise_type != "FBM"):
+            setting = f"{node.noise_dimensions} {node.noise_type.replace('_', ' ').title()}"
+            warnings.append(
+                f"{owner}: {input_name} comes from a {setting} Noise Texture; only 3D fBM noise is supported, "
+                "using the unlinked value"
+            )
+            return None
+        entry = {"kind": kind, "output": "fac" if output == "Fac" else "color"}
+        for name, key in inputs:
+            socket = node.inputs[name]
+            if incoming(socket) is not None:
+                warnings.append(f"{owner}: the {name} of '{node.name}' is linked; using its unlinked value")
+            value = socket.default_value
+            entry[key] = tuple(float(v) for v in value[:3]) if hasattr(value, "__len__") else float(value)
+        if kind == "noise":
+            entry["normalize"] = bool(node.normalize)
+        reads, transform = _texture_coordinates(node, owner, warnings, GENERATED)
+        entry["source"] = "uv" if reads.coordinates is None else "coordinates"
+        if transform is not None:
+            entry["transform"] = transform
+        if ops:
+            entry["ops"] = ops
+        key = (
+            "procedural",
+            repr(sorted((k, v) for k, v in entry.items() if k not in ("transform", "ops"))),
+            None if transform is None else tuple(transform.reshape(-1).tolist()),
+            _ops_key(ops),
+        )
+        if key not in self._index:
+            self._index[key] = len(self.entries)
             self.entries.append(entry)
         return self._index[key], reads

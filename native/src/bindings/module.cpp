@@ -376,6 +376,83 @@ std::vector<TextureOp> read_texture_ops(nb::handle list, const std::string& at) 
     return ops;
 }
 
+// An image texture's entry: "pixels" and its optional "extension", "interpolation" and
+// "colorspace" (read_textures).
+void read_image_texture(const nb::dict& entry, const std::string& at, Texture& texture) {
+    const nb::object numpy = nb::module_::import_("numpy");
+    if (!entry.contains("pixels")) fail(at + " needs 'pixels', a float array (H, W, 3 or 4)");
+    const nb::object pixels = numpy.attr("asarray")(entry["pixels"], "float32");
+    const auto shape = nb::cast<nb::tuple>(pixels.attr("shape"));
+    const std::size_t channels = shape.size() == 3 ? nb::cast<std::size_t>(shape[2]) : 0;
+    if (channels != 3 && channels != 4) fail(at + "['pixels'] must have shape (H, W, 3) or (H, W, 4)");
+    const auto height = nb::cast<std::size_t>(shape[0]), width = nb::cast<std::size_t>(shape[1]);
+    if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
+        fail(at + " must be between 1 and " + std::to_string(kMaxImageSide) + " texels per side");
+    }
+    const nb::object rows = pixels.attr("reshape")(-1, channels);
+    const FloatView view = float_rows_view(rows, "texture pixels", channels);
+    texture.width = static_cast<std::uint32_t>(width);
+    texture.height = static_cast<std::uint32_t>(height);
+    texture.texels.resize(width * height);
+    for (std::size_t i = 0; i < texture.texels.size(); ++i) {
+        const float* px = view.data + i * channels;
+        texture.texels[i] = {px[0], px[1], px[2]};
+        if (!all_finite(texture.texels[i])) fail(at + " has a non-finite texel at row " + std::to_string(i / width));
+    }
+    const std::string extension = entry.contains("extension") ? nb::cast<std::string>(entry["extension"]) : "repeat";
+    if (extension == "repeat") texture.extension = TextureExtension::Repeat;
+    else if (extension == "extend") texture.extension = TextureExtension::Extend;
+    else if (extension == "clip") texture.extension = TextureExtension::Clip;
+    else if (extension == "mirror") texture.extension = TextureExtension::Mirror;
+    else fail(at + "['extension'] must be 'repeat', 'extend', 'clip' or 'mirror', got '" + extension + "'");
+    const std::string interpolation =
+        entry.contains("interpolation") ? nb::cast<std::string>(entry["interpolation"]) : "linear";
+    if (interpolation == "linear") texture.interpolation = TextureInterpolation::Linear;
+    else if (interpolation == "closest") texture.interpolation = TextureInterpolation::Closest;
+    else fail(at + "['interpolation'] must be 'linear' or 'closest', got '" + interpolation + "'");
+    const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
+    if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
+    texture.srgb = space == "srgb";
+}
+
+// A float of a procedural texture's entry, `fallback` when absent; finite.
+float texture_float(const nb::dict& entry, const std::string& at, const char* key, float fallback) {
+    if (!entry.contains(key)) return fallback;
+    const double value = nb::cast<double>(entry[key]);
+    if (!std::isfinite(value) || std::fabs(value) > std::numeric_limits<float>::max()) {
+        fail(at + "['" + key + "'] must be finite");
+    }
+    return static_cast<float>(value);
+}
+
+// A procedural texture's entry: "output" ("color" or "fac") and, for "checker",
+// "color1", "color2", "scale"; for "noise", "scale", "detail" (clamped to [0, 15]),
+// "roughness" (to >= 0), "lacunarity", "distortion", "normalize" (Blender's defaults).
+void read_procedural_texture(const nb::dict& entry, const std::string& at, Texture& texture) {
+    const std::string output = entry.contains("output") ? nb::cast<std::string>(entry["output"]) : "color";
+    if (output != "color" && output != "fac") fail(at + "['output'] must be 'color' or 'fac', got '" + output + "'");
+    texture.fac_output = output == "fac";
+    if (texture.kind == TextureKind::Checker) {
+        const auto colour = [&](const char* key, Vec3f& out) {
+            if (!entry.contains(key)) return;
+            const std::string name = at + "['" + key + "']";
+            out = vec3_item(entry[key], name.c_str());
+            if (!all_finite(out)) fail(at + "['" + key + "'] must be finite");
+        };
+        colour("color1", texture.checker_color1);
+        colour("color2", texture.checker_color2);
+        texture.checker_scale = texture_float(entry, at, "scale", texture.checker_scale);
+        return;
+    }
+    procedural::NoiseSettings& n = texture.noise;
+    n.scale = texture_float(entry, at, "scale", n.scale);
+    n.detail = std::clamp(texture_float(entry, at, "detail", n.detail), 0.0f, 15.0f);
+    n.roughness = std::max(texture_float(entry, at, "roughness", n.roughness), 0.0f);
+    n.lacunarity = texture_float(entry, at, "lacunarity", n.lacunarity);
+    n.distortion = texture_float(entry, at, "distortion", n.distortion);
+    if (entry.contains("normalize")) n.normalize = nb::cast<bool>(entry["normalize"]);
+}
+
 // `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows
 // bottom-up; "extension": "repeat" (default), "extend", "clip" or "mirror";
 // "interpolation": "linear" (default) or "closest"; "colorspace": "linear" (default) or
@@ -392,40 +469,16 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string at = "textures[" + std::to_string(k++) + "]";
         if (!nb::isinstance<nb::dict>(item)) fail(at + " must be a dict with 'pixels' and optional 'extension'");
         const nb::dict entry = nb::borrow<nb::dict>(item);
-        if (!entry.contains("pixels")) fail(at + " needs 'pixels', a float array (H, W, 3 or 4)");
-        const nb::object pixels = numpy.attr("asarray")(entry["pixels"], "float32");
-        const auto shape = nb::cast<nb::tuple>(pixels.attr("shape"));
-        const std::size_t channels = shape.size() == 3 ? nb::cast<std::size_t>(shape[2]) : 0;
-        if (channels != 3 && channels != 4) fail(at + "['pixels'] must have shape (H, W, 3) or (H, W, 4)");
-        const auto height = nb::cast<std::size_t>(shape[0]), width = nb::cast<std::size_t>(shape[1]);
-        if (width == 0 || height == 0 || width > kMaxImageSide || height > kMaxImageSide) {
-            fail(at + " must be between 1 and " + std::to_string(kMaxImageSide) + " texels per side");
-        }
-        const nb::object rows = pixels.attr("reshape")(-1, channels);
-        const FloatView view = float_rows_view(rows, "texture pixels", channels);
         Texture texture;
-        texture.width = static_cast<std::uint32_t>(width);
-        texture.height = static_cast<std::uint32_t>(height);
-        texture.texels.resize(width * height);
-        for (std::size_t i = 0; i < texture.texels.size(); ++i) {
-            const float* px = view.data + i * channels;
-            texture.texels[i] = {px[0], px[1], px[2]};
-            if (!all_finite(texture.texels[i])) fail(at + " has a non-finite texel at row " + std::to_string(i / width));
+        const std::string kind = entry.contains("kind") ? nb::cast<std::string>(entry["kind"]) : "image";
+        if (kind == "image") {
+            read_image_texture(entry, at, texture);
+        } else if (kind == "checker" || kind == "noise") {
+            texture.kind = kind == "checker" ? TextureKind::Checker : TextureKind::Noise;
+            read_procedural_texture(entry, at, texture);
+        } else {
+            fail(at + "['kind'] must be 'image', 'checker' or 'noise', got '" + kind + "'");
         }
-        const std::string extension = entry.contains("extension") ? nb::cast<std::string>(entry["extension"]) : "repeat";
-        if (extension == "repeat") texture.extension = TextureExtension::Repeat;
-        else if (extension == "extend") texture.extension = TextureExtension::Extend;
-        else if (extension == "clip") texture.extension = TextureExtension::Clip;
-        else if (extension == "mirror") texture.extension = TextureExtension::Mirror;
-        else fail(at + "['extension'] must be 'repeat', 'extend', 'clip' or 'mirror', got '" + extension + "'");
-        const std::string interpolation =
-            entry.contains("interpolation") ? nb::cast<std::string>(entry["interpolation"]) : "linear";
-        if (interpolation == "linear") texture.interpolation = TextureInterpolation::Linear;
-        else if (interpolation == "closest") texture.interpolation = TextureInterpolation::Closest;
-        else fail(at + "['interpolation'] must be 'linear' or 'closest', got '" + interpolation + "'");
-        const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
-        if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
-        texture.srgb = space == "srgb";
         if (entry.contains("transform") && !entry["transform"].is_none()) {
             const nb::object m = numpy.attr("asarray")(entry["transform"], "float64");
             const auto m_shape = nb::cast<nb::tuple>(m.attr("shape"));
@@ -524,7 +577,7 @@ void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingIn
     }
 }
 
-// `bump`: {"texture": (M,) indices (-1: none), "strength": (M,) in [0, 1], default 1,
+// `bump`: {"texture": (M,) indices (-1: none), "strength": (M,) >= 0, default 1,
 // "distance": (M,), default 0}; the triangles' edges (ShadingInputs::surface_du, surface_dv)
 // come from the scene.
 void read_bumps(const MaterialInputs& in, const Scene& scene, ShadingInputs& shading) {
@@ -544,9 +597,9 @@ void read_bumps(const MaterialInputs& in, const Scene& scene, ShadingInputs& sha
     if (bumps.contains("strength")) {
         const std::vector<float> strength = float_per_row(bumps["strength"], "bump['strength']", count);
         for (std::size_t m = 0; m < count; ++m) {
-            // Blender's Strength socket is a factor in [0, 1].
-            if (!(strength[m] >= 0.0f && strength[m] <= 1.0f)) {
-                fail("bump['strength'][" + std::to_string(m) + "] must lie in [0, 1]");
+            // Cycles takes any Strength >= 0 (above 1 the tilt is extrapolated).
+            if (!(strength[m] >= 0.0f) || !std::isfinite(strength[m])) {
+                fail("bump['strength'][" + std::to_string(m) + "] must be finite and >= 0");
             }
             shading.materials[m].bump_strength = strength[m];
         }
@@ -1239,7 +1292,7 @@ NB_MODULE(tandem_core, m) {
              "emission_texture (M,) indices (the texture multiplies emission at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
              "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), bump ({'texture': (M,) "
-             "indices, 'strength': (M,) in [0, 1], 'distance': (M,), negative for Invert}: Blender's Bump node on the Normal "
+             "indices, 'strength': (M,) >= 0, 'distance': (M,), negative for Invert}: Blender's Bump node on the Normal "
              "input, over the normal map), corner_uvs (3T, 2) and corner_coords (3T, 3: the points textures of source "
              "'coordinates' read, e.g. Blender's Generated or Object). terminator_offset (T,): per triangle, its "
              "object's shadow terminator Geometry Offset in [0, 1] (Cycles' default 0.1; shadow rays near a smooth-shaded "

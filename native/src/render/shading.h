@@ -55,8 +55,9 @@ struct Material {
     std::int32_t normal_map_texture = -1;
     float normal_map_strength = 1.0f;
     // A Bump node on the Normal input (over the normal map, where its Normal is one): the
-    // image its Height reads (an index into ShadingInputs::textures, or -1), its Strength
-    // in [0, 1] and its Distance (negated by Invert), in world units per unit of height.
+    // texture its Height reads (an index into ShadingInputs::textures, or -1), its
+    // Strength (>= 0; above 1 the tilt is extrapolated, as in Cycles) and its Distance
+    // (negated by Invert), in world units per unit of height.
     std::int32_t bump_texture = -1;
     float bump_strength = 1.0f;
     float bump_distance = 0.0f;

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "../core/vec.h"
+#include "procedural.h"
 #include "texture_ops.h"
 
 namespace tandem {
@@ -45,7 +46,22 @@ enum class TextureSource : std::uint8_t {
     Coordinates,  // the corner coordinates (ShadingInputs::corner_coords)
 };
 
+// What a texture is (Texture::kind).
+enum class TextureKind : std::uint8_t {
+    Image,    // an Image Texture node's pixels
+    Checker,  // the Checker Texture (procedural.h)
+    Noise,    // the Noise Texture: 3D fBm (procedural.h)
+};
+
 struct Texture {
+    TextureKind kind = TextureKind::Image;
+    // Procedural textures: the node's output, Fac (grey) or else Color; the Checker's two
+    // colours and Scale; the Noise's settings.
+    bool fac_output = false;
+    Vec3f checker_color1{0.8f, 0.8f, 0.8f}, checker_color2{0.2f, 0.2f, 0.2f};
+    float checker_scale = 5.0f;
+    procedural::NoiseSettings noise;
+
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
     TextureExtension extension = TextureExtension::Repeat;
@@ -70,8 +86,35 @@ struct Texture {
     float scalar_low = 0.0f, scalar_high = 0.0f;
     Vec3f color_low{0.0f}, color_high{0.0f};
 
-    // Derives grey and the scalar bounds from the texels.
+    // Derives grey and the scalar bounds from the texels (or the pattern's range).
     void prepare() {
+        if (kind != TextureKind::Image) {
+            prepare_procedural();
+        } else {
+            prepare_image();
+        }
+        if (!ops.empty()) bound_ops();
+        scalar_low = to_scalar(color_low);
+        scalar_high = to_scalar(color_high);
+    }
+
+    void prepare_procedural() {
+        if (kind == TextureKind::Checker) {
+            // Fac is 0 or 1; Color one of the two.
+            color_low = fac_output ? Vec3f(0.0f) : vmin(checker_color1, checker_color2);
+            color_high = fac_output ? Vec3f(1.0f) : vmax(checker_color1, checker_color2);
+            const auto is_grey = [](const Vec3f& c) { return c.x == c.y && c.y == c.z; };
+            grey = fac_output || (is_grey(checker_color1) && is_grey(checker_color2));
+            return;
+        }
+        float low, high;
+        procedural::fbm_bounds(noise, low, high);
+        color_low = Vec3f(low);
+        color_high = Vec3f(high);
+        grey = fac_output;
+    }
+
+    void prepare_image() {
         grey = true;
         constexpr float kInf = std::numeric_limits<float>::infinity();
         Vec3f low{kInf, kInf, kInf}, high{-kInf, -kInf, -kInf};
@@ -88,9 +131,6 @@ struct Texture {
         }
         color_low = decoded(low);
         color_high = decoded(high);
-        if (!ops.empty()) bound_ops();
-        scalar_low = to_scalar(color_low);
-        scalar_high = to_scalar(color_high);
     }
 
     // Carries color_low/high and grey through the ops. A value past float on the way (huge
@@ -123,11 +163,22 @@ struct Texture {
                 m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]};
     }
 
-    // The value at source point `p`: the image's, then the ops'.
+    // The value at source point `p`: the image's (or the pattern's), then the ops'.
     Vec3f sample(const TexturePoint& p) const {
         const TexturePoint q = mapped(p);
-        const Vec3f c = lookup(q.x, q.y);
+        const Vec3f c = kind == TextureKind::Image ? lookup(q.x, q.y) : pattern(q);
         return ops.empty() ? c : apply_texture_ops(ops, c);
+    }
+
+    // A procedural texture's output at (mapped) point `q`, in float as Cycles computes it.
+    Vec3f pattern(const TexturePoint& q) const {
+        const Vec3f p{static_cast<float>(q.x), static_cast<float>(q.y), static_cast<float>(q.z)};
+        if (kind == TextureKind::Checker) {
+            const float f = procedural::checker(p * checker_scale);
+            if (fac_output) return Vec3f(f);
+            return f == 1.0f ? checker_color1 : checker_color2;
+        }
+        return procedural::noise_texture(p, noise, !fac_output);
     }
     // The value on a factor input at `p`.
     float scalar(const TexturePoint& p) const { return to_scalar(sample(p)); }
@@ -136,19 +187,32 @@ struct Texture {
     // source points change by d1 and d2 along its two barycentric directions: a sixteenth
     // of a texel there (so a bilinear image's slope is that of the cell the point lies in),
     // or 0 where neither moves the image (a constant value: no slope).
+    // A pattern's finest feature: the Noise's last octave, the Checker's cell.
     double derivative_step(const TexturePoint& d1, const TexturePoint& d2) const {
-        constexpr double kStepsPerTexel = 16.0;
+        constexpr double kStepsPerFeature = 16.0;
+        const bool image = kind == TextureKind::Image;
         const auto span = [&](const TexturePoint& d) {
             TexturePoint q = d;
             if (transformed) {  // the linear part only: a difference of points
                 const auto& m = transform;
-                q = {m[0] * d.x + m[1] * d.y + m[2] * d.z, m[4] * d.x + m[5] * d.y + m[6] * d.z, 0.0};
+                q = {m[0] * d.x + m[1] * d.y + m[2] * d.z, m[4] * d.x + m[5] * d.y + m[6] * d.z,
+                     m[8] * d.x + m[9] * d.y + m[10] * d.z};
             }
-            return std::max(std::fabs(q.x), std::fabs(q.y));
+            return std::max({std::fabs(q.x), std::fabs(q.y), image ? 0.0 : std::fabs(q.z)});
         };
         const double longest = std::max(span(d1), span(d2));
         if (!(longest > 0.0) || !std::isfinite(longest)) return 0.0;
-        return 1.0 / (kStepsPerTexel * std::max(width, height) * longest);
+        double features = 1.0;  // per unit of the texture's (mapped) coordinates
+        if (image) {
+            features = std::max(width, height);
+        } else if (kind == TextureKind::Checker) {
+            features = std::fabs(checker_scale);
+        } else {
+            features = std::fabs(noise.scale) *
+                       std::pow(std::max(std::fabs(noise.lacunarity), 1.0f), std::floor(noise.detail) + 1.0);
+        }
+        if (!(features > 0.0) || !std::isfinite(features)) return 0.0;
+        return 1.0 / (kStepsPerFeature * features * longest);
     }
 
     static float srgb_to_linear(float c) {

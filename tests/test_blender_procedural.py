@@ -1,0 +1,120 @@
+"""Procedural textures (Checker and 3D fBM Noise), rendered by Tandem and by Cycles in the
+same process: on the Base Color and through colour nodes, at Generated (the default) and
+Object coordinates, with Detail, Roughness, Distortion and the Color output, and as a
+bump's heights."""
+
+import bpy
+import numpy as np
+import pytest
+from blender_helpers import render_to_pixels
+from test_blender_textures import _both, _compare, _textured_plane
+
+import addon
+from addon import session
+
+
+@pytest.fixture(scope="module", autouse=True)
+def engine_registered():
+    addon.register()
+    yield
+    addon.unregister()
+
+
+def _plain_plane():
+    """The textured test plane with nothing on its Base Color."""
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    tree = bpy.data.materials["Textured"].node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for node in [n for n in tree.nodes if n.type == "TEX_IMAGE"]:
+        tree.nodes.remove(node)
+    return scene, tree, bsdf
+
+
+def _noise(tree, **inputs):
+    node = tree.nodes.new("ShaderNodeTexNoise")
+    for name, value in inputs.items():
+        node.inputs[name].default_value = value
+    return node
+
+
+def _setup_checker(tree, bsdf):
+    checker = tree.nodes.new("ShaderNodeTexChecker")
+    checker.inputs["Color1"].default_value = (0.9, 0.3, 0.1, 1.0)
+    checker.inputs["Color2"].default_value = (0.1, 0.4, 0.8, 1.0)
+    checker.inputs["Scale"].default_value = 3.0
+    tree.links.new(checker.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _setup_noise_colour(tree, bsdf):
+    noise = _noise(tree)
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _setup_noise_ramp(tree, bsdf):
+    """Noise Fac (Detail 3.5, Roughness 0.6, Distortion 0.4) through a Color Ramp, at Object
+    coordinates scaled by a Mapping."""
+    noise = _noise(tree, Scale=2.0, Detail=3.5, Roughness=0.6, Distortion=0.4)
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Scale"].default_value = (1.5, 0.7, 1.0)
+    tree.links.new(coordinates.outputs["Object"], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], noise.inputs["Vector"])
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
+    ramp.color_ramp.elements[1].color = (1.0, 0.8, 0.2, 1.0)
+    ramp.color_ramp.elements[0].position = 0.35
+    ramp.color_ramp.elements[1].position = 0.65
+    tree.links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
+    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _setup_noise_roughness(tree, bsdf):
+    """Rough metal whose Roughness is a Noise's Fac, not normalized (Detail 1)."""
+    bsdf.inputs["Base Color"].default_value = (0.9, 0.6, 0.3, 1.0)
+    bsdf.inputs["Metallic"].default_value = 1.0
+    bsdf.distribution = "GGX"
+    noise = _noise(tree, Scale=3.0, Detail=1.0)
+    noise.normalize = False
+    tree.links.new(noise.outputs["Fac"], bsdf.inputs["Roughness"])
+
+
+def _setup_noise_bump(tree, bsdf):
+    noise = _noise(tree, Scale=4.0, Detail=2.0)
+    bump = tree.nodes.new("ShaderNodeBump")
+    bump.inputs["Distance"].default_value = 0.2
+    tree.links.new(noise.outputs["Fac"], bump.inputs["Height"])
+    tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+
+
+SETUPS = {
+    "checker colour": _setup_checker,
+    "noise colour": _setup_noise_colour,
+    "noise through a ramp": _setup_noise_ramp,
+    "noise on roughness": _setup_noise_roughness,
+    "noise bump": _setup_noise_bump,
+}
+
+
+@pytest.mark.parametrize("label", list(SETUPS))
+def test_procedural_textures_match_cycles(tmp_path, label):
+    scene, tree, bsdf = _plain_plane()
+    SETUPS[label](tree, bsdf)
+    bpy.data.objects["Light"].location = (2.5, -1.5, 2.0)
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, label)
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.02
+    # The pattern shows: the plane is far from one flat shade.
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
+def test_noise_settings_tandem_does_not_render_warn(tmp_path):
+    """A 4D or multifractal Noise leaves its input at the unlinked value, with a warning."""
+    scene, tree, bsdf = _plain_plane()
+    noise = _noise(tree)
+    noise.noise_dimensions = "4D"
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+    render_to_pixels(scene, tmp_path / "tandem.exr")
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    assert any("4D Fbm Noise Texture; only 3D fBM noise is supported" in w for w in warnings), warnings

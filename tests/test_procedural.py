@@ -1,0 +1,137 @@
+"""Procedural textures (native renderer, native/src/render/procedural.h): the Checker's
+cells and colours, the Noise's range, colour channels and settings, their bounds in the
+render plan, and validation. Their patterns are checked against Cycles itself in
+test_blender_procedural.py."""
+
+import numpy as np
+import pytest
+from render_inputs import make_job, render_image
+from test_factor_textures import f32
+from test_textures import SIZE, quad, render
+
+COLOR1, COLOR2 = (0.9, 0.3, 0.1), (0.1, 0.4, 0.8)
+
+
+def coords_of(uvs, z=0.25):
+    """Corner coordinates (u, v, z) of the quad's UVs: the texture's point across the view."""
+    return np.concatenate([uvs, np.full((len(uvs), 1), z, np.float32)], axis=1).astype(np.float32)
+
+
+def base_colour(texture, samples=16):
+    """The base colour the texture gives over the quad (its render over the untextured one)."""
+    vertices, indices, uvs = quad()
+    white = render(vertices, indices, samples=samples)
+    textured = render(
+        vertices,
+        indices,
+        samples=samples,
+        textures=[texture | {"source": "coordinates"}],
+        base_color_texture=np.array([0], np.int32),
+        corner_coords=coords_of(uvs),
+    )
+    return textured / white
+
+
+def checker_reference(x, y, z, scale):
+    """Cycles' svm_checker on a grid of points."""
+    parities = [np.abs(np.floor((c * scale + 1e-6) * 0.999999)).astype(int) % 2 for c in (x, y, z)]
+    return ((parities[0] == parities[1]) == (parities[2] != 0)).astype(float)
+
+
+def test_the_checker_gives_its_two_colours_in_cycles_cells():
+    scale = 3.0
+    ratio = base_colour({"kind": "checker", "color1": COLOR1, "color2": COLOR2, "scale": scale})
+    centres = (np.arange(SIZE) + 0.5) / SIZE
+    x, y = np.meshgrid(centres, centres, indexing="xy")
+    f = checker_reference(x, y, np.full_like(x, 0.25), scale)
+    # Pixels whose footprint crosses a cell edge average the two: those are left out.
+    edges = np.arange(SIZE + 1) / SIZE * scale
+    within = np.diff(np.floor(edges)) == 0
+    inside = within[:, None] & within[None, :]
+    expected = np.where(f[..., None] == 1.0, COLOR1, COLOR2)
+    np.testing.assert_allclose(ratio[inside], expected[inside], rtol=1e-4)
+    assert inside.mean() > 0.5
+
+
+def test_the_checker_s_fac_is_its_cells():
+    ratio = base_colour({"kind": "checker", "scale": 3.0, "output": "fac"})
+    assert set(np.round(np.unique(ratio[..., 0]), 3)) >= {0.0, 1.0}
+
+
+def test_noise_colour_channels_and_fac():
+    """The Color output's red channel is the Fac; its other channels are other noises;
+    normalized values lie around 1/2 within the bounds."""
+    settings = {"kind": "noise", "scale": 4.0, "detail": 3.0, "roughness": 0.6, "distortion": 0.3}
+    colour = base_colour(settings)
+    fac = base_colour(settings | {"output": "fac"})
+    np.testing.assert_allclose(colour[..., 0], fac[..., 0], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(fac[..., 0], fac[..., 1], rtol=1e-5, atol=1e-7)
+    assert np.abs(colour[..., 1] - colour[..., 0]).mean() > 0.02
+    assert 0.3 < fac.mean() < 0.7 and fac.std() > 0.03
+    assert fac.min() >= 0.0 and fac.max() <= 1.0
+
+
+def test_noise_settings_change_the_pattern():
+    base = {"kind": "noise", "output": "fac", "scale": 4.0}
+    reference = base_colour(base)
+    for change in ({"scale": 6.0}, {"detail": 0.0}, {"roughness": 0.9}, {"lacunarity": 3.0}, {"distortion": 1.0}):
+        assert np.abs(base_colour(base | change) - reference).mean() > 1e-3, change
+    # Not normalized: the plain sum of octaves, centred on 0 (the base colour never below 0).
+    plain = base_colour(base | {"normalize": False})
+    assert plain.mean() < reference.mean() - 0.2
+
+
+def _left_out(texture):
+    vertices, indices, uvs = quad()
+    job = make_job(
+        vertices,
+        indices,
+        width=8,
+        height=8,
+        textures=[texture | {"source": "coordinates"}],
+        factor_textures={"alpha": np.array([0], np.int32)},
+        corner_coords=coords_of(uvs),
+    )
+    render_image(job, 8, 8)
+    return job.stats()["left_out"]
+
+
+SHADOWS = "transparent shadows: no material has alpha below 1"
+
+
+def test_the_plan_reads_a_pattern_s_range():
+    """Alpha from a checker of two opaque colours is opaque everywhere; from a noise, not."""
+    assert SHADOWS in _left_out({"kind": "checker", "color1": (1, 1, 1), "color2": (1, 1, 1)})
+    assert SHADOWS not in _left_out({"kind": "checker"})
+    assert SHADOWS not in _left_out({"kind": "noise", "output": "fac"})
+
+
+@pytest.mark.parametrize(
+    ("texture", "message"),
+    [
+        ({"kind": "voronoi"}, r"\['kind'\] must be 'image', 'checker' or 'noise'"),
+        ({"kind": "noise", "output": "alpha"}, r"\['output'\] must be 'color' or 'fac'"),
+        ({"kind": "noise", "scale": np.inf}, r"\['scale'\] must be finite"),
+        ({"kind": "checker", "color1": (np.nan, 0, 0)}, r"\['color1'\] must be finite"),
+    ],
+)
+def test_bad_procedural_textures_raise_value_error(texture, message):
+    vertices, indices, _ = quad()
+    with pytest.raises(ValueError, match=message):
+        make_job(vertices, indices, textures=[texture], base_color_texture=np.array([0], np.int32))
+
+
+def test_huge_coordinates_stay_finite():
+    vertices, indices, uvs = quad()
+    for scale in (1e30, 3e38):
+        job = make_job(
+            vertices,
+            indices,
+            width=8,
+            height=8,
+            samples=2,
+            textures=[{"kind": "noise", "source": "coordinates", "scale": scale, "distortion": 2.0}],
+            base_color_texture=np.array([0], np.int32),
+            corner_coords=coords_of(uvs) * f32(1e8),
+        )
+        assert np.isfinite(render_image(job, 8, 8)[0]).all()
