@@ -86,12 +86,37 @@ def _setup_noise_bump(tree, bsdf):
     tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
 
 
+def _setup_checker_on_uvs(tree, bsdf):
+    """A Checker read at Texture Coordinate's UV (the plane's UVs span it as Generated does,
+    so a Mapping turns them: a checker misplaced onto Generated would show)."""
+    _setup_checker(tree, bsdf)
+    checker = next(n for n in tree.nodes if n.type == "TEX_CHECKER")
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    uv_map = bpy.data.objects["Plane"].data.uv_layers["UVMap"]
+    corners = np.array([(0.2, 0.1), (1.3, 0.0), (1.0, 0.9), (0.1, 1.2)], np.float32)
+    uv_map.uv.foreach_set("vector", corners.reshape(-1))
+    tree.links.new(coordinates.outputs["UV"], checker.inputs["Vector"])
+
+
+def _setup_noise_far_away(tree, bsdf):
+    """A Noise read 1.5e6 from the origin (Cycles moves coordinates that large half a cell)."""
+    noise = _noise(tree, Scale=3.0)
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Location"].default_value = (1.5e6, -2.5e6, 0.25)
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    tree.links.new(coordinates.outputs["Object"], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], noise.inputs["Vector"])
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+
+
 SETUPS = {
     "checker colour": _setup_checker,
     "noise colour": _setup_noise_colour,
     "noise through a ramp": _setup_noise_ramp,
     "noise on roughness": _setup_noise_roughness,
     "noise bump": _setup_noise_bump,
+    "checker on UVs": _setup_checker_on_uvs,
+    "noise far from the origin": _setup_noise_far_away,
 }
 
 
@@ -107,6 +132,45 @@ def test_procedural_textures_match_cycles(tmp_path, label):
     assert np.median(relative) < 0.02
     # The pattern shows: the plane is far from one flat shade.
     assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
+def _deformed_grid():
+    """The plane cut into a 9 x 9 grid and bent out of its square by a shape key."""
+    import bmesh
+
+    plane = bpy.data.objects["Plane"]
+    mesh = bmesh.new()
+    mesh.from_mesh(plane.data)
+    bmesh.ops.subdivide_edges(mesh, edges=mesh.edges[:], cuts=8, use_grid_fill=True)
+    mesh.to_mesh(plane.data)
+    mesh.free()
+    plane.shape_key_add(name="Basis")
+    key = plane.shape_key_add(name="Bent")
+    for point in key.data:
+        x, y, z = point.co
+        point.co = (1.2 * x + 0.3 * y, y + 0.2 * x * x, z)
+    key.value = 1.0
+    return plane
+
+
+def test_generated_coordinates_follow_the_undeformed_mesh_as_in_cycles(tmp_path):
+    """A Checker at Generated coordinates on a mesh a shape key deforms stays on the mesh
+    (Blender's undeformed coordinates, as Cycles reads them); a modifier that changes the
+    vertices (Subdivision) leaves the deformed mesh's, with a warning."""
+    scene, tree, bsdf = _plain_plane()
+    _setup_checker(tree, bsdf)
+    plane = _deformed_grid()
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, "Generated on a shape key")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    subdivision = plane.modifiers.new("Subdivision", "SUBSURF")
+    subdivision.levels = subdivision.render_levels = 1
+    scene.render.engine = "TANDEM"
+    render_to_pixels(scene, tmp_path / "subdivided.exr")
+    warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
+    assert any("Generated coordinates follow the modified mesh" in w for w in warnings), warnings
 
 
 def test_noise_settings_tandem_does_not_render_warn(tmp_path):

@@ -377,6 +377,72 @@ def test_roughness_and_metallic_textures_match_cycles(tmp_path):
     assert np.median(changed) > 0.1
 
 
+def test_ior_and_specular_level_textures_match_cycles(tmp_path):
+    """A dark glossy plastic whose Specular IOR Level ramps from 0 to 1 across it and whose
+    IOR ramps from 1.2 to 2.4 along it (float Non-Color images), under a point light: the
+    highlight's strength follows both as in Cycles."""
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    bsdf = next(n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(bsdf.inputs["Base Color"].links):
+        material.node_tree.links.remove(link)
+    bsdf.inputs["Base Color"].default_value = (0.05, 0.08, 0.12, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.3
+    bsdf.distribution = "GGX"
+    level = np.linspace(0.0, 1.0, 16, dtype=np.float32)
+    _link_image(material, _factor_image("Level ramp", np.tile(level, (4, 1))), "Specular IOR Level")
+    ior = np.linspace(1.2, 2.4, 16, dtype=np.float32)
+    _link_image(material, _factor_image("IOR ramp", np.tile(ior[:, None], (1, 4))), "IOR")
+    bpy.data.objects["Light"].location = (0.5, -0.3, 2.0)
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, "IOR + specular level textures")
+    assert np.abs(means - 1).max() < 0.02, means
+    assert np.median(relative) < 0.03
+    # The images matter: with mid values as constants the plane renders otherwise.
+    for link in list(bsdf.inputs["IOR"].links) + list(bsdf.inputs["Specular IOR Level"].links):
+        material.node_tree.links.remove(link)
+    bsdf.inputs["IOR"].default_value = 1.8
+    bsdf.inputs["Specular IOR Level"].default_value = 0.5
+    scene.render.engine = "TANDEM"
+    constant = render_to_pixels(scene, tmp_path / "constant.exr")[..., :3].astype(np.float64)
+    changed = np.abs(constant - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    assert np.median(changed) > 0.03
+
+
+@pytest.mark.parametrize("shader", ["principled", "emission"])
+def test_emission_strength_texture_matches_cycles(tmp_path, rng, shader):
+    """A plane whose Emission Strength comes from a float image (times a constant orange
+    Color), seen by the camera over a black world: as in Cycles."""
+    scene = _textured_plane(lambda: bpy.data.images.new("Unused", 2, 2))
+    material = bpy.data.materials["Textured"]
+    tree = material.node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(bsdf.inputs["Base Color"].links):
+        tree.links.remove(link)
+    strengths = rng.uniform(0.5, 4.0, (5, 6)).astype(np.float32)
+    image = _factor_image("Strengths", strengths)
+    node = tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    if shader == "emission":
+        emission = tree.nodes.new("ShaderNodeEmission")
+        emission.inputs["Color"].default_value = (1.0, 0.5, 0.2, 1.0)
+        tree.links.new(node.outputs["Color"], emission.inputs["Strength"])
+        output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+        tree.links.new(emission.outputs["Emission"], output.inputs["Surface"])
+    else:
+        bsdf.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+        bsdf.inputs["Emission Color"].default_value = (1.0, 0.5, 0.2, 1.0)
+        tree.links.new(node.outputs["Color"], bsdf.inputs["Emission Strength"])
+    bpy.data.objects["Light"].data.energy = 0.0
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"emission strength texture ({shader})")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    assert tandem.std(axis=(0, 1)).max() > 0.2 * tandem.mean()
+
+
 def test_a_transmission_texture_is_exported_as_a_factor_texture():
     """An image on the Transmission Weight reaches the renderer as the material's
     transmission texture (its values replace the constant at each hit, as for Roughness)."""

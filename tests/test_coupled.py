@@ -63,6 +63,7 @@ def render_showcase(strategy, threads=1, tile_size=32, size=64, **overrides):
     vertices, indices, materials = showcase()
     metallic = overrides.pop("metallic", SHOWCASE_MATERIALS["metallic"])
     transmission = overrides.pop("transmission", SHOWCASE_MATERIALS["transmission"])
+    ior = overrides.pop("ior", SHOWCASE_MATERIALS["ior"])
     options = {"samples": 2, "max_depth": 2, "ao_samples": 4, "ao_distance": 3.0, "gi_bounces": 1} | overrides
     job = make_job(
         vertices,
@@ -75,7 +76,7 @@ def render_showcase(strategy, threads=1, tile_size=32, size=64, **overrides):
         triangle_material=materials,
         metallic=np.array(metallic, np.float32),
         transmission=np.array(transmission, np.float32),
-        ior=np.array(SHOWCASE_MATERIALS["ior"], np.float32),
+        ior=np.array(ior, np.float32),
         emission=np.array(SHOWCASE_MATERIALS["emission"], np.float32),
         strategy=strategy,
         threads=threads,

@@ -199,18 +199,21 @@ def test_the_plan_finds_a_property_at_a_mixed_corner_of_the_bounds():
 
 def _emitter_with_alpha_texture(seed, sampled, textured="alpha", emission=2.0, texels=(1.0, 0.0), samples=256):
     """The sheet under an emissive quad whose alpha (or, `textured` "emission", emission
-    colour) is 1 on its left and 0 on its right (a 2 x 1 texture of `texels`, Extend: a ramp
-    between the texel centres), lit by one GI bounce and, when `sampled`, by emitter
-    sampling."""
+    colour, or "emission_strength", its strength) is 1 on its left and 0 on its right (a
+    2 x 1 texture of `texels`, Extend: a ramp between the texel centres), lit by one GI
+    bounce and, when `sampled`, by emitter sampling."""
     emitter = _quad(HEIGHT, HALF, 0.0)
     vertices, indices = merge([SHEET, emitter])
     corner = (emitter[0][:, :2] + HALF) / (2 * HALF)
     uvs = np.concatenate([np.zeros((3 * len(SHEET[1]), 2), np.float32), corner[emitter[1].reshape(-1)]])
     image = np.repeat(f32(texels)[None, :, None], 3, axis=2)
     texture = np.array([-1, 0], np.int32)
-    inputs = {"factor_textures": {"alpha": texture}} if textured == "alpha" else {"emission_texture": texture}
-    if textured is None:
-        inputs = {}
+    inputs = {
+        "alpha": {"factor_textures": {"alpha": texture}},
+        "emission": {"emission_texture": texture},
+        "emission_strength": {"factor_textures": {"emission_strength": texture}},
+        None: {},
+    }[textured]
     job = make_job(
         vertices,
         indices,
@@ -273,10 +276,51 @@ def test_a_uniform_emission_texture_emits_as_its_colour_times_the_strength():
         assert textured.mean() > 0.0 and np.array_equal(textured, plain), sampled
 
 
+def test_an_emitter_with_an_emission_strength_texture_is_sampled_where_it_emits():
+    """As for the alpha texture above, with the Emission Strength from the texture."""
+    _assert_sampled_light_matches_found("emission_strength")
+
+
+def test_a_uniform_emission_strength_texture_multiplies_the_emission():
+    """A 1 x 1 texture of 3 on the Emission Strength over emission 0.25 renders bit for bit
+    as the emission 0.25 * 3, sampled or not."""
+    for sampled in (True, False):
+        textured, _ = _emitter_with_alpha_texture(
+            0, sampled, "emission_strength", emission=0.25, texels=(3.0, 3.0), samples=16
+        )
+        plain, _ = _emitter_with_alpha_texture(0, sampled, None, emission=0.75, texels=(3.0, 3.0), samples=16)
+        assert textured.mean() > 0.0 and np.array_equal(textured, plain), sampled
+
+
+def test_uniform_ior_and_specular_level_textures_render_as_their_values():
+    """The showcase's IOR and Specular IOR Level from 1 x 1 textures of the values it has as
+    constants: the same image bit for bit (the specular layer made from them at each hit),
+    and the same plan; an IOR texel below 1 reads as 1, as the constant is clamped."""
+    iors = [1.6, 1.33, 1.5, 2.2, 1.45]
+    levels = [0.5, 0.3, 0.0, 0.8, 0.0]
+    common = {"roughness": f32(ROUGHNESS), "alpha": f32(ALPHA)}
+    reference, reference_stats = render_showcase("coupled", ior=iors, specular_ior_level=f32(levels), **common)
+    values = sorted(set(iors + levels))
+    textures = [grey(v) for v in values]
+    triangles = len(showcase()[1])
+    image, stats = render_showcase(
+        "coupled",
+        textures=textures,
+        factor_textures={
+            "ior": np.array([values.index(v) for v in iors], np.int32),
+            "specular_ior_level": np.array([values.index(v) for v in levels], np.int32),
+        },
+        corner_uvs=texel_centre_uvs(triangles),
+        **common,
+    )
+    assert np.array_equal(image, reference)
+    assert stats["left_out"] == reference_stats["left_out"]
+
+
 @pytest.mark.parametrize(
     ("factor_textures", "message"),
     [
-        ({"gloss": np.array([0], np.int32)}, "keys must be 'roughness', 'metallic', 'transmission' or 'alpha'"),
+        ({"gloss": np.array([0], np.int32)}, "keys must be 'roughness', 'metallic', 'transmission', 'alpha', 'ior'"),
         ({"alpha": np.array([3], np.int32)}, r"factor_textures\['alpha'\]\[0\] must be -1 or an index"),
         ({"roughness": np.array([0.5], np.float32)}, r"factor_textures\['roughness'\]\[0\] must be -1 or an index"),
         ([np.array([0], np.int32)], "must be a dict"),

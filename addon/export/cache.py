@@ -95,7 +95,7 @@ def _texture_images(material):
     if node is None or node.type not in ("BSDF_PRINCIPLED", "EMISSION"):
         return set()
     if node.type == "EMISSION":
-        sockets = [node.inputs["Color"]]
+        sockets = [node.inputs["Color"], node.inputs["Strength"]]
     else:
         sockets = [node.inputs.get(name) for name in ("Base Color", *TEXTURED_FACTORS, "Emission Color")]
         normal = node.inputs.get("Normal")

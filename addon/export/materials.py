@@ -56,6 +56,9 @@ class SurfaceModel:
     metallic_texture: int = -1
     transmission_texture: int = -1
     alpha_texture: int = -1
+    ior_texture: int = -1
+    specular_ior_level_texture: int = -1
+    emission_strength_texture: int = -1  # multiplies the emission
     emission_texture: int = -1
     uv_map: str | None = None  # the UV map the textures read ("" = the active render map); None: no texture
     # The corner coordinates textures read ("generated" or "object"; None: none do).
@@ -110,25 +113,33 @@ def _emitted(material, colour, strength, warnings):
 
 
 def _emission_surface(material, node, warnings, textures):
-    """An Emission shader: light of Color (a value, or an Image Texture) * Strength, nothing
-    reflected."""
-    colour = node.inputs["Color"].default_value
-    texture, reads = -1, None
-    if incoming(node.inputs["Color"]) is not None and textures is not None:
-        found = textures.image_texture(material, "Color", incoming(node.inputs["Color"]), warnings)
+    """An Emission shader: light of Color (a value, or a texture) * Strength (a value, or a
+    texture), nothing reflected."""
+    owner = f"material '{material.name}'"
+    read = {}  # input name -> (texture index, TextureReads)
+    for name in ("Color", "Strength"):
+        link = incoming(node.inputs[name])
+        if link is None:
+            continue
+        found = textures.image_texture(material, name, link, warnings) if textures is not None else None
         if found is not None:
-            (texture, reads), colour = found, (1.0, 1.0, 1.0)
-    elif incoming(node.inputs["Color"]) is not None:
-        warnings.append(f"material '{material.name}': the Emission Color is linked; using its unlinked value")
-    if node.inputs["Strength"].is_linked:
-        warnings.append(f"material '{material.name}': the Emission Strength is linked; using its unlinked value")
+            read[name] = found
+        elif textures is None:
+            warnings.append(f"{owner}: the Emission {name} is linked; using its unlinked value")
+    reads = [found[1] for found in read.values()]
     return SurfaceModel(
         base_color=(0.0, 0.0, 0.0),
-        emission=_emitted(material, colour, node.inputs["Strength"].default_value, warnings),
+        emission=_emitted(
+            material,
+            (1.0, 1.0, 1.0) if "Color" in read else node.inputs["Color"].default_value,
+            1.0 if "Strength" in read else node.inputs["Strength"].default_value,
+            warnings,
+        ),
         emission_sampled=_emission_sampled(material),
-        emission_texture=texture,
-        uv_map=reads.uv_map if reads else None,
-        coordinates=reads.coordinates if reads else None,
+        emission_texture=read["Color"][0] if "Color" in read else -1,
+        emission_strength_texture=read["Strength"][0] if "Strength" in read else -1,
+        uv_map=_one_map([r.uv_map for r in reads if r.uv_map is not None], owner, "its textures read", warnings),
+        coordinates=_one_kind([r.coordinates for r in reads if r.coordinates is not None], owner, warnings),
     )
 
 
@@ -150,6 +161,9 @@ TEXTURED_FACTORS = {
     "Metallic": "metallic",
     "Transmission Weight": "transmission",
     "Alpha": "alpha",
+    "IOR": "ior",
+    "Specular IOR Level": "specular_ior_level",
+    "Emission Strength": "emission_strength",
 }
 # Inputs that must be unlinked because Tandem reads their value, not a texture (except the
 # Base Color and TEXTURED_FACTORS, which may come from an Image Texture).
@@ -335,8 +349,8 @@ def surface_of(material, warnings, textures=None):
         warnings.append(f"material '{material.name}': not modelled, left out: {', '.join(notes)}")
     if linked:
         warnings.append(
-            f"material '{material.name}': only Image Textures on the Base Color, Roughness, Metallic, "
-            f"Transmission, Alpha and Emission Color are read so far; using the unlinked values of "
+            f"material '{material.name}': only textures on the Base Color, Roughness, Metallic, Transmission, "
+            f"Alpha, IOR, Specular IOR Level and Emission are read so far; using the unlinked values of "
             f"{', '.join(linked)}"
         )
     return SurfaceModel(
@@ -346,6 +360,9 @@ def surface_of(material, warnings, textures=None):
         metallic_texture=texture_of.get("Metallic", -1),
         transmission_texture=texture_of.get("Transmission Weight", -1),
         alpha_texture=texture_of.get("Alpha", -1),
+        ior_texture=texture_of.get("IOR", -1),
+        specular_ior_level_texture=texture_of.get("Specular IOR Level", -1),
+        emission_strength_texture=texture_of.get("Emission Strength", -1),
         uv_map=uv_map,
         coordinates=coordinates,
         normal_map_texture=normal_map[0] if normal_map else -1,
@@ -365,7 +382,7 @@ def surface_of(material, warnings, textures=None):
         emission=_emitted(
             material,
             (1.0, 1.0, 1.0) if "Emission Color" in texture_of else values["Emission Color"],
-            values["Emission Strength"],
+            1.0 if "Emission Strength" in texture_of else values["Emission Strength"],
             warnings,
         ),
         emission_texture=texture_of.get("Emission Color", -1),

@@ -27,12 +27,20 @@ class LocalMesh:
     # The mesh's texture space (location, size: the half extent), which Generated
     # coordinates map to [0, 1] (Blender's auto texture space: the bounds).
     texspace: tuple = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    # (V, 3) float32: the vertices before the object's modifiers and shape keys moved them,
+    # where those kept the vertices (Blender's undeformed coordinates, which Generated
+    # coordinates follow); None where nothing deforms the mesh.
+    undeformed: np.ndarray | None = None
+    # Modifiers changed the vertices, so the undeformed ones are not known: Generated
+    # coordinates follow the deformed mesh (a warning).
+    deformed_topology: bool = False
 
     def corner_coordinates(self, kind):
         """(3T, 3) float32 corner coordinates of `kind`: "object" (the mesh's own space) or
-        "generated" ((p - location) / (2 size) + 1/2, as Cycles makes them from the texture
-        space; 1/2 along an axis of size 0)."""
-        corners = self.vertices[self.triangles.reshape(-1)].astype(np.float64)
+        "generated" ((p - location) / (2 size) + 1/2 of the undeformed vertices, as Cycles
+        makes them from the texture space; 1/2 along an axis of size 0)."""
+        source = self.undeformed if kind == "generated" and self.undeformed is not None else self.vertices
+        corners = source[self.triangles.reshape(-1)].astype(np.float64)
         if kind == "generated":
             location, size = (np.asarray(v, np.float64) for v in self.texspace)
             scale = np.divide(0.5, size, out=np.zeros(3), where=size != 0.0)
@@ -146,7 +154,26 @@ def _read_local_mesh(obj, uv_map=None, warnings=None, tangent_map=None):
     finally:
         obj.to_mesh_clear()
     triangles = triangles.reshape(-1, 3).astype(np.uint32)
-    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents, texspace)
+    local = LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents, texspace)
+    local.undeformed, local.deformed_topology = _undeformed_vertices(obj, vertex_count)
+    return local
+
+
+def _undeformed_vertices(obj, vertex_count):
+    """(the original mesh's vertices, or None, whether they cannot be matched) for an object
+    whose modifiers or shape keys may move its evaluated vertices: Blender's undeformed
+    coordinates where the stack kept the vertices one for one, as deforming modifiers do."""
+    original = getattr(obj, "original", obj)
+    data = original.data if original is not None else None
+    if data is None or not hasattr(data, "vertices"):
+        return None, False
+    if not original.modifiers and getattr(data, "shape_keys", None) is None:
+        return None, False
+    if len(data.vertices) != vertex_count:
+        return None, True
+    positions = np.empty(vertex_count * 3, dtype=np.float32)
+    data.vertices.foreach_get("co", positions)
+    return positions.reshape(-1, 3), False
 
 
 def _mesh_key(obj):
@@ -225,7 +252,15 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         parts_offset.append(np.where(local.smooth, np.float32(terminator_offset(obj, warnings)), np.float32(0.0)))
         parts_uvs.append(None if local.corner_uvs is None else turn(local.corner_uvs))
         kinds = materials.coordinate_kinds()  # the table grows as objects name their materials
-        parts_coords.append(_corner_coordinates(local, [kinds[m] for m in slot_to_material[slot]], turn))
+        triangle_kinds = [kinds[m] for m in slot_to_material[slot]]
+        if local.deformed_topology and "generated" in triangle_kinds:
+            note = (
+                f"object '{obj.name}': its modifiers change its vertices, so its Generated coordinates follow the "
+                "modified mesh (Cycles: the undeformed one)"
+            )
+            if note not in warnings:
+                warnings.append(note)
+        parts_coords.append(_corner_coordinates(local, triangle_kinds, turn))
         tangents = local.corner_tangents
         parts_tangents.append(
             None if tangents is None else turn(_world_tangent_frames(tangents, local.corner_normals, matrix[:3, :3]))

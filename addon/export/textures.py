@@ -204,8 +204,7 @@ def _texture_coordinates(node, owner, warnings, default=None):
             break
         if source.type == "TEX_COORD" and link.from_socket.name in COORDINATE_OUTPUTS:
             kind = COORDINATE_OUTPUTS[link.from_socket.name]
-            if kind is not None:
-                reads = TextureReads(uv_map=None, coordinates=kind)
+            reads = TextureReads() if kind is None else TextureReads(uv_map=None, coordinates=kind)
             if kind == "object" and source.object is not None:
                 warnings.append(
                     f"{owner}: Object coordinates of another object ('{source.object.name}') are not supported; "

@@ -292,7 +292,7 @@ void read_material_inputs(const MaterialInputs& in, std::vector<Material>& mater
     }
     per_material(in.ior, "ior", [](Material& mat, float ior, std::size_t m) {
         // Blender's IOR sockets accept [1, 1000]; below 1 or non-finite is not a medium.
-        if (!(ior >= 1.0f && ior <= 1000.0f)) fail("ior[" + std::to_string(m) + "] must lie in [1, 1000]");
+        if (!(ior >= 1.0f && ior <= kMaxIor)) fail("ior[" + std::to_string(m) + "] must lie in [1, 1000]");
         mat.ior = ior;
     });
     per_material(in.specular_ior_level, "specular_ior_level", [](Material& mat, float level, std::size_t m) {
@@ -526,6 +526,9 @@ constexpr std::pair<const char*, std::int32_t Material::*> kFactorTextureInputs[
     {"metallic", &Material::metallic_texture},
     {"transmission", &Material::transmission_texture},
     {"alpha", &Material::alpha_texture},
+    {"ior", &Material::ior_texture},
+    {"specular_ior_level", &Material::specular_ior_level_texture},
+    {"emission_strength", &Material::emission_strength_texture},
 };
 
 // `normal_map`: {"texture": (M,) indices (-1: none), "strength": (M,) optional, default 1}
@@ -637,14 +640,15 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
     if (!in.factor_textures.is_none()) {
         if (!nb::isinstance<nb::dict>(in.factor_textures)) {
             fail("factor_textures must be a dict of (M,) texture indices keyed 'roughness', 'metallic', "
-                 "'transmission' or 'alpha'");
+                 "'transmission', 'alpha', 'ior', 'specular_ior_level' or 'emission_strength'");
         }
         for (const auto& [key, value] : nb::borrow<nb::dict>(in.factor_textures)) {
             const std::string name = nb::isinstance<nb::str>(key) ? nb::cast<std::string>(key) : std::string();
             const auto input = std::find_if(std::begin(kFactorTextureInputs), std::end(kFactorTextureInputs),
                                             [&](const auto& entry) { return name == entry.first; });
             if (input == std::end(kFactorTextureInputs)) {
-                fail("factor_textures keys must be 'roughness', 'metallic', 'transmission' or 'alpha', got " +
+                fail("factor_textures keys must be 'roughness', 'metallic', 'transmission', 'alpha', 'ior', "
+                     "'specular_ior_level' or 'emission_strength', got " +
                      nb::cast<std::string>(nb::repr(key)));
             }
             read_texture_indices(value, "factor_textures['" + name + "']", shading, input->second);
@@ -1288,7 +1292,7 @@ NB_MODULE(tandem_core, m) {
              "'source': 'uv'|'coordinates' (corner_coords), 'transform': 3 x 4 affine map of that point, 'ops': the colour and math nodes after the image, a list of "
              "{'kind': 'affine', 'matrix', 'offset', 'low', 'high'} | {'kind': 'grey'} | {'kind': 'ramp', 'table', "
              "'interpolate'}}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "
-             "'metallic', 'transmission', 'alpha': the texture's luminance, or its grey value, replaces the input at each hit), "
+             "'metallic', 'transmission', 'alpha', 'ior', 'specular_ior_level', 'emission_strength': the texture's luminance, or its grey value, replaces the input at each hit; the strength multiplies emission), "
              "emission_texture (M,) indices (the texture multiplies emission at each hit), normal_map "
              "({'texture': (M,) indices, 'strength': (M,)}: Blender's tangent-space Normal Map node on the Normal input) with "
              "corner_tangents (3T, 6: tangent, bitangent, in world space; both 0: no frame), bump ({'texture': (M,) "

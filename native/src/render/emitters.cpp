@@ -12,7 +12,10 @@ EmitterTable::EmitterTable(const Scene& scene, const ShadingInputs& shading) {
         const Material& material = shading.materials[m];
         emissive[m] = shading.holds_somewhere(material, [](const Material& x) { return x.is_sampled_emitter(); });
         any = any || emissive[m];
-        if (emissive[m] && (material.alpha_texture >= 0 || material.emission_texture >= 0)) shading_ = &shading;
+        if (emissive[m] && (material.alpha_texture >= 0 || material.emission_texture >= 0 ||
+                            material.emission_strength_texture >= 0)) {
+            shading_ = &shading;
+        }
     }
     if (!any) return;
     double total = 0.0;

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
+#include <limits>
 
 #include "../core/vec.h"
 
@@ -78,7 +79,8 @@ inline float gradient(std::uint32_t hash, float x, float y, float z) {
     return ((h & 1u) ? -u : u) + ((h & 2u) ? -v : v);
 }
 
-inline float lerp(float a, float b, float t) { return (1.0f - t) * a + t * b; }
+// Cycles' mix (the form its SSE kernels blend the lattice corners with, too).
+inline float lerp(float a, float b, float t) { return a + t * (b - a); }
 
 // Perlin noise at (x, y, z), roughly in [-1, 1] (each corner term is at most 2 in size).
 inline float perlin(float x, float y, float z) {
@@ -104,10 +106,19 @@ constexpr float kNoiseScale3 = 0.9820f;
 // the blend of them no larger.
 constexpr float kSignedNoiseBound = 2.0f * kNoiseScale3;
 
-// Signed noise, wrapped every 1e5 on each axis as Cycles wraps it (so cells fit an int);
-// a coordinate past float reads the origin.
+// Signed noise, wrapped every 1e5 on each axis as Cycles wraps it (so cells fit an int),
+// and moved half a cell where the coordinate reaches 1e6 (Cycles 5.0's precision
+// correction: float's whole numbers there would put every point on the lattice, where
+// Perlin noise is 0); a coordinate past float reads the origin.
 inline float signed_noise(Vec3f p) {
-    for (int a = 0; a < 3; ++a) p[a] = std::isfinite(p[a]) ? std::fmod(p[a], 100000.0f) : 0.0f;
+    for (int a = 0; a < 3; ++a) {
+        if (!std::isfinite(p[a])) {
+            p[a] = 0.0f;
+            continue;
+        }
+        const float correction = std::fabs(p[a]) >= 1000000.0f ? 0.5f : 0.0f;
+        p[a] = std::fmod(p[a], 100000.0f) + correction;
+    }
     return kNoiseScale3 * perlin(p.x, p.y, p.z);
 }
 
@@ -151,9 +162,11 @@ inline Vec3f noise_texture(const Vec3f& co, const NoiseSettings& s, bool color) 
                       signed_noise(p + seed_offset(1.0f)) * s.distortion,
                       signed_noise(p + seed_offset(2.0f)) * s.distortion};
     }
-    const float value = fbm(p, s);
+    // A value past float (amplitudes of a huge Roughness overflowing) is 0, in the bounds.
+    const auto finite = [](float v) { return std::isfinite(v) ? v : 0.0f; };
+    const float value = finite(fbm(p, s));
     if (!color) return Vec3f(value);
-    return {value, fbm(p + seed_offset(3.0f), s), fbm(p + seed_offset(4.0f), s)};
+    return {value, finite(fbm(p + seed_offset(3.0f), s)), finite(fbm(p + seed_offset(4.0f), s))};
 }
 
 // Bounds on what fbm() returns (each octave's noise within +-kSignedNoiseBound; the
@@ -170,6 +183,8 @@ inline void fbm_bounds(const NoiseSettings& s, float& low, float& high) {
         amplitude *= s.roughness;
     }
     high = kSignedNoiseBound * total;
+    // Past float (a huge Roughness): noise_texture gives 0 or any float.
+    if (!std::isfinite(high)) high = std::numeric_limits<float>::max();
     low = -high;
 }
 

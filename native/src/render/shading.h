@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "../core/vec.h"
@@ -22,6 +23,9 @@ namespace tandem {
 // by Alpha; the rest, 1 - Alpha, is a transparent pass-through (Cycles' Transparent BSDF).
 // Metal, glass and the specular layer of roughness 0 are the paper's ideal mirror and
 // glass; rough ones are GGX lobes (rough_lobes.h).
+// The largest IOR a material takes (Blender's IOR socket's range).
+constexpr float kMaxIor = 1000.0f;
+
 struct Material {
     Vec3f base_color{0.8f, 0.8f, 0.8f};  // linear RGB: diffuse albedo, metal tint, glass tint
     float metallic = 0.0f;               // weight of the metal lobe
@@ -50,6 +54,10 @@ struct Material {
     // An image on the Emission Color (an index into ShadingInputs::textures, or -1): it
     // multiplies `emission` (then the strength alone) at each hit, as the base colour's.
     std::int32_t emission_texture = -1;
+    // Textures on the IOR, the Specular IOR Level and the Emission Strength (indices into
+    // ShadingInputs::textures, or -1): their value at the hit replaces the input's (IOR
+    // clamped to [1, 1000], the level to >= 0), and the strength multiplies `emission`.
+    std::int32_t ior_texture = -1, specular_ior_level_texture = -1, emission_strength_texture = -1;
     // A tangent-space Normal Map node on the Normal input (normal_map.h): the image it
     // reads (an index into ShadingInputs::textures, or -1) and its Strength.
     std::int32_t normal_map_texture = -1;
@@ -113,7 +121,8 @@ struct Material {
     // the predicates above hold only once ShadingInputs::material_at has read them).
     bool has_factor_textures() const {
         return roughness_texture >= 0 || metallic_texture >= 0 || transmission_texture >= 0 || alpha_texture >= 0 ||
-               emission_texture >= 0;
+               emission_texture >= 0 || ior_texture >= 0 || specular_ior_level_texture >= 0 ||
+               emission_strength_texture >= 0;
     }
 
 private:
@@ -169,8 +178,9 @@ struct ShadingInputs {
         std::vector<bool> on_a_factor(textures.size(), false);
         for (Material& m : materials) {
             m.prepare();
-            for (const std::int32_t t : {m.roughness_texture, m.metallic_texture, m.transmission_texture, m.alpha_texture,
-                                         m.emission_texture, m.bump_texture}) {
+            for (const std::int32_t t :
+                 {m.roughness_texture, m.metallic_texture, m.transmission_texture, m.alpha_texture, m.emission_texture,
+                  m.ior_texture, m.specular_ior_level_texture, m.emission_strength_texture, m.bump_texture}) {
                 if (t >= 0) on_a_factor[static_cast<std::size_t>(t)] = true;
             }
         }
@@ -236,8 +246,8 @@ struct ShadingInputs {
     bool holds_somewhere(const Material& m, Pred&& pred) const {
         if (!m.has_factor_textures()) return pred(m);
         const int textured = (m.roughness_texture >= 0) + (m.metallic_texture >= 0) + (m.transmission_texture >= 0) +
-                             (m.alpha_texture >= 0) +
-                             (m.emission_texture >= 0);
+                             (m.alpha_texture >= 0) + (m.emission_texture >= 0) + (m.ior_texture >= 0) +
+                             (m.specular_ior_level_texture >= 0) + (m.emission_strength_texture >= 0);
         for (int corner = 0; corner < (1 << textured); ++corner) {
             int bit = 0;
             const auto high = [&] { return ((corner >> bit++) & 1) != 0; };
@@ -287,25 +297,35 @@ private:
     Vec3f bumped_normal(const Material& m, std::uint32_t prim, float u, float v, const Vec3f& normal) const;
 
     // `m` with each textured factor set to value(texture index), in the order roughness,
-    // metallic, transmission, alpha, and its emission times color(texture index) where that is textured;
+    // metallic, transmission, alpha, IOR, specular IOR level, and its emission times
+    // color(texture index) and value(strength texture) where those are textured;
     // the result has no such textures and is prepared.
     template <class Value, class Color>
     static Material with_factors(const Material& m, Value&& value, Color&& color) {
         Material out = m;
-        const auto read = [&](std::int32_t& texture, float& factor) {
+        // The value clamped to [low, high] (NaN to low).
+        const auto read = [&](std::int32_t& texture, float& factor, float low, float high) {
             if (texture < 0) return;
             const float x = value(texture);
-            factor = x >= 0.0f ? std::min(x, 1.0f) : 0.0f;  // NaN to 0 too
+            factor = x >= low ? std::min(x, high) : low;
             texture = -1;
         };
-        read(out.roughness_texture, out.roughness);
-        read(out.metallic_texture, out.metallic);
-        read(out.transmission_texture, out.transmission);
-        read(out.alpha_texture, out.alpha);
+        constexpr float kInf = std::numeric_limits<float>::infinity();
+        read(out.roughness_texture, out.roughness, 0.0f, 1.0f);
+        read(out.metallic_texture, out.metallic, 0.0f, 1.0f);
+        read(out.transmission_texture, out.transmission, 0.0f, 1.0f);
+        read(out.alpha_texture, out.alpha, 0.0f, 1.0f);
+        read(out.ior_texture, out.ior, 1.0f, kMaxIor);
+        read(out.specular_ior_level_texture, out.specular_ior_level, 0.0f, kInf);
         if (out.emission_texture >= 0) {
             // No negative emission from a negative texel (which Tandem does not model).
             out.emission = out.emission * vmax(color(out.emission_texture), Vec3f(0.0f));
             out.emission_texture = -1;
+        }
+        if (out.emission_strength_texture >= 0) {
+            float strength = 0.0f;
+            read(out.emission_strength_texture, strength, 0.0f, std::numeric_limits<float>::max());
+            out.emission = out.emission * strength;
         }
         out.prepare();
         return out;

@@ -208,8 +208,12 @@ struct Texture {
         } else if (kind == TextureKind::Checker) {
             features = std::fabs(checker_scale);
         } else {
-            features = std::fabs(noise.scale) *
-                       std::pow(std::max(std::fabs(noise.lacunarity), 1.0f), std::floor(noise.detail) + 1.0);
+            // Octaves past the eighth are left out of the step: finer ones sit within a few
+            // float roundings of the point (their slopes would be rounding), and Cycles'
+            // differences a tenth of a pixel long blur them anyway.
+            constexpr double kFinestOctave = 8.0;
+            const double octaves = std::min(std::floor(noise.detail) + 1.0, kFinestOctave);
+            features = std::fabs(noise.scale) * std::pow(std::max(std::fabs(noise.lacunarity), 1.0f), octaves);
         }
         if (!(features > 0.0) || !std::isfinite(features)) return 0.0;
         return 1.0 / (kStepsPerFeature * features * longest);
