@@ -134,6 +134,34 @@ def test_procedural_textures_match_cycles(tmp_path, label):
     assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
 
 
+@pytest.mark.parametrize(
+    "gradient", ["LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL", "QUADRATIC_SPHERE", "RADIAL"]
+)
+def test_gradient_textures_match_cycles(tmp_path, gradient):
+    """Each Gradient type at Object coordinates (the plane spans -2 .. 2, moved and scaled
+    by a Mapping so the pattern crosses 0 and 1), through a Color Ramp."""
+    scene, tree, bsdf = _plain_plane()
+    node = tree.nodes.new("ShaderNodeTexGradient")
+    node.gradient_type = gradient
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Location"].default_value = (0.3, 0.1, 0.0)
+    mapping.inputs["Scale"].default_value = (0.45, 0.4, 1.0)
+    tree.links.new(coordinates.outputs["Object"], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], node.inputs["Vector"])
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
+    ramp.color_ramp.elements[1].color = (1.0, 0.8, 0.2, 1.0)
+    tree.links.new(node.outputs["Fac"], ramp.inputs["Fac"])
+    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"{gradient.lower()} gradient")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
 def _deformed_grid():
     """The plane cut into a 9 x 9 grid and bent out of its square by a shape key."""
     import bmesh

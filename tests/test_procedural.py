@@ -81,6 +81,17 @@ def test_noise_settings_change_the_pattern():
     assert plain.mean() < reference.mean() - 0.2
 
 
+def test_a_linear_gradient_is_its_x_saturated():
+    """Source coordinates (u, v, 1/4) moved to x = 2u - 0.5: the Linear gradient is that x,
+    clamped to [0, 1] (pixel means over the quad's columns)."""
+    transform = np.array([[2.0, 0, 0, -0.5], [0, 1, 0, 0], [0, 0, 1, 0]])
+    ratio = base_colour({"kind": "gradient", "gradient": "linear", "transform": transform})
+    columns = ratio[..., 0].mean(axis=0)
+    x = 2.0 * (np.arange(SIZE) + 0.5) / SIZE - 0.5
+    inside = (np.abs(x - 0.0) > 2.0 / SIZE) & (np.abs(x - 1.0) > 2.0 / SIZE)  # away from the kinks
+    np.testing.assert_allclose(columns[inside], np.clip(x, 0.0, 1.0)[inside], atol=1e-3)
+
+
 def _left_out(texture):
     vertices, indices, uvs = quad()
     job = make_job(
@@ -109,7 +120,8 @@ def test_the_plan_reads_a_pattern_s_range():
 @pytest.mark.parametrize(
     ("texture", "message"),
     [
-        ({"kind": "voronoi"}, r"\['kind'\] must be 'image', 'checker' or 'noise'"),
+        ({"kind": "wave"}, r"\['kind'\] must be 'image', 'checker', 'noise'"),
+        ({"kind": "gradient", "gradient": "conical"}, r"\['gradient'\] must be 'linear'"),
         ({"kind": "noise", "output": "alpha"}, r"\['output'\] must be 'color' or 'fac'"),
         ({"kind": "noise", "scale": np.inf}, r"\['scale'\] must be finite"),
         ({"kind": "checker", "color1": (np.nan, 0, 0)}, r"\['color1'\] must be finite"),

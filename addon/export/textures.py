@@ -251,6 +251,7 @@ def _texture_coordinates(node, owner, warnings, default=None):
 # (node input, entry key); other inputs linked are reported.
 PROCEDURAL_NODES = {
     "TEX_CHECKER": ("checker", (("Color1", "color1"), ("Color2", "color2"), ("Scale", "scale"))),
+    "TEX_GRADIENT": ("gradient", ()),
     "TEX_NOISE": (
         "noise",
         (
@@ -355,6 +356,8 @@ class TextureTable:
             entry[key] = tuple(float(v) for v in value[:3]) if hasattr(value, "__len__") else float(value)
         if kind == "noise":
             entry["normalize"] = bool(node.normalize)
+        if kind == "gradient":
+            entry["gradient"] = node.gradient_type.lower()
         reads, transform = _texture_coordinates(node, owner, warnings, GENERATED)
         entry["source"] = "uv" if reads.coordinates is None else "coordinates"
         if transform is not None:

@@ -425,7 +425,8 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
     return static_cast<float>(value);
 }
 
-// A procedural texture's entry: "output" ("color" or "fac") and, for "checker",
+// A procedural texture's entry: "output" ("color" or "fac") and, for "gradient", its
+// "gradient" type (Blender's, lower case); for "checker",
 // "color1", "color2", "scale"; for "noise", "scale", "detail" (clamped to [0, 15]),
 // "roughness" (to >= 0), "lacunarity", "distortion", "normalize" (Blender's defaults).
 void read_procedural_texture(const nb::dict& entry, const std::string& at, Texture& texture) {
@@ -442,6 +443,26 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
         colour("color1", texture.checker_color1);
         colour("color2", texture.checker_color2);
         texture.checker_scale = texture_float(entry, at, "scale", texture.checker_scale);
+        return;
+    }
+    if (texture.kind == TextureKind::Gradient) {
+        static constexpr std::pair<const char*, procedural::GradientType> kTypes[] = {
+            {"linear", procedural::GradientType::Linear},
+            {"quadratic", procedural::GradientType::Quadratic},
+            {"easing", procedural::GradientType::Easing},
+            {"diagonal", procedural::GradientType::Diagonal},
+            {"spherical", procedural::GradientType::Spherical},
+            {"quadratic_sphere", procedural::GradientType::QuadraticSphere},
+            {"radial", procedural::GradientType::Radial},
+        };
+        const std::string type = entry.contains("gradient") ? nb::cast<std::string>(entry["gradient"]) : "linear";
+        const auto found = std::find_if(std::begin(kTypes), std::end(kTypes),
+                                        [&](const auto& t) { return type == t.first; });
+        if (found == std::end(kTypes)) {
+            fail(at + "['gradient'] must be 'linear', 'quadratic', 'easing', 'diagonal', 'spherical', "
+                      "'quadratic_sphere' or 'radial', got '" + type + "'");
+        }
+        texture.gradient = found->second;
         return;
     }
     procedural::NoiseSettings& n = texture.noise;
@@ -473,11 +494,13 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string kind = entry.contains("kind") ? nb::cast<std::string>(entry["kind"]) : "image";
         if (kind == "image") {
             read_image_texture(entry, at, texture);
-        } else if (kind == "checker" || kind == "noise") {
-            texture.kind = kind == "checker" ? TextureKind::Checker : TextureKind::Noise;
+        } else if (kind == "checker" || kind == "noise" || kind == "gradient") {
+            texture.kind = kind == "checker" ? TextureKind::Checker
+                           : kind == "noise" ? TextureKind::Noise
+                                             : TextureKind::Gradient;
             read_procedural_texture(entry, at, texture);
         } else {
-            fail(at + "['kind'] must be 'image', 'checker' or 'noise', got '" + kind + "'");
+            fail(at + "['kind'] must be 'image', 'checker', 'noise' or 'gradient', got '" + kind + "'");
         }
         if (entry.contains("transform") && !entry["transform"].is_none()) {
             const nb::object m = numpy.attr("asarray")(entry["transform"], "float64");

@@ -203,6 +203,38 @@ inline float checker(Vec3f p) {
     return ((parity[0] == parity[1]) == (parity[2] != 0)) ? 1.0f : 0.0f;
 }
 
+// The Gradient Texture's types (Blender's Gradient Type).
+enum class GradientType : std::uint8_t { Linear, Quadratic, Easing, Diagonal, Spherical, QuadraticSphere, Radial };
+
+// Cycles' svm_gradient at p, saturated to [0, 1] as its node stores it.
+inline float gradient_texture(const Vec3f& p, GradientType type) {
+    float f = 0.0f;
+    switch (type) {
+        case GradientType::Linear: f = p.x; break;
+        case GradientType::Quadratic: {
+            const float r = std::max(p.x, 0.0f);
+            f = r * r;
+            break;
+        }
+        case GradientType::Easing: {
+            const float r = std::min(std::max(p.x, 0.0f), 1.0f);
+            const float t = r * r;
+            f = 3.0f * t - 2.0f * t * r;
+            break;
+        }
+        case GradientType::Diagonal: f = (p.x + p.y) * 0.5f; break;
+        case GradientType::Radial: f = std::atan2(p.y, p.x) / (2.0f * 3.14159265358979323846f) + 0.5f; break;
+        case GradientType::Spherical:
+        case GradientType::QuadraticSphere: {
+            // Biased so a unit vector gives exactly 0 (Cycles' 0.999999).
+            const float r = std::max(0.999999f - std::sqrt(p.x * p.x + p.y * p.y + p.z * p.z), 0.0f);
+            f = type == GradientType::Spherical ? r : r * r;
+            break;
+        }
+    }
+    return f >= 0.0f ? std::min(f, 1.0f) : 0.0f;  // NaN to 0 as well
+}
+
 }  // namespace procedural
 
 }  // namespace tandem

@@ -51,6 +51,7 @@ enum class TextureKind : std::uint8_t {
     Image,    // an Image Texture node's pixels
     Checker,  // the Checker Texture (procedural.h)
     Noise,    // the Noise Texture: 3D fBm (procedural.h)
+    Gradient,  // the Gradient Texture (procedural.h)
 };
 
 struct Texture {
@@ -61,6 +62,7 @@ struct Texture {
     Vec3f checker_color1{0.8f, 0.8f, 0.8f}, checker_color2{0.2f, 0.2f, 0.2f};
     float checker_scale = 5.0f;
     procedural::NoiseSettings noise;
+    procedural::GradientType gradient = procedural::GradientType::Linear;
 
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
@@ -105,6 +107,12 @@ struct Texture {
             color_high = fac_output ? Vec3f(1.0f) : vmax(checker_color1, checker_color2);
             const auto is_grey = [](const Vec3f& c) { return c.x == c.y && c.y == c.z; };
             grey = fac_output || (is_grey(checker_color1) && is_grey(checker_color2));
+            return;
+        }
+        if (kind == TextureKind::Gradient) {  // Fac and Color alike: grey in [0, 1]
+            color_low = Vec3f(0.0f);
+            color_high = Vec3f(1.0f);
+            grey = true;
             return;
         }
         float low, high;
@@ -178,6 +186,7 @@ struct Texture {
             if (fac_output) return Vec3f(f);
             return f == 1.0f ? checker_color1 : checker_color2;
         }
+        if (kind == TextureKind::Gradient) return Vec3f(procedural::gradient_texture(p, gradient));
         return procedural::noise_texture(p, noise, !fac_output);
     }
     // The value on a factor input at `p`.
@@ -207,6 +216,8 @@ struct Texture {
             features = std::max(width, height);
         } else if (kind == TextureKind::Checker) {
             features = std::fabs(checker_scale);
+        } else if (kind == TextureKind::Gradient) {
+            features = 1.0;  // smooth over a unit of its coordinates
         } else {
             // Octaves past the eighth are left out of the step: finer ones sit within a few
             // float roundings of the point (their slopes would be rounding), and Cycles'
