@@ -263,9 +263,9 @@ def test_principled_roughness_and_alpha_are_exported_and_linked_ones_warned():
     assert arrays["roughness"][1] == pytest.approx(0.3) and arrays["alpha"][1] == pytest.approx(0.25)
     assert arrays["roughness"].dtype == np.float32 and arrays["alpha"][0] == 1.0  # the default material
     assert not [w for w in exported.warnings if "'Grey'" in w]
-    # A Voronoi texture on Alpha is not read: its unlinked value is used, with a warning.
-    noise = material.node_tree.nodes.new("ShaderNodeTexVoronoi")
-    material.node_tree.links.new(noise.outputs["Distance"], bsdf.inputs["Alpha"])
+    # A Magic texture on Alpha is not read: its unlinked value is used, with a warning.
+    noise = material.node_tree.nodes.new("ShaderNodeTexMagic")
+    material.node_tree.links.new(noise.outputs["Fac"], bsdf.inputs["Alpha"])
     exported = export_scene(bpy.context.evaluated_depsgraph_get(), 32, 32)
     notes = [w for w in exported.warnings if "'Grey'" in w]
     assert len(notes) == 1 and "Alpha" in notes[0] and exported.materials.arrays()["alpha"][1] == pytest.approx(0.25)

@@ -162,6 +162,45 @@ def test_gradient_textures_match_cycles(tmp_path, gradient):
     assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
 
 
+@pytest.mark.parametrize(
+    ("feature", "metric", "output", "detail"),
+    [
+        ("F1", "EUCLIDEAN", "Distance", 0.0),
+        ("F1", "EUCLIDEAN", "Color", 0.0),
+        ("F2", "MANHATTAN", "Distance", 0.0),
+        ("F1", "CHEBYCHEV", "Color", 0.0),
+        ("F1", "MINKOWSKI", "Distance", 0.0),
+        ("F1", "EUCLIDEAN", "Distance", 2.5),
+    ],
+)
+def test_voronoi_textures_match_cycles(tmp_path, feature, metric, output, detail):
+    """The Voronoi Texture's Distance (through a Color Ramp) or Color, F1 and F2, each
+    metric, one octave or 2.5 (normalized)."""
+    scene, tree, bsdf = _plain_plane()
+    node = tree.nodes.new("ShaderNodeTexVoronoi")
+    node.feature = feature
+    node.distance = metric
+    node.inputs["Scale"].default_value = 4.0
+    node.inputs["Detail"].default_value = detail
+    node.inputs["Randomness"].default_value = 0.8
+    next(s for s in node.inputs if s.identifier == "Exponent").default_value = 1.5
+    node.normalize = detail > 0.0
+    if output == "Distance":
+        ramp = tree.nodes.new("ShaderNodeValToRGB")
+        ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
+        ramp.color_ramp.elements[1].color = (1.0, 0.8, 0.2, 1.0)
+        tree.links.new(node.outputs["Distance"], ramp.inputs["Fac"])
+        tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    else:
+        tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"Voronoi {feature} {metric.lower()} {output} detail {detail}")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
 def _deformed_grid():
     """The plane cut into a 9 x 9 grid and bent out of its square by a shape key."""
     import bmesh

@@ -276,7 +276,7 @@ def test_unsupported_texture_setups_warn_once_and_render(tmp_path):
     assert session.LAST_STATS["samples"] == SAMPLES
 
     # A procedural texture on the Base Color: its unlinked value, with a warning.
-    noise = tree.nodes.new("ShaderNodeTexVoronoi")
+    noise = tree.nodes.new("ShaderNodeTexMagic")
     bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
     tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
     render_to_pixels(scene, tmp_path / "noise.exr")

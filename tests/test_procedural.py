@@ -92,6 +92,18 @@ def test_a_linear_gradient_is_its_x_saturated():
     np.testing.assert_allclose(columns[inside], np.clip(x, 0.0, 1.0)[inside], atol=1e-3)
 
 
+def test_voronoi_distances_and_colours():
+    """F1 distances are positive, below F2's at every point, and within one cell's reach;
+    the cells' colours lie in [0, 1] and differ from cell to cell."""
+    settings = {"kind": "voronoi", "scale": 4.0, "output": "fac"}
+    f1 = base_colour(settings)[..., 0]
+    f2 = base_colour(settings | {"feature": "f2"})[..., 0]
+    assert f1.min() >= 0.0 and f1.max() < 3.0**0.5
+    assert (f2 >= f1 - 1e-5).all() and (f2 - f1).mean() > 0.05
+    colour = base_colour({"kind": "voronoi", "scale": 4.0})
+    assert colour.min() >= 0.0 and colour.max() <= 1.0 and colour.std() > 0.1
+
+
 def _left_out(texture):
     vertices, indices, uvs = quad()
     job = make_job(
@@ -122,6 +134,9 @@ def test_the_plan_reads_a_pattern_s_range():
     [
         ({"kind": "wave"}, r"\['kind'\] must be 'image', 'checker', 'noise'"),
         ({"kind": "gradient", "gradient": "conical"}, r"\['gradient'\] must be 'linear'"),
+        ({"kind": "voronoi", "feature": "smooth_f1"}, r"\['feature'\] must be 'f1' or 'f2'"),
+        ({"kind": "voronoi", "metric": "cosine"}, r"\['metric'\] must be 'euclidean'"),
+        ({"kind": "voronoi", "metric": "minkowski", "exponent": 0.0}, r"\['exponent'\] must be > 0"),
         ({"kind": "noise", "output": "alpha"}, r"\['output'\] must be 'color' or 'fac'"),
         ({"kind": "noise", "scale": np.inf}, r"\['scale'\] must be finite"),
         ({"kind": "checker", "color1": (np.nan, 0, 0)}, r"\['color1'\] must be finite"),

@@ -27,7 +27,7 @@ FLOAT_MAX = float(np.finfo(np.float32).max)
 MAX_CHAIN_NODES = 64
 ONE = np.ones(3)
 # The texture nodes a chain of colour nodes starts from (textures.py reads each).
-TEXTURE_NODES = ("TEX_IMAGE", "TEX_CHECKER", "TEX_NOISE", "TEX_GRADIENT")
+TEXTURE_NODES = ("TEX_IMAGE", "TEX_CHECKER", "TEX_NOISE", "TEX_GRADIENT", "TEX_VORONOI")
 
 
 class UnsupportedNodeError(Exception):
@@ -281,7 +281,7 @@ def _output_is_colour(node, output_name):
     if node.type == "MIX":
         return node.data_type == "RGBA"
     if node.type in ("VALTORGB", *TEXTURE_NODES):
-        return output_name == "Color"
+        return output_name == "Color"  # Fac, Alpha, a Voronoi's Distance: floats
     return True
 
 

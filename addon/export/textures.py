@@ -252,6 +252,17 @@ def _texture_coordinates(node, owner, warnings, default=None):
 PROCEDURAL_NODES = {
     "TEX_CHECKER": ("checker", (("Color1", "color1"), ("Color2", "color2"), ("Scale", "scale"))),
     "TEX_GRADIENT": ("gradient", ()),
+    "TEX_VORONOI": (
+        "voronoi",
+        (
+            ("Scale", "scale"),
+            ("Detail", "detail"),
+            ("Roughness", "roughness"),
+            ("Lacunarity", "lacunarity"),
+            ("Exponent", "exponent"),
+            ("Randomness", "randomness"),
+        ),
+    ),
     "TEX_NOISE": (
         "noise",
         (
@@ -340,6 +351,15 @@ class TextureTable:
         """(texture index, TextureReads) of a Checker or Noise Texture, or None (with a
         warning) for settings Tandem does not render."""
         kind, inputs = PROCEDURAL_NODES[node.type]
+        if kind == "voronoi" and (
+            node.voronoi_dimensions != "3D" or node.feature not in ("F1", "F2") or output not in ("Distance", "Color")
+        ):
+            what = f"the {output} of a {node.voronoi_dimensions} {node.feature.replace('_', ' ')} Voronoi Texture"
+            warnings.append(
+                f"{owner}: {input_name} comes from {what}; only the Distance and Color of 3D F1 and F2 Voronoi are "
+                "supported, using the unlinked value"
+            )
+            return None
         if kind == "noise" and (node.noise_dimensions != "3D" or node.noise_type != "FBM"):
             setting = f"{node.noise_dimensions} {node.noise_type.replace('_', ' ').title()}"
             warnings.append(
@@ -347,15 +367,20 @@ class TextureTable:
                 "using the unlinked value"
             )
             return None
-        entry = {"kind": kind, "output": "fac" if output == "Fac" else "color"}
+        entry = {"kind": kind, "output": "fac" if output in ("Fac", "Distance") else "color"}
         for name, key in inputs:
-            socket = node.inputs[name]
+            # By identifier: Blender hides sockets a setting leaves unused (a Voronoi's
+            # Exponent but for Minkowski), and a name lookup misses those.
+            socket = next(s for s in node.inputs if s.identifier == name)
             if incoming(socket) is not None:
                 warnings.append(f"{owner}: the {name} of '{node.name}' is linked; using its unlinked value")
             value = socket.default_value
             entry[key] = tuple(float(v) for v in value[:3]) if hasattr(value, "__len__") else float(value)
-        if kind == "noise":
+        if kind in ("noise", "voronoi"):
             entry["normalize"] = bool(node.normalize)
+        if kind == "voronoi":
+            entry["feature"] = node.feature.lower()
+            entry["metric"] = node.distance.lower()
         if kind == "gradient":
             entry["gradient"] = node.gradient_type.lower()
         reads, transform = _texture_coordinates(node, owner, warnings, GENERATED)

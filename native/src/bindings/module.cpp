@@ -425,7 +425,9 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
     return static_cast<float>(value);
 }
 
-// A procedural texture's entry: "output" ("color" or "fac") and, for "gradient", its
+// A procedural texture's entry: "output" ("color" or "fac": a Voronoi's Distance) and,
+// for "voronoi", "scale", "detail", "roughness", "lacunarity", "exponent", "randomness",
+// "normalize", "feature" ('f1' or 'f2') and "metric"; for "gradient", its
 // "gradient" type (Blender's, lower case); for "checker",
 // "color1", "color2", "scale"; for "noise", "scale", "detail" (clamped to [0, 15]),
 // "roughness" (to >= 0), "lacunarity", "distortion", "normalize" (Blender's defaults).
@@ -465,6 +467,29 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
         texture.gradient = found->second;
         return;
     }
+    if (texture.kind == TextureKind::Voronoi) {
+        procedural::VoronoiSettings& v = texture.voronoi;
+        v.scale = texture_float(entry, at, "scale", v.scale);
+        v.detail = std::clamp(texture_float(entry, at, "detail", v.detail), 0.0f, 15.0f);
+        v.roughness = std::clamp(texture_float(entry, at, "roughness", v.roughness), 0.0f, 1.0f);
+        v.lacunarity = texture_float(entry, at, "lacunarity", v.lacunarity);
+        v.exponent = texture_float(entry, at, "exponent", v.exponent);
+        v.randomness = std::clamp(texture_float(entry, at, "randomness", v.randomness), 0.0f, 1.0f);
+        if (entry.contains("normalize")) v.normalize = nb::cast<bool>(entry["normalize"]);
+        const std::string feature = entry.contains("feature") ? nb::cast<std::string>(entry["feature"]) : "f1";
+        if (feature != "f1" && feature != "f2") fail(at + "['feature'] must be 'f1' or 'f2', got '" + feature + "'");
+        v.feature = feature == "f1" ? procedural::VoronoiFeature::F1 : procedural::VoronoiFeature::F2;
+        const std::string metric = entry.contains("metric") ? nb::cast<std::string>(entry["metric"]) : "euclidean";
+        if (metric == "euclidean") v.metric = procedural::VoronoiMetric::Euclidean;
+        else if (metric == "manhattan") v.metric = procedural::VoronoiMetric::Manhattan;
+        else if (metric == "chebychev") v.metric = procedural::VoronoiMetric::Chebychev;
+        else if (metric == "minkowski") v.metric = procedural::VoronoiMetric::Minkowski;
+        else fail(at + "['metric'] must be 'euclidean', 'manhattan', 'chebychev' or 'minkowski', got '" + metric + "'");
+        if (v.metric == procedural::VoronoiMetric::Minkowski && !(v.exponent > 0.0f)) {
+            fail(at + "['exponent'] must be > 0");
+        }
+        return;
+    }
     procedural::NoiseSettings& n = texture.noise;
     n.scale = texture_float(entry, at, "scale", n.scale);
     n.detail = std::clamp(texture_float(entry, at, "detail", n.detail), 0.0f, 15.0f);
@@ -494,13 +519,14 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string kind = entry.contains("kind") ? nb::cast<std::string>(entry["kind"]) : "image";
         if (kind == "image") {
             read_image_texture(entry, at, texture);
-        } else if (kind == "checker" || kind == "noise" || kind == "gradient") {
-            texture.kind = kind == "checker" ? TextureKind::Checker
-                           : kind == "noise" ? TextureKind::Noise
-                                             : TextureKind::Gradient;
+        } else if (kind == "checker" || kind == "noise" || kind == "gradient" || kind == "voronoi") {
+            texture.kind = kind == "checker"  ? TextureKind::Checker
+                           : kind == "noise"  ? TextureKind::Noise
+                           : kind == "voronoi" ? TextureKind::Voronoi
+                                              : TextureKind::Gradient;
             read_procedural_texture(entry, at, texture);
         } else {
-            fail(at + "['kind'] must be 'image', 'checker', 'noise' or 'gradient', got '" + kind + "'");
+            fail(at + "['kind'] must be 'image', 'checker', 'noise', 'gradient' or 'voronoi', got '" + kind + "'");
         }
         if (entry.contains("transform") && !entry["transform"].is_none()) {
             const nb::object m = numpy.attr("asarray")(entry["transform"], "float64");

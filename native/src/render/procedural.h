@@ -203,6 +203,198 @@ inline float checker(Vec3f p) {
     return ((parity[0] == parity[1]) == (parity[2] != 0)) ? 1.0f : 0.0f;
 }
 
+// The Voronoi Texture (3D; Cycles' voronoi_f1, voronoi_f2 and fractal_voronoi_x_fx): the
+// distance from a point to the nearest (F1) or second nearest (F2) of one jittered
+// feature point per unit cell, and that cell's colour, over octaves as the Noise's.
+enum class VoronoiFeature : std::uint8_t { F1, F2 };
+enum class VoronoiMetric : std::uint8_t { Euclidean, Manhattan, Chebychev, Minkowski };
+
+struct VoronoiSettings {
+    float scale = 5.0f;
+    float detail = 0.0f;      // clamped to [0, 15]
+    float roughness = 0.5f;   // clamped to [0, 1]
+    float lacunarity = 2.0f;
+    float exponent = 0.5f;    // Minkowski's
+    float randomness = 1.0f;  // clamped to [0, 1]
+    bool normalize = false;
+    VoronoiFeature feature = VoronoiFeature::F1;
+    VoronoiMetric metric = VoronoiMetric::Euclidean;
+};
+
+// PCG 3D (Cycles' hash_pcg3d_i, in wrapping 32-bit arithmetic) of a cell to [0, 1]^3.
+inline Vec3f hash_cell(std::int32_t x, std::int32_t y, std::int32_t z) {
+    auto vx = static_cast<std::uint32_t>(x) * 1664525u + 1013904223u;
+    auto vy = static_cast<std::uint32_t>(y) * 1664525u + 1013904223u;
+    auto vz = static_cast<std::uint32_t>(z) * 1664525u + 1013904223u;
+    vx += vy * vz;
+    vy += vz * vx;
+    vz += vx * vy;
+    // An arithmetic shift, as of Cycles' signed ints.
+    const auto shift = [](std::uint32_t v) {
+        return static_cast<std::uint32_t>(static_cast<std::int32_t>(v) >> 16);
+    };
+    vx ^= shift(vx);
+    vy ^= shift(vy);
+    vz ^= shift(vz);
+    vx += vy * vz;
+    vy += vz * vx;
+    vz += vx * vy;
+    constexpr float kScale = 1.0f / static_cast<float>(0x7FFFFFFFu);
+    return {static_cast<float>(vx & 0x7FFFFFFFu) * kScale, static_cast<float>(vy & 0x7FFFFFFFu) * kScale,
+            static_cast<float>(vz & 0x7FFFFFFFu) * kScale};
+}
+
+inline float voronoi_distance(const Vec3f& a, const Vec3f& b, const VoronoiSettings& s) {
+    const Vec3f d = vabs(a - b);
+    switch (s.metric) {
+        case VoronoiMetric::Euclidean: return std::sqrt(d.x * d.x + d.y * d.y + d.z * d.z);
+        case VoronoiMetric::Manhattan: return d.x + d.y + d.z;
+        case VoronoiMetric::Chebychev: return std::max(d.x, std::max(d.y, d.z));
+        case VoronoiMetric::Minkowski:
+            return std::pow(std::pow(d.x, s.exponent) + std::pow(d.y, s.exponent) + std::pow(d.z, s.exponent),
+                            1.0f / s.exponent);
+    }
+    return 0.0f;
+}
+
+// The cheaper distance that orders points as voronoi_distance does (Cycles' bound form).
+inline float voronoi_order(const Vec3f& a, const Vec3f& b, const VoronoiSettings& s) {
+    if (s.metric == VoronoiMetric::Euclidean) {
+        const Vec3f d = a - b;
+        return d.x * d.x + d.y * d.y + d.z * d.z;
+    }
+    if (s.metric == VoronoiMetric::Minkowski) {
+        const Vec3f d = vabs(a - b);
+        return std::pow(d.x, s.exponent) + std::pow(d.y, s.exponent) + std::pow(d.z, s.exponent);
+    }
+    return voronoi_distance(a, b, s);
+}
+
+struct VoronoiOctave {
+    float distance = 0.0f;
+    Vec3f color{0.0f};
+};
+
+// Coordinates Tandem evaluates (cells within an int; Cycles' own conversion would overflow).
+constexpr float kVoronoiReach = 1.0e9f;
+
+// One octave at `coord`: F1 by Cycles' bound ordering over the 27 nearest cells, F2 by
+// the distances themselves, as Cycles orders each.
+inline VoronoiOctave voronoi_octave(const Vec3f& coord, const VoronoiSettings& s) {
+    VoronoiOctave out;
+    if (!all_finite(coord) || std::fabs(coord.x) >= kVoronoiReach || std::fabs(coord.y) >= kVoronoiReach ||
+        std::fabs(coord.z) >= kVoronoiReach) {
+        return out;
+    }
+    const Vec3f cell_f{std::floor(coord.x), std::floor(coord.y), std::floor(coord.z)};
+    const Vec3f local = coord - cell_f;
+    const auto cx = static_cast<std::int32_t>(cell_f.x), cy = static_cast<std::int32_t>(cell_f.y),
+               cz = static_cast<std::int32_t>(cell_f.z);
+    const bool f2 = s.feature == VoronoiFeature::F2;
+    constexpr float kFar = std::numeric_limits<float>::max();
+    float best1 = kFar, best2 = kFar;
+    Vec3f point1{0.0f}, point2{0.0f};
+    std::int32_t cell1[3] = {0, 0, 0}, cell2[3] = {0, 0, 0};
+    for (int k = -1; k <= 1; ++k) {
+        for (int j = -1; j <= 1; ++j) {
+            for (int i = -1; i <= 1; ++i) {
+                const Vec3f offset{static_cast<float>(i), static_cast<float>(j), static_cast<float>(k)};
+                const Vec3f point = offset + hash_cell(cx + i, cy + j, cz + k) * s.randomness;
+                const float d = f2 ? voronoi_distance(point, local, s) : voronoi_order(point, local, s);
+                if (d < best1) {
+                    best2 = best1;
+                    point2 = point1;
+                    std::copy(std::begin(cell1), std::end(cell1), std::begin(cell2));
+                    best1 = d;
+                    point1 = point;
+                    cell1[0] = cx + i;
+                    cell1[1] = cy + j;
+                    cell1[2] = cz + k;
+                } else if (d < best2) {
+                    best2 = d;
+                    point2 = point;
+                    cell2[0] = cx + i;
+                    cell2[1] = cy + j;
+                    cell2[2] = cz + k;
+                }
+            }
+        }
+    }
+    if (f2) {
+        out.distance = best2;
+        out.color = hash_cell(cell2[0], cell2[1], cell2[2]);
+    } else {
+        out.distance = voronoi_distance(point1, local, s);
+        out.color = hash_cell(cell1[0], cell1[1], cell1[2]);
+    }
+    return out;
+}
+
+// The largest distance an octave's feature can lie at normalized: Cycles' max_distance,
+// the metric's length of (1/2 + randomness/2) on each axis, twice that for F2.
+inline float voronoi_max_distance(const VoronoiSettings& s) {
+    const float half = 0.5f + 0.5f * s.randomness;
+    return voronoi_distance(Vec3f(0.0f), Vec3f(half), s) * (s.feature == VoronoiFeature::F2 ? 2.0f : 1.0f);
+}
+
+// The Voronoi Texture at `co` (before Scale): Distance, and Color, over its octaves.
+inline VoronoiOctave voronoi_texture(const Vec3f& co, const VoronoiSettings& s) {
+    const Vec3f coord = co * s.scale;
+    float amplitude = 1.0f, max_amplitude = 0.0f, frequency = 1.0f;
+    VoronoiOctave out;
+    const bool single = s.detail == 0.0f || s.roughness == 0.0f;
+    for (int i = 0; static_cast<float>(i) <= std::ceil(s.detail); ++i) {
+        const VoronoiOctave octave = voronoi_octave(coord * frequency, s);
+        if (single) {
+            max_amplitude = 1.0f;
+            out = octave;
+            break;
+        }
+        if (static_cast<float>(i) <= s.detail) {
+            max_amplitude += amplitude;
+            out.distance += octave.distance * amplitude;
+            out.color = out.color + octave.color * amplitude;
+            frequency *= s.lacunarity;
+            amplitude *= s.roughness;
+        } else {
+            const float remainder = s.detail - std::floor(s.detail);
+            if (remainder != 0.0f) {
+                max_amplitude = lerp(max_amplitude, max_amplitude + amplitude, remainder);
+                out.distance = lerp(out.distance, out.distance + octave.distance * amplitude, remainder);
+                const Vec3f more = out.color + octave.color * amplitude;
+                out.color = {lerp(out.color.x, more.x, remainder), lerp(out.color.y, more.y, remainder),
+                             lerp(out.color.z, more.z, remainder)};
+            }
+        }
+    }
+    if (s.normalize) {
+        out.distance /= max_amplitude * voronoi_max_distance(s);
+        out.color = out.color * (1.0f / max_amplitude);
+    }
+    return out;
+}
+
+// Bounds on voronoi_texture's Distance (>= 0) and Color channels ([0, sum of amplitudes]),
+// from the farthest a feature point of the 27 cells can be: 2 on each axis.
+inline void voronoi_bounds(const VoronoiSettings& s, float& distance_high, float& color_high) {
+    float total = 0.0f, amplitude = 1.0f, whole = 0.0f;
+    const bool single = s.detail == 0.0f || s.roughness == 0.0f;
+    for (int i = 0; i <= (single ? 0 : static_cast<int>(std::ceil(s.detail))); ++i) {
+        total += amplitude;
+        if (static_cast<float>(i) <= s.detail) whole += amplitude;
+        amplitude *= s.roughness;
+    }
+    const float farthest = voronoi_distance(Vec3f(0.0f), Vec3f(2.0f), s);
+    distance_high = farthest * total;
+    color_high = total;
+    if (s.normalize) {
+        const float least = std::max(whole, 1.0f);  // max_amplitude is at least the whole octaves'
+        distance_high /= least * voronoi_max_distance(s);
+        color_high /= least;
+    }
+    if (!std::isfinite(distance_high)) distance_high = std::numeric_limits<float>::max();
+}
+
 // The Gradient Texture's types (Blender's Gradient Type).
 enum class GradientType : std::uint8_t { Linear, Quadratic, Easing, Diagonal, Spherical, QuadraticSphere, Radial };
 

@@ -52,6 +52,7 @@ enum class TextureKind : std::uint8_t {
     Checker,  // the Checker Texture (procedural.h)
     Noise,    // the Noise Texture: 3D fBm (procedural.h)
     Gradient,  // the Gradient Texture (procedural.h)
+    Voronoi,   // the Voronoi Texture: 3D F1 or F2 (procedural.h)
 };
 
 struct Texture {
@@ -63,6 +64,7 @@ struct Texture {
     float checker_scale = 5.0f;
     procedural::NoiseSettings noise;
     procedural::GradientType gradient = procedural::GradientType::Linear;
+    procedural::VoronoiSettings voronoi;  // fac_output: its Distance
 
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
@@ -113,6 +115,14 @@ struct Texture {
             color_low = Vec3f(0.0f);
             color_high = Vec3f(1.0f);
             grey = true;
+            return;
+        }
+        if (kind == TextureKind::Voronoi) {
+            float distance_bound, color_bound;
+            procedural::voronoi_bounds(voronoi, distance_bound, color_bound);
+            color_low = Vec3f(0.0f);
+            color_high = Vec3f(fac_output ? distance_bound : color_bound);
+            grey = fac_output;
             return;
         }
         float low, high;
@@ -187,6 +197,10 @@ struct Texture {
             return f == 1.0f ? checker_color1 : checker_color2;
         }
         if (kind == TextureKind::Gradient) return Vec3f(procedural::gradient_texture(p, gradient));
+        if (kind == TextureKind::Voronoi) {
+            const procedural::VoronoiOctave v = procedural::voronoi_texture(p, voronoi);
+            return fac_output ? Vec3f(v.distance) : v.color;
+        }
         return procedural::noise_texture(p, noise, !fac_output);
     }
     // The value on a factor input at `p`.
@@ -218,6 +232,10 @@ struct Texture {
             features = std::fabs(checker_scale);
         } else if (kind == TextureKind::Gradient) {
             features = 1.0;  // smooth over a unit of its coordinates
+        } else if (kind == TextureKind::Voronoi) {
+            constexpr double kFinestOctave = 8.0;  // as the Noise's below
+            const double octaves = std::min(std::ceil(static_cast<double>(voronoi.detail)), kFinestOctave);
+            features = std::fabs(voronoi.scale) * std::pow(std::max(std::fabs(voronoi.lacunarity), 1.0f), octaves);
         } else {
             // Octaves past the eighth are left out of the step: finer ones sit within a few
             // float roundings of the point (their slopes would be rounding), and Cycles'
