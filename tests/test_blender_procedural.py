@@ -201,6 +201,39 @@ def test_voronoi_textures_match_cycles(tmp_path, feature, metric, output, detail
     assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
 
 
+@pytest.mark.parametrize(
+    ("wave", "direction", "profile", "distortion"),
+    [
+        ("BANDS", "X", "SIN", 0.0),
+        ("BANDS", "DIAGONAL", "SAW", 2.0),
+        ("RINGS", "SPHERICAL", "TRI", 0.0),
+        ("RINGS", "Z", "SIN", 4.0),
+    ],
+)
+def test_wave_textures_match_cycles(tmp_path, wave, direction, profile, distortion):
+    """Wave bands and rings, each profile, with and without the noise's distortion."""
+    scene, tree, bsdf = _plain_plane()
+    node = tree.nodes.new("ShaderNodeTexWave")
+    node.wave_type = wave
+    if wave == "BANDS":
+        node.bands_direction = direction
+    else:
+        node.rings_direction = direction
+    node.wave_profile = profile
+    node.inputs["Scale"].default_value = 0.8
+    node.inputs["Distortion"].default_value = distortion
+    node.inputs["Phase Offset"].default_value = 0.7
+    tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(
+        tandem, cycles, f"Wave {wave.lower()} {direction.lower()} {profile.lower()} {distortion}"
+    )
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
 def _deformed_grid():
     """The plane cut into a 9 x 9 grid and bent out of its square by a shape key."""
     import bmesh

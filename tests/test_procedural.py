@@ -132,7 +132,10 @@ def test_the_plan_reads_a_pattern_s_range():
 @pytest.mark.parametrize(
     ("texture", "message"),
     [
-        ({"kind": "wave"}, r"\['kind'\] must be 'image', 'checker', 'noise'"),
+        ({"kind": "magic"}, r"\['kind'\] must be 'image', 'checker', 'noise'"),
+        ({"kind": "wave", "wave": "spiral"}, r"\['wave'\] must be 'bands' or 'rings'"),
+        ({"kind": "wave", "direction": "spherical"}, r"\['direction'\] must be 'x', 'y', 'z' or 'diagonal'"),
+        ({"kind": "wave", "profile": "square"}, r"\['profile'\] must be 'sin', 'saw' or 'tri'"),
         ({"kind": "gradient", "gradient": "conical"}, r"\['gradient'\] must be 'linear'"),
         ({"kind": "voronoi", "feature": "smooth_f1"}, r"\['feature'\] must be 'f1' or 'f2'"),
         ({"kind": "voronoi", "metric": "cosine"}, r"\['metric'\] must be 'euclidean'"),

@@ -252,6 +252,17 @@ def _texture_coordinates(node, owner, warnings, default=None):
 PROCEDURAL_NODES = {
     "TEX_CHECKER": ("checker", (("Color1", "color1"), ("Color2", "color2"), ("Scale", "scale"))),
     "TEX_GRADIENT": ("gradient", ()),
+    "TEX_WAVE": (
+        "wave",
+        (
+            ("Scale", "scale"),
+            ("Distortion", "distortion"),
+            ("Detail", "detail"),
+            ("Detail Scale", "detail_scale"),
+            ("Detail Roughness", "detail_roughness"),
+            ("Phase Offset", "phase"),
+        ),
+    ),
     "TEX_VORONOI": (
         "voronoi",
         (
@@ -383,6 +394,10 @@ class TextureTable:
             entry["metric"] = node.distance.lower()
         if kind == "gradient":
             entry["gradient"] = node.gradient_type.lower()
+        if kind == "wave":
+            entry["wave"] = node.wave_type.lower()
+            entry["direction"] = (node.bands_direction if node.wave_type == "BANDS" else node.rings_direction).lower()
+            entry["profile"] = node.wave_profile.lower()
         reads, transform = _texture_coordinates(node, owner, warnings, GENERATED)
         entry["source"] = "uv" if reads.coordinates is None else "coordinates"
         if transform is not None:

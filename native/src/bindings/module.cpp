@@ -426,7 +426,8 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
 }
 
 // A procedural texture's entry: "output" ("color" or "fac": a Voronoi's Distance) and,
-// for "voronoi", "scale", "detail", "roughness", "lacunarity", "exponent", "randomness",
+// for "wave", "wave" ('bands' or 'rings'), "direction", "profile", "scale", "distortion",
+// "detail", "detail_scale", "detail_roughness", "phase"; for "voronoi", "scale", "detail", "roughness", "lacunarity", "exponent", "randomness",
 // "normalize", "feature" ('f1' or 'f2') and "metric"; for "gradient", its
 // "gradient" type (Blender's, lower case); for "checker",
 // "color1", "color2", "scale"; for "noise", "scale", "detail" (clamped to [0, 15]),
@@ -465,6 +466,37 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
                       "'quadratic_sphere' or 'radial', got '" + type + "'");
         }
         texture.gradient = found->second;
+        return;
+    }
+    if (texture.kind == TextureKind::Wave) {
+        procedural::WaveSettings& w = texture.wave;
+        const auto choice = [&](const char* key, const char* fallback) {
+            return entry.contains(key) ? nb::cast<std::string>(entry[key]) : std::string(fallback);
+        };
+        const std::string type = choice("wave", "bands");
+        if (type != "bands" && type != "rings") fail(at + "['wave'] must be 'bands' or 'rings', got '" + type + "'");
+        w.type = type == "bands" ? procedural::WaveType::Bands : procedural::WaveType::Rings;
+        const std::string direction = choice("direction", "x");
+        if (direction == "x") w.direction = procedural::WaveDirection::X;
+        else if (direction == "y") w.direction = procedural::WaveDirection::Y;
+        else if (direction == "z") w.direction = procedural::WaveDirection::Z;
+        else if (direction == (w.type == procedural::WaveType::Bands ? "diagonal" : "spherical")) {
+            w.direction = procedural::WaveDirection::Other;
+        } else {
+            fail(at + "['direction'] must be 'x', 'y', 'z' or " +
+                 (w.type == procedural::WaveType::Bands ? "'diagonal'" : "'spherical'") + ", got '" + direction + "'");
+        }
+        const std::string profile = choice("profile", "sin");
+        if (profile == "sin") w.profile = procedural::WaveProfile::Sine;
+        else if (profile == "saw") w.profile = procedural::WaveProfile::Saw;
+        else if (profile == "tri") w.profile = procedural::WaveProfile::Triangle;
+        else fail(at + "['profile'] must be 'sin', 'saw' or 'tri', got '" + profile + "'");
+        w.scale = texture_float(entry, at, "scale", w.scale);
+        w.distortion = texture_float(entry, at, "distortion", w.distortion);
+        w.detail = std::clamp(texture_float(entry, at, "detail", w.detail), 0.0f, 15.0f);
+        w.detail_scale = texture_float(entry, at, "detail_scale", w.detail_scale);
+        w.detail_roughness = std::max(texture_float(entry, at, "detail_roughness", w.detail_roughness), 0.0f);
+        w.phase = texture_float(entry, at, "phase", w.phase);
         return;
     }
     if (texture.kind == TextureKind::Voronoi) {
@@ -519,14 +551,16 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string kind = entry.contains("kind") ? nb::cast<std::string>(entry["kind"]) : "image";
         if (kind == "image") {
             read_image_texture(entry, at, texture);
-        } else if (kind == "checker" || kind == "noise" || kind == "gradient" || kind == "voronoi") {
-            texture.kind = kind == "checker"  ? TextureKind::Checker
-                           : kind == "noise"  ? TextureKind::Noise
+        } else if (kind == "checker" || kind == "noise" || kind == "gradient" || kind == "voronoi" || kind == "wave") {
+            texture.kind = kind == "checker"   ? TextureKind::Checker
+                           : kind == "noise"   ? TextureKind::Noise
                            : kind == "voronoi" ? TextureKind::Voronoi
-                                              : TextureKind::Gradient;
+                           : kind == "wave"    ? TextureKind::Wave
+                                               : TextureKind::Gradient;
             read_procedural_texture(entry, at, texture);
         } else {
-            fail(at + "['kind'] must be 'image', 'checker', 'noise', 'gradient' or 'voronoi', got '" + kind + "'");
+            fail(at + "['kind'] must be 'image', 'checker', 'noise', 'gradient', 'voronoi' or 'wave', got '" + kind +
+                 "'");
         }
         if (entry.contains("transform") && !entry["transform"].is_none()) {
             const nb::object m = numpy.attr("asarray")(entry["transform"], "float64");

@@ -395,6 +395,63 @@ inline void voronoi_bounds(const VoronoiSettings& s, float& distance_high, float
     if (!std::isfinite(distance_high)) distance_high = std::numeric_limits<float>::max();
 }
 
+// The Wave Texture (Cycles' svm_wave): bands along an axis or the diagonal, or rings about
+// an axis or a point, 20 radians per unit, shifted by Phase and by fBm noise (lacunarity 2,
+// normalized) times Distortion, through a sine, saw or triangle profile.
+enum class WaveType : std::uint8_t { Bands, Rings };
+enum class WaveDirection : std::uint8_t { X, Y, Z, Other };  // Other: Diagonal bands, Spherical rings
+enum class WaveProfile : std::uint8_t { Sine, Saw, Triangle };
+
+struct WaveSettings {
+    WaveType type = WaveType::Bands;
+    WaveDirection direction = WaveDirection::X;
+    WaveProfile profile = WaveProfile::Sine;
+    float scale = 5.0f;
+    float distortion = 0.0f;
+    float detail = 2.0f;  // clamped to [0, 15]
+    float detail_scale = 1.0f;
+    float detail_roughness = 0.5f;
+    float phase = 0.0f;
+};
+
+inline float wave_texture(const Vec3f& co, const WaveSettings& s) {
+    constexpr float kTwoPi = 6.28318530717958647692f;
+    Vec3f p = co * s.scale;
+    p = (p + Vec3f(0.000001f)) * 0.999999f;  // off unit coordinates, as Cycles
+    float n = 0.0f;
+    if (s.type == WaveType::Bands) {
+        switch (s.direction) {
+            case WaveDirection::X: n = p.x * 20.0f; break;
+            case WaveDirection::Y: n = p.y * 20.0f; break;
+            case WaveDirection::Z: n = p.z * 20.0f; break;
+            case WaveDirection::Other: n = (p.x + p.y + p.z) * 10.0f; break;
+        }
+    } else {
+        Vec3f r = p;
+        if (s.direction == WaveDirection::X) r.x = 0.0f;
+        if (s.direction == WaveDirection::Y) r.y = 0.0f;
+        if (s.direction == WaveDirection::Z) r.z = 0.0f;
+        n = length(r) * 20.0f;
+    }
+    n += s.phase;
+    if (s.distortion != 0.0f) {
+        NoiseSettings noise;
+        noise.detail = s.detail;
+        noise.roughness = s.detail_roughness;
+        noise.lacunarity = 2.0f;
+        noise.normalize = true;
+        n += s.distortion * (fbm(p * s.detail_scale, noise) * 2.0f - 1.0f);
+    }
+    float f = 0.0f;
+    if (s.profile == WaveProfile::Sine) {
+        f = 0.5f + 0.5f * std::sin(n - 0.5f * 3.14159265358979323846f);
+    } else {
+        const float t = n / kTwoPi;
+        f = s.profile == WaveProfile::Saw ? t - std::floor(t) : std::fabs(t - std::floor(t + 0.5f)) * 2.0f;
+    }
+    return std::isfinite(f) ? f : 0.0f;
+}
+
 // The Gradient Texture's types (Blender's Gradient Type).
 enum class GradientType : std::uint8_t { Linear, Quadratic, Easing, Diagonal, Spherical, QuadraticSphere, Radial };
 

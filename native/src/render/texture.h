@@ -53,6 +53,7 @@ enum class TextureKind : std::uint8_t {
     Noise,    // the Noise Texture: 3D fBm (procedural.h)
     Gradient,  // the Gradient Texture (procedural.h)
     Voronoi,   // the Voronoi Texture: 3D F1 or F2 (procedural.h)
+    Wave,      // the Wave Texture (procedural.h)
 };
 
 struct Texture {
@@ -65,6 +66,7 @@ struct Texture {
     procedural::NoiseSettings noise;
     procedural::GradientType gradient = procedural::GradientType::Linear;
     procedural::VoronoiSettings voronoi;  // fac_output: its Distance
+    procedural::WaveSettings wave;
 
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
@@ -111,7 +113,7 @@ struct Texture {
             grey = fac_output || (is_grey(checker_color1) && is_grey(checker_color2));
             return;
         }
-        if (kind == TextureKind::Gradient) {  // Fac and Color alike: grey in [0, 1]
+        if (kind == TextureKind::Gradient || kind == TextureKind::Wave) {  // Fac and Color alike: grey in [0, 1]
             color_low = Vec3f(0.0f);
             color_high = Vec3f(1.0f);
             grey = true;
@@ -197,6 +199,7 @@ struct Texture {
             return f == 1.0f ? checker_color1 : checker_color2;
         }
         if (kind == TextureKind::Gradient) return Vec3f(procedural::gradient_texture(p, gradient));
+        if (kind == TextureKind::Wave) return Vec3f(procedural::wave_texture(p, wave));
         if (kind == TextureKind::Voronoi) {
             const procedural::VoronoiOctave v = procedural::voronoi_texture(p, voronoi);
             return fac_output ? Vec3f(v.distance) : v.color;
@@ -232,6 +235,13 @@ struct Texture {
             features = std::fabs(checker_scale);
         } else if (kind == TextureKind::Gradient) {
             features = 1.0;  // smooth over a unit of its coordinates
+        } else if (kind == TextureKind::Wave) {
+            // 20 radians per unit; the distortion's noise up to its eighth octave.
+            features = std::fabs(wave.scale) * 20.0 / (2.0 * 3.14159265358979323846);
+            if (wave.distortion != 0.0f) {
+                const double octaves = std::min(std::floor(static_cast<double>(wave.detail)) + 1.0, 8.0);
+                features = std::max(features, std::fabs(wave.scale * wave.detail_scale) * std::pow(2.0, octaves));
+            }
         } else if (kind == TextureKind::Voronoi) {
             constexpr double kFinestOctave = 8.0;  // as the Noise's below
             const double octaves = std::min(std::ceil(static_cast<double>(voronoi.detail)), kFinestOctave);
