@@ -234,6 +234,29 @@ def test_wave_textures_match_cycles(tmp_path, wave, direction, profile, distorti
     assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
 
 
+@pytest.mark.parametrize("noise_type", ["MULTIFRACTAL", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL", "HETERO_TERRAIN"])
+def test_noise_types_match_cycles(tmp_path, noise_type):
+    """The Noise Texture's multifractal types (Detail 3.5, Roughness 0.6, Offset 0.8, Gain
+    1.5 where they take them), their Fac scaled by a clamped Math Multiply."""
+    scene, tree, bsdf = _plain_plane()
+    noise = _noise(tree, Scale=3.0, Detail=3.5, Roughness=0.6)
+    noise.noise_type = noise_type
+    for identifier, value in (("Offset", 0.8), ("Gain", 1.5)):
+        next(s for s in noise.inputs if s.identifier == identifier).default_value = value
+    multiply = tree.nodes.new("ShaderNodeMath")
+    multiply.operation = "MULTIPLY"
+    multiply.use_clamp = True
+    multiply.inputs[1].default_value = 0.25
+    tree.links.new(noise.outputs["Fac"], multiply.inputs[0])
+    tree.links.new(multiply.outputs[0], bsdf.inputs["Base Color"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"{noise_type.lower()} noise")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
 def _deformed_grid():
     """The plane cut into a 9 x 9 grid and bent out of its square by a shape key."""
     import bmesh
@@ -274,11 +297,11 @@ def test_generated_coordinates_follow_the_undeformed_mesh_as_in_cycles(tmp_path)
 
 
 def test_noise_settings_tandem_does_not_render_warn(tmp_path):
-    """A 4D or multifractal Noise leaves its input at the unlinked value, with a warning."""
+    """A 4D Noise leaves its input at the unlinked value, with a warning."""
     scene, tree, bsdf = _plain_plane()
     noise = _noise(tree)
     noise.noise_dimensions = "4D"
     tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
     render_to_pixels(scene, tmp_path / "tandem.exr")
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
-    assert any("4D Fbm Noise Texture; only 3D fBM noise is supported" in w for w in warnings), warnings
+    assert any("4D Noise Texture; only 3D noise is supported" in w for w in warnings), warnings

@@ -104,6 +104,16 @@ def test_voronoi_distances_and_colours():
     assert colour.min() >= 0.0 and colour.max() <= 1.0 and colour.std() > 0.1
 
 
+@pytest.mark.parametrize("noise_type", ["multifractal", "hybrid_multifractal", "ridged_multifractal", "hetero_terrain"])
+def test_noise_types_vary_and_stay_finite(noise_type):
+    """Each multifractal type gives a pattern (its colour channels differ), finite even at
+    Detail 15 with a large Gain."""
+    for settings in ({"detail": 3.5, "offset": 0.8, "gain": 1.5}, {"detail": 15.0, "offset": 1.0, "gain": 6.0}):
+        colour = base_colour({"kind": "noise", "noise": noise_type, "scale": 3.0, "roughness": 0.6} | settings)
+        assert np.isfinite(colour).all()
+        assert colour.std() > 1e-3
+
+
 def _left_out(texture):
     vertices, indices, uvs = quad()
     job = make_job(
@@ -133,6 +143,7 @@ def test_the_plan_reads_a_pattern_s_range():
     ("texture", "message"),
     [
         ({"kind": "magic"}, r"\['kind'\] must be 'image', 'checker', 'noise'"),
+        ({"kind": "noise", "noise": "perlin"}, r"\['noise'\] must be 'fbm', 'multifractal'"),
         ({"kind": "wave", "wave": "spiral"}, r"\['wave'\] must be 'bands' or 'rings'"),
         ({"kind": "wave", "direction": "spherical"}, r"\['direction'\] must be 'x', 'y', 'z' or 'diagonal'"),
         ({"kind": "wave", "profile": "square"}, r"\['profile'\] must be 'sin', 'saw' or 'tri'"),

@@ -371,11 +371,10 @@ class TextureTable:
                 "supported, using the unlinked value"
             )
             return None
-        if kind == "noise" and (node.noise_dimensions != "3D" or node.noise_type != "FBM"):
-            setting = f"{node.noise_dimensions} {node.noise_type.replace('_', ' ').title()}"
+        if kind == "noise" and node.noise_dimensions != "3D":
             warnings.append(
-                f"{owner}: {input_name} comes from a {setting} Noise Texture; only 3D fBM noise is supported, "
-                "using the unlinked value"
+                f"{owner}: {input_name} comes from a {node.noise_dimensions} Noise Texture; only 3D noise is "
+                "supported, using the unlinked value"
             )
             return None
         entry = {"kind": kind, "output": "fac" if output in ("Fac", "Distance") else "color"}
@@ -389,6 +388,14 @@ class TextureTable:
             entry[key] = tuple(float(v) for v in value[:3]) if hasattr(value, "__len__") else float(value)
         if kind in ("noise", "voronoi"):
             entry["normalize"] = bool(node.normalize)
+        if kind == "noise":
+            entry["noise"] = node.noise_type.lower()
+            for name, key in (("Offset", "offset"), ("Gain", "gain")):
+                socket = next(s for s in node.inputs if s.identifier == name)
+                if socket.enabled:
+                    if incoming(socket) is not None:
+                        warnings.append(f"{owner}: the {name} of '{node.name}' is linked; using its unlinked value")
+                    entry[key] = float(socket.default_value)
         if kind == "voronoi":
             entry["feature"] = node.feature.lower()
             entry["metric"] = node.distance.lower()

@@ -428,7 +428,8 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
 // A procedural texture's entry: "output" ("color" or "fac": a Voronoi's Distance) and,
 // for "wave", "wave" ('bands' or 'rings'), "direction", "profile", "scale", "distortion",
 // "detail", "detail_scale", "detail_roughness", "phase"; for "voronoi", "scale", "detail", "roughness", "lacunarity", "exponent", "randomness",
-// "normalize", "feature" ('f1' or 'f2') and "metric"; for "gradient", its
+// "normalize", "feature" ('f1' or 'f2') and "metric"; for "noise", its "noise" type
+// (Blender's, lower case), "offset" and "gain" too; for "gradient", its
 // "gradient" type (Blender's, lower case); for "checker",
 // "color1", "color2", "scale"; for "noise", "scale", "detail" (clamped to [0, 15]),
 // "roughness" (to >= 0), "lacunarity", "distortion", "normalize" (Blender's defaults).
@@ -528,7 +529,17 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
     n.roughness = std::max(texture_float(entry, at, "roughness", n.roughness), 0.0f);
     n.lacunarity = texture_float(entry, at, "lacunarity", n.lacunarity);
     n.distortion = texture_float(entry, at, "distortion", n.distortion);
+    n.offset = texture_float(entry, at, "offset", n.offset);
+    n.gain = texture_float(entry, at, "gain", n.gain);
     if (entry.contains("normalize")) n.normalize = nb::cast<bool>(entry["normalize"]);
+    const std::string type = entry.contains("noise") ? nb::cast<std::string>(entry["noise"]) : "fbm";
+    if (type == "fbm") n.type = procedural::NoiseType::Fbm;
+    else if (type == "multifractal") n.type = procedural::NoiseType::Multifractal;
+    else if (type == "hybrid_multifractal") n.type = procedural::NoiseType::HybridMultifractal;
+    else if (type == "ridged_multifractal") n.type = procedural::NoiseType::RidgedMultifractal;
+    else if (type == "hetero_terrain") n.type = procedural::NoiseType::HeteroTerrain;
+    else fail(at + "['noise'] must be 'fbm', 'multifractal', 'hybrid_multifractal', 'ridged_multifractal' or "
+                   "'hetero_terrain', got '" + type + "'");
 }
 
 // `textures`: a list of dicts {"pixels": float array (H, W, 3 or 4), RGB(A), rows

@@ -122,14 +122,20 @@ inline float signed_noise(Vec3f p) {
     return kNoiseScale3 * perlin(p.x, p.y, p.z);
 }
 
+// The Noise Texture's types (Blender's Noise Type).
+enum class NoiseType : std::uint8_t { Fbm, Multifractal, HybridMultifractal, RidgedMultifractal, HeteroTerrain };
+
 // The Noise Texture's inputs (Detail clamped to [0, 15] and Roughness to >= 0, as Cycles).
 struct NoiseSettings {
+    NoiseType type = NoiseType::Fbm;
     float scale = 5.0f;
     float detail = 2.0f;
     float roughness = 0.5f;
     float lacunarity = 2.0f;
     float distortion = 0.0f;
-    bool normalize = true;
+    float offset = 0.0f;  // the multifractal types'
+    float gain = 1.0f;
+    bool normalize = true;  // fBm's
 };
 
 // Fractal Brownian motion: octaves of signed noise, each `lacunarity` times finer and
@@ -153,6 +159,85 @@ inline float fbm(const Vec3f& p, const NoiseSettings& s) {
     return s.normalize ? 0.5f * sum / total_amplitude + 0.5f : sum;
 }
 
+// Cycles' noise_multi_fractal: a product of octaves.
+inline float multi_fractal(Vec3f p, const NoiseSettings& s) {
+    float value = 1.0f, power = 1.0f;
+    for (int i = 0; i <= static_cast<int>(s.detail); ++i) {
+        value *= power * signed_noise(p) + 1.0f;
+        power *= s.roughness;
+        p = p * s.lacunarity;
+    }
+    const float remainder = s.detail - std::floor(s.detail);
+    if (remainder != 0.0f) value *= remainder * power * signed_noise(p) + 1.0f;
+    return value;
+}
+
+// Cycles' noise_hetero_terrain: octaves scaled by the value so far.
+inline float hetero_terrain(Vec3f p, const NoiseSettings& s) {
+    float power = s.roughness;
+    float value = s.offset + signed_noise(p);
+    p = p * s.lacunarity;
+    for (int i = 1; i <= static_cast<int>(s.detail); ++i) {
+        value += (signed_noise(p) + s.offset) * power * value;
+        power *= s.roughness;
+        p = p * s.lacunarity;
+    }
+    const float remainder = s.detail - std::floor(s.detail);
+    if (remainder != 0.0f) value += remainder * ((signed_noise(p) + s.offset) * power * value);
+    return value;
+}
+
+// Cycles' noise_hybrid_multi_fractal: octaves weighted by the ones before, while the
+// weight lasts.
+inline float hybrid_multi_fractal(Vec3f p, const NoiseSettings& s) {
+    float power = 1.0f, value = 0.0f, weight = 1.0f;
+    for (int i = 0; weight > 0.001f && i <= static_cast<int>(s.detail); ++i) {
+        weight = std::min(weight, 1.0f);
+        const float signal = (signed_noise(p) + s.offset) * power;
+        power *= s.roughness;
+        value += weight * signal;
+        weight *= s.gain * signal;
+        p = p * s.lacunarity;
+    }
+    const float remainder = s.detail - std::floor(s.detail);
+    if (remainder != 0.0f && weight > 0.001f) {
+        weight = std::min(weight, 1.0f);
+        value += remainder * weight * ((signed_noise(p) + s.offset) * power);
+    }
+    return value;
+}
+
+// Cycles' noise_ridged_multi_fractal: squared ridges of |noise|, each weighted by the last.
+inline float ridged_multi_fractal(Vec3f p, const NoiseSettings& s) {
+    float power = s.roughness;
+    float signal = s.offset - std::fabs(signed_noise(p));
+    signal *= signal;
+    float value = signal;
+    for (int i = 1; i <= static_cast<int>(s.detail); ++i) {
+        p = p * s.lacunarity;
+        const float product = signal * s.gain;
+        const float weight = product >= 0.0f ? std::min(product, 1.0f) : 0.0f;  // saturate, NaN to 0
+        signal = s.offset - std::fabs(signed_noise(p));
+        signal *= signal;
+        signal *= weight;
+        value += signal * power;
+        power *= s.roughness;
+    }
+    return value;
+}
+
+// The Noise's type at p (after Scale and distortion): Cycles' noise_select.
+inline float noise_of_type(const Vec3f& p, const NoiseSettings& s) {
+    switch (s.type) {
+        case NoiseType::Fbm: return fbm(p, s);
+        case NoiseType::Multifractal: return multi_fractal(p, s);
+        case NoiseType::HybridMultifractal: return hybrid_multi_fractal(p, s);
+        case NoiseType::RidgedMultifractal: return ridged_multi_fractal(p, s);
+        case NoiseType::HeteroTerrain: return hetero_terrain(p, s);
+    }
+    return 0.0f;
+}
+
 // The Noise Texture at `co` (before Scale): Fac, and the Color (Fac and two more
 // evaluations at seeded offsets) when `color` is wanted.
 inline Vec3f noise_texture(const Vec3f& co, const NoiseSettings& s, bool color) {
@@ -164,9 +249,77 @@ inline Vec3f noise_texture(const Vec3f& co, const NoiseSettings& s, bool color) 
     }
     // A value past float (amplitudes of a huge Roughness overflowing) is 0, in the bounds.
     const auto finite = [](float v) { return std::isfinite(v) ? v : 0.0f; };
-    const float value = finite(fbm(p, s));
+    const float value = finite(noise_of_type(p, s));
     if (!color) return Vec3f(value);
-    return {value, finite(fbm(p + seed_offset(3.0f), s)), finite(fbm(p + seed_offset(4.0f), s))};
+    return {value, finite(noise_of_type(p + seed_offset(3.0f), s)), finite(noise_of_type(p + seed_offset(4.0f), s))};
+}
+
+inline void fbm_bounds(const NoiseSettings& s, float& low, float& high);
+
+// A closed range of reals, for the bounds of the multifractal types.
+struct Interval {
+    double lo, hi;
+};
+inline Interval operator+(Interval a, Interval b) { return {a.lo + b.lo, a.hi + b.hi}; }
+inline Interval operator+(Interval a, double b) { return {a.lo + b, a.hi + b}; }
+inline Interval operator*(Interval a, Interval b) {
+    const double p[4] = {a.lo * b.lo, a.lo * b.hi, a.hi * b.lo, a.hi * b.hi};
+    return {std::min({p[0], p[1], p[2], p[3]}), std::max({p[0], p[1], p[2], p[3]})};
+}
+inline Interval operator*(Interval a, double b) { return a * Interval{b, b}; }
+
+// Bounds on noise_of_type: the same recurrences over intervals (the noise within
+// +-kSignedNoiseBound; a weight within [0, 1]), widened past their roundings.
+inline void noise_type_bounds(const NoiseSettings& s, float& low, float& high) {
+    const Interval noise{-kSignedNoiseBound, kSignedNoiseBound};
+    const int octaves = static_cast<int>(s.detail);
+    const double remainder = s.detail - std::floor(s.detail);
+    const double r = s.roughness;
+    Interval value{0.0, 0.0};
+    switch (s.type) {
+        case NoiseType::Fbm: fbm_bounds(s, low, high); return;
+        case NoiseType::Multifractal: {
+            value = {1.0, 1.0};
+            double power = 1.0;
+            for (int i = 0; i <= octaves; ++i, power *= r) value = value * (noise * power + 1.0);
+            if (remainder != 0.0) value = value * (noise * (remainder * power) + 1.0);
+            break;
+        }
+        case NoiseType::HeteroTerrain: {
+            value = noise + static_cast<double>(s.offset);
+            double power = r;
+            // value + n p value is value (1 + n p) at each point.
+            for (int i = 1; i <= octaves; ++i, power *= r) value = value * ((noise + s.offset) * power + 1.0);
+            if (remainder != 0.0) value = value * ((noise + s.offset) * (remainder * power) + 1.0);
+            break;
+        }
+        case NoiseType::HybridMultifractal: {
+            double power = 1.0;
+            const Interval weight{0.0, 1.0};
+            for (int i = 0; i <= octaves; ++i, power *= r) {
+                const Interval signal = (noise + s.offset) * power;
+                value = value + (weight * signal);
+            }
+            if (remainder != 0.0) value = value + weight * ((noise + s.offset) * power) * remainder;
+            break;
+        }
+        case NoiseType::RidgedMultifractal: {
+            const Interval ridge{s.offset - kSignedNoiseBound, s.offset};
+            const double a = ridge.lo * ridge.lo, b = ridge.hi * ridge.hi;
+            const Interval squared{ridge.lo <= 0.0 && ridge.hi >= 0.0 ? 0.0 : std::min(a, b), std::max(a, b)};
+            value = squared;
+            double power = r;
+            for (int i = 1; i <= octaves; ++i, power *= r) value = value + Interval{0.0, squared.hi} * power;
+            break;
+        }
+    }
+    const double margin = 1e-4 * std::max(std::fabs(value.lo), std::fabs(value.hi)) + 1e-6;
+    const double lo = value.lo - margin, hi = value.hi + margin;
+    constexpr double kMax = std::numeric_limits<float>::max();
+    const bool finite = std::isfinite(lo) && std::isfinite(hi) && lo > -kMax && hi < kMax;
+    // Past float: noise_texture gives 0 there or any float.
+    low = finite ? static_cast<float>(std::min(lo, 0.0)) : -std::numeric_limits<float>::max();
+    high = finite ? static_cast<float>(std::max(hi, 0.0)) : std::numeric_limits<float>::max();
 }
 
 // Bounds on what fbm() returns (each octave's noise within +-kSignedNoiseBound; the

@@ -128,7 +128,7 @@ struct Texture {
             return;
         }
         float low, high;
-        procedural::fbm_bounds(noise, low, high);
+        procedural::noise_type_bounds(noise, low, high);
         color_low = Vec3f(low);
         color_high = Vec3f(high);
         grey = fac_output;
