@@ -257,6 +257,41 @@ def test_noise_types_match_cycles(tmp_path, noise_type):
     assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
 
 
+@pytest.mark.parametrize("output", ["Color", "Fac"])
+def test_brick_texture_matches_cycles(tmp_path, output):
+    """Bricks of two colours with mortar, every other row offset and every third squashed,
+    at Object coordinates: the colour, or the mortar's Fac through a Color Ramp."""
+    scene, tree, bsdf = _plain_plane()
+    node = tree.nodes.new("ShaderNodeTexBrick")
+    node.inputs["Color1"].default_value = (0.7, 0.25, 0.1, 1.0)
+    node.inputs["Color2"].default_value = (0.4, 0.15, 0.05, 1.0)
+    node.inputs["Mortar"].default_value = (0.8, 0.8, 0.75, 1.0)
+    # Bricks and mortar a few pixels wide (thin lines alias differently under Cycles' pixel
+    # filter and Tandem's).
+    node.inputs["Scale"].default_value = 0.6
+    node.inputs["Mortar Size"].default_value = 0.08
+    node.inputs["Mortar Smooth"].default_value = 0.3
+    node.inputs["Bias"].default_value = 0.2
+    node.offset = 0.4
+    node.squash = 0.7
+    node.squash_frequency = 3
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    tree.links.new(coordinates.outputs["Object"], node.inputs["Vector"])
+    if output == "Fac":
+        ramp = tree.nodes.new("ShaderNodeValToRGB")
+        ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
+        tree.links.new(node.outputs["Fac"], ramp.inputs["Fac"])
+        tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    else:
+        tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, f"Brick {output}")
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < 0.01
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
 def _deformed_grid():
     """The plane cut into a 9 x 9 grid and bent out of its square by a shape key."""
     import bmesh

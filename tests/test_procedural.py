@@ -114,6 +114,19 @@ def test_noise_types_vary_and_stay_finite(noise_type):
         assert colour.std() > 1e-3
 
 
+def test_bricks_and_mortar():
+    """Mortar of Fac 1 along the brick edges (rows 0.25 high, every other one offset by half
+    a brick), Fac 0 inside; zero brick sizes give mortar everywhere, not NaN."""
+    fac = base_colour({"kind": "brick", "output": "fac", "scale": 1.0, "mortar_size": 0.05, "mortar_smooth": 0.0})[
+        ..., 0
+    ]
+    rows = fac.mean(axis=1)
+    assert rows.max() > 0.95 and rows.min() < 0.5  # the mortar between rows, the bricks' middles
+    assert 0.2 < fac.mean() < 0.8
+    degenerate = base_colour({"kind": "brick", "output": "fac", "brick_width": 0.0, "row_height": 0.0})
+    assert np.isfinite(degenerate).all()
+
+
 def _left_out(texture):
     vertices, indices, uvs = quad()
     job = make_job(
@@ -143,6 +156,8 @@ def test_the_plan_reads_a_pattern_s_range():
     ("texture", "message"),
     [
         ({"kind": "magic"}, r"\['kind'\] must be 'image', 'checker', 'noise'"),
+        ({"kind": "brick", "offset_frequency": -1}, r"\['offset_frequency'\] must lie in \[0, 1000\]"),
+        ({"kind": "brick", "mortar": (np.inf, 0, 0)}, r"\['mortar'\] must be finite"),
         ({"kind": "noise", "noise": "perlin"}, r"\['noise'\] must be 'fbm', 'multifractal'"),
         ({"kind": "wave", "wave": "spiral"}, r"\['wave'\] must be 'bands' or 'rings'"),
         ({"kind": "wave", "direction": "spherical"}, r"\['direction'\] must be 'x', 'y', 'z' or 'diagonal'"),

@@ -27,7 +27,7 @@ FLOAT_MAX = float(np.finfo(np.float32).max)
 MAX_CHAIN_NODES = 64
 ONE = np.ones(3)
 # The texture nodes a chain of colour nodes starts from (textures.py reads each).
-TEXTURE_NODES = ("TEX_IMAGE", "TEX_CHECKER", "TEX_NOISE", "TEX_GRADIENT", "TEX_VORONOI", "TEX_WAVE")
+TEXTURE_NODES = ("TEX_IMAGE", "TEX_CHECKER", "TEX_NOISE", "TEX_GRADIENT", "TEX_VORONOI", "TEX_WAVE", "TEX_BRICK")
 
 
 class UnsupportedNodeError(Exception):

@@ -252,6 +252,20 @@ def _texture_coordinates(node, owner, warnings, default=None):
 PROCEDURAL_NODES = {
     "TEX_CHECKER": ("checker", (("Color1", "color1"), ("Color2", "color2"), ("Scale", "scale"))),
     "TEX_GRADIENT": ("gradient", ()),
+    "TEX_BRICK": (
+        "brick",
+        (
+            ("Color1", "color1"),
+            ("Color2", "color2"),
+            ("Mortar", "mortar"),
+            ("Scale", "scale"),
+            ("Mortar Size", "mortar_size"),
+            ("Mortar Smooth", "mortar_smooth"),
+            ("Bias", "bias"),
+            ("Brick Width", "brick_width"),
+            ("Row Height", "row_height"),
+        ),
+    ),
     "TEX_WAVE": (
         "wave",
         (
@@ -401,6 +415,13 @@ class TextureTable:
             entry["metric"] = node.distance.lower()
         if kind == "gradient":
             entry["gradient"] = node.gradient_type.lower()
+        if kind == "brick":
+            entry.update(
+                offset=float(node.offset),
+                offset_frequency=int(node.offset_frequency),
+                squash=float(node.squash),
+                squash_frequency=int(node.squash_frequency),
+            )
         if kind == "wave":
             entry["wave"] = node.wave_type.lower()
             entry["direction"] = (node.bands_direction if node.wave_type == "BANDS" else node.rings_direction).lower()

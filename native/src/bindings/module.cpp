@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <numbers>
 #include <memory>
 #include <optional>
@@ -376,6 +377,12 @@ std::vector<TextureOp> read_texture_ops(nb::handle list, const std::string& at) 
     return ops;
 }
 
+// The procedural textures by their "kind" in a texture entry.
+const std::map<std::string, TextureKind> kProceduralKinds = {
+    {"checker", TextureKind::Checker}, {"noise", TextureKind::Noise}, {"gradient", TextureKind::Gradient},
+    {"voronoi", TextureKind::Voronoi}, {"wave", TextureKind::Wave},   {"brick", TextureKind::Brick},
+};
+
 // An image texture's entry: "pixels" and its optional "extension", "interpolation" and
 // "colorspace" (read_textures).
 void read_image_texture(const nb::dict& entry, const std::string& at, Texture& texture) {
@@ -426,7 +433,9 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
 }
 
 // A procedural texture's entry: "output" ("color" or "fac": a Voronoi's Distance) and,
-// for "wave", "wave" ('bands' or 'rings'), "direction", "profile", "scale", "distortion",
+// for "brick", "color1", "color2", "mortar", "scale", "mortar_size", "mortar_smooth",
+// "bias", "brick_width", "row_height", "offset", "offset_frequency", "squash",
+// "squash_frequency"; for "wave", "wave" ('bands' or 'rings'), "direction", "profile", "scale", "distortion",
 // "detail", "detail_scale", "detail_roughness", "phase"; for "voronoi", "scale", "detail", "roughness", "lacunarity", "exponent", "randomness",
 // "normalize", "feature" ('f1' or 'f2') and "metric"; for "noise", its "noise" type
 // (Blender's, lower case), "offset" and "gain" too; for "gradient", its
@@ -467,6 +476,35 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
                       "'quadratic_sphere' or 'radial', got '" + type + "'");
         }
         texture.gradient = found->second;
+        return;
+    }
+    if (texture.kind == TextureKind::Brick) {
+        procedural::BrickSettings& b = texture.brick;
+        const auto colour = [&](const char* key, Vec3f& out) {
+            if (!entry.contains(key)) return;
+            const std::string name = at + "['" + key + "']";
+            out = vec3_item(entry[key], name.c_str());
+            if (!all_finite(out)) fail(name + " must be finite");
+        };
+        colour("color1", b.color1);
+        colour("color2", b.color2);
+        colour("mortar", b.mortar);
+        b.scale = texture_float(entry, at, "scale", b.scale);
+        b.mortar_size = texture_float(entry, at, "mortar_size", b.mortar_size);
+        b.mortar_smooth = texture_float(entry, at, "mortar_smooth", b.mortar_smooth);
+        b.bias = texture_float(entry, at, "bias", b.bias);
+        b.brick_width = texture_float(entry, at, "brick_width", b.brick_width);
+        b.row_height = texture_float(entry, at, "row_height", b.row_height);
+        b.offset = texture_float(entry, at, "offset", b.offset);
+        b.squash = texture_float(entry, at, "squash", b.squash);
+        const auto frequency = [&](const char* key, std::int32_t fallback) {
+            if (!entry.contains(key)) return fallback;
+            const auto value = nb::cast<std::int64_t>(entry[key]);
+            if (value < 0 || value > 1000) fail(at + "['" + key + "'] must lie in [0, 1000]");
+            return static_cast<std::int32_t>(value);
+        };
+        b.offset_frequency = frequency("offset_frequency", b.offset_frequency);
+        b.squash_frequency = frequency("squash_frequency", b.squash_frequency);
         return;
     }
     if (texture.kind == TextureKind::Wave) {
@@ -562,16 +600,12 @@ std::vector<Texture> read_textures(nb::handle list) {
         const std::string kind = entry.contains("kind") ? nb::cast<std::string>(entry["kind"]) : "image";
         if (kind == "image") {
             read_image_texture(entry, at, texture);
-        } else if (kind == "checker" || kind == "noise" || kind == "gradient" || kind == "voronoi" || kind == "wave") {
-            texture.kind = kind == "checker"   ? TextureKind::Checker
-                           : kind == "noise"   ? TextureKind::Noise
-                           : kind == "voronoi" ? TextureKind::Voronoi
-                           : kind == "wave"    ? TextureKind::Wave
-                                               : TextureKind::Gradient;
+        } else if (const auto procedural = kProceduralKinds.find(kind); procedural != kProceduralKinds.end()) {
+            texture.kind = procedural->second;
             read_procedural_texture(entry, at, texture);
         } else {
-            fail(at + "['kind'] must be 'image', 'checker', 'noise', 'gradient', 'voronoi' or 'wave', got '" + kind +
-                 "'");
+            fail(at + "['kind'] must be 'image', 'checker', 'noise', 'gradient', 'voronoi', 'wave' or 'brick', got '" +
+                 kind + "'");
         }
         if (entry.contains("transform") && !entry["transform"].is_none()) {
             const nb::object m = numpy.attr("asarray")(entry["transform"], "float64");

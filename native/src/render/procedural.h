@@ -605,6 +605,72 @@ inline float wave_texture(const Vec3f& co, const WaveSettings& s) {
     return std::isfinite(f) ? f : 0.0f;
 }
 
+// The Brick Texture (Cycles' svm_brick and svm_node_tex_brick): rows of bricks, every
+// offset_frequency-th row shifted by Offset and every squash_frequency-th squashed, each
+// brick tinted between the two colours by an integer hash of its row and number, mortar
+// at their edges; Fac is the mortar's share.
+struct BrickSettings {
+    Vec3f color1{0.8f, 0.8f, 0.8f}, color2{0.2f, 0.2f, 0.2f}, mortar{0.0f, 0.0f, 0.0f};
+    float scale = 5.0f;
+    float mortar_size = 0.02f;
+    float mortar_smooth = 0.1f;
+    float bias = 0.0f;
+    float brick_width = 0.5f;
+    float row_height = 0.25f;
+    float offset = 0.5f;
+    std::int32_t offset_frequency = 2;
+    float squash = 1.0f;
+    std::int32_t squash_frequency = 2;
+};
+
+// Cycles' brick_noise: a fast integer hash to [0, 1).
+inline float brick_noise(std::uint32_t n) {
+    n = (n + 1013u) & 0x7fffffffu;
+    n = (n >> 13) ^ n;
+    const std::uint32_t nn = (n * (n * n * 60493u + 19990303u) + 1376312589u) & 0x7fffffffu;
+    return 0.5f * (static_cast<float>(nn) / 1073741824.0f);
+}
+
+// floor(x) as an int, 0 where that is past an int (or x not finite): Cycles' floor_to_int
+// without its overflow.
+inline std::int32_t floor_cell(float x) {
+    const float f = std::floor(x);
+    return f > -2147483520.0f && f < 2147483520.0f ? static_cast<std::int32_t>(f) : 0;
+}
+
+// The colour (Color) or mortar share (Fac) at `co` (before Scale).
+inline Vec3f brick_texture(const Vec3f& co, const BrickSettings& s, bool fac) {
+    const Vec3f p = co * s.scale;
+    float width = s.brick_width, offset = 0.0f;
+    const std::int32_t row = floor_cell(p.y / s.row_height);
+    if (s.offset_frequency != 0 && s.squash_frequency != 0) {
+        width *= (row % s.squash_frequency) ? 1.0f : s.squash;
+        offset = (row % s.offset_frequency) ? 0.0f : width * s.offset;
+    }
+    const std::int32_t brick = floor_cell((p.x + offset) / width);
+    const float x = (p.x + offset) - width * static_cast<float>(brick);
+    const float y = p.y - s.row_height * static_cast<float>(row);
+    const float hashed = brick_noise((static_cast<std::uint32_t>(row) << 16) +
+                                     (static_cast<std::uint32_t>(brick) & 0xFFFFu)) + s.bias;
+    const float tint = hashed >= 0.0f ? std::min(hashed, 1.0f) : 0.0f;
+    float edge = std::min(std::min(x, y), std::min(width - x, s.row_height - y));
+    float mortar = 0.0f;
+    if (!(edge >= s.mortar_size)) {  // a NaN edge (zero sizes) counts as mortar
+        if (s.mortar_smooth == 0.0f) {
+            mortar = 1.0f;
+        } else {
+            edge = 1.0f - edge / s.mortar_size;
+            const float t = edge / s.mortar_smooth;
+            mortar = t <= 0.0f ? 0.0f : t >= 1.0f ? 1.0f : 3.0f * t * t - 2.0f * t * t * t;
+            if (!std::isfinite(mortar)) mortar = 1.0f;
+        }
+    }
+    if (fac) return Vec3f(mortar);
+    Vec3f colour = s.color1;
+    if (mortar != 1.0f) colour = s.color1 * (1.0f - tint) + s.color2 * tint;
+    return colour * (1.0f - mortar) + s.mortar * mortar;
+}
+
 // The Gradient Texture's types (Blender's Gradient Type).
 enum class GradientType : std::uint8_t { Linear, Quadratic, Easing, Diagonal, Spherical, QuadraticSphere, Radial };
 

@@ -54,6 +54,7 @@ enum class TextureKind : std::uint8_t {
     Gradient,  // the Gradient Texture (procedural.h)
     Voronoi,   // the Voronoi Texture: 3D F1 or F2 (procedural.h)
     Wave,      // the Wave Texture (procedural.h)
+    Brick,     // the Brick Texture (procedural.h)
 };
 
 struct Texture {
@@ -67,6 +68,7 @@ struct Texture {
     procedural::GradientType gradient = procedural::GradientType::Linear;
     procedural::VoronoiSettings voronoi;  // fac_output: its Distance
     procedural::WaveSettings wave;
+    procedural::BrickSettings brick;
 
     std::uint32_t width = 0, height = 0;
     std::vector<Vec3f> texels;  // rows bottom-up (Blender's image.pixels order)
@@ -117,6 +119,14 @@ struct Texture {
             color_low = Vec3f(0.0f);
             color_high = Vec3f(1.0f);
             grey = true;
+            return;
+        }
+        if (kind == TextureKind::Brick) {  // Fac in [0, 1]; Color a blend of the three colours
+            const auto& b = brick;
+            color_low = fac_output ? Vec3f(0.0f) : vmin(vmin(b.color1, b.color2), b.mortar);
+            color_high = fac_output ? Vec3f(1.0f) : vmax(vmax(b.color1, b.color2), b.mortar);
+            const auto is_grey = [](const Vec3f& c) { return c.x == c.y && c.y == c.z; };
+            grey = fac_output || (is_grey(b.color1) && is_grey(b.color2) && is_grey(b.mortar));
             return;
         }
         if (kind == TextureKind::Voronoi) {
@@ -200,6 +210,7 @@ struct Texture {
         }
         if (kind == TextureKind::Gradient) return Vec3f(procedural::gradient_texture(p, gradient));
         if (kind == TextureKind::Wave) return Vec3f(procedural::wave_texture(p, wave));
+        if (kind == TextureKind::Brick) return procedural::brick_texture(p, brick, fac_output);
         if (kind == TextureKind::Voronoi) {
             const procedural::VoronoiOctave v = procedural::voronoi_texture(p, voronoi);
             return fac_output ? Vec3f(v.distance) : v.color;
@@ -235,6 +246,9 @@ struct Texture {
             features = std::fabs(checker_scale);
         } else if (kind == TextureKind::Gradient) {
             features = 1.0;  // smooth over a unit of its coordinates
+        } else if (kind == TextureKind::Brick) {
+            // The mortar's width, the finest feature.
+            features = std::fabs(brick.scale) / std::max(std::fabs(brick.mortar_size), 1e-6f);
         } else if (kind == TextureKind::Wave) {
             // 20 radians per unit; the distortion's noise up to its eighth octave.
             features = std::fabs(wave.scale) * 20.0 / (2.0 * 3.14159265358979323846);
