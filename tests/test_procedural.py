@@ -127,6 +127,22 @@ def test_bricks_and_mortar():
     assert np.isfinite(degenerate).all()
 
 
+@pytest.mark.parametrize(
+    "texture",
+    [
+        {"kind": "voronoi", "metric": "minkowski", "exponent": 0.01, "normalize": True},
+        {"kind": "voronoi", "metric": "minkowski", "exponent": 0.0},
+        {"kind": "voronoi", "metric": "minkowski", "exponent": -1.0, "detail": 3.0},
+        {"kind": "wave", "profile": "tri", "scale": 5e6},
+    ],
+)
+def test_hard_pattern_settings_give_finite_values(texture):
+    """Settings Blender allows that take a pattern past float (a Minkowski exponent at or
+    below 0, a triangle wave at phases past 2^23) render finite values."""
+    assert np.isfinite(base_colour(texture | {"output": "fac"})).all()
+    assert np.isfinite(base_colour(texture)).all()
+
+
 def _left_out(texture):
     vertices, indices, uvs = quad()
     job = make_job(
@@ -165,7 +181,6 @@ def test_the_plan_reads_a_pattern_s_range():
         ({"kind": "gradient", "gradient": "conical"}, r"\['gradient'\] must be 'linear'"),
         ({"kind": "voronoi", "feature": "smooth_f1"}, r"\['feature'\] must be 'f1' or 'f2'"),
         ({"kind": "voronoi", "metric": "cosine"}, r"\['metric'\] must be 'euclidean'"),
-        ({"kind": "voronoi", "metric": "minkowski", "exponent": 0.0}, r"\['exponent'\] must be > 0"),
         ({"kind": "noise", "output": "alpha"}, r"\['output'\] must be 'color' or 'fac'"),
         ({"kind": "noise", "scale": np.inf}, r"\['scale'\] must be finite"),
         ({"kind": "checker", "color1": (np.nan, 0, 0)}, r"\['color1'\] must be finite"),

@@ -556,9 +556,6 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
         else if (metric == "chebychev") v.metric = procedural::VoronoiMetric::Chebychev;
         else if (metric == "minkowski") v.metric = procedural::VoronoiMetric::Minkowski;
         else fail(at + "['metric'] must be 'euclidean', 'manhattan', 'chebychev' or 'minkowski', got '" + metric + "'");
-        if (v.metric == procedural::VoronoiMetric::Minkowski && !(v.exponent > 0.0f)) {
-            fail(at + "['exponent'] must be > 0");
-        }
         return;
     }
     procedural::NoiseSettings& n = texture.noise;

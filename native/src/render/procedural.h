@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
+#include <iterator>
 #include <limits>
 
 #include "../core/vec.h"
@@ -524,6 +525,9 @@ inline VoronoiOctave voronoi_texture(const Vec3f& co, const VoronoiSettings& s) 
         out.distance /= max_amplitude * voronoi_max_distance(s);
         out.color = out.color * (1.0f / max_amplitude);
     }
+    // Past float (a Minkowski exponent near 0 or below): 0, within the bounds.
+    if (!std::isfinite(out.distance)) out.distance = 0.0f;
+    if (!all_finite(out.color)) out.color = Vec3f(0.0f);
     return out;
 }
 
@@ -539,6 +543,9 @@ inline void voronoi_bounds(const VoronoiSettings& s, float& distance_high, float
     }
     const float farthest = voronoi_distance(Vec3f(0.0f), Vec3f(2.0f), s);
     distance_high = farthest * total;
+    // Every metric grows with each |component| (each at most 2), so (2, 2, 2) is the
+    // farthest; a margin covers pow's roundings.
+    distance_high *= 1.0f + 1e-4f;
     color_high = total;
     if (s.normalize) {
         const float least = std::max(whole, 1.0f);  // max_amplitude is at least the whole octaves'

@@ -310,13 +310,12 @@ private:
             factor = x >= low ? std::min(x, high) : low;
             texture = -1;
         };
-        constexpr float kInf = std::numeric_limits<float>::infinity();
         read(out.roughness_texture, out.roughness, 0.0f, 1.0f);
         read(out.metallic_texture, out.metallic, 0.0f, 1.0f);
         read(out.transmission_texture, out.transmission, 0.0f, 1.0f);
         read(out.alpha_texture, out.alpha, 0.0f, 1.0f);
         read(out.ior_texture, out.ior, 1.0f, kMaxIor);
-        read(out.specular_ior_level_texture, out.specular_ior_level, 0.0f, kInf);
+        read(out.specular_ior_level_texture, out.specular_ior_level, 0.0f, std::numeric_limits<float>::max());
         if (out.emission_texture >= 0) {
             // No negative emission from a negative texel (which Tandem does not model).
             out.emission = out.emission * vmax(color(out.emission_texture), Vec3f(0.0f));

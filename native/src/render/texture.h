@@ -117,7 +117,10 @@ struct Texture {
         }
         if (kind == TextureKind::Gradient || kind == TextureKind::Wave) {  // Fac and Color alike: grey in [0, 1]
             color_low = Vec3f(0.0f);
-            color_high = Vec3f(1.0f);
+            // The triangle profile reaches 2 where float rounds t + 1/2 up past an odd t
+            // (phases from 2^23 on), as in Cycles.
+            const bool triangle = kind == TextureKind::Wave && wave.profile == procedural::WaveProfile::Triangle;
+            color_high = Vec3f(triangle ? 2.0f : 1.0f);
             grey = true;
             return;
         }
@@ -253,8 +256,10 @@ struct Texture {
             // 20 radians per unit; the distortion's noise up to its eighth octave.
             features = std::fabs(wave.scale) * 20.0 / (2.0 * 3.14159265358979323846);
             if (wave.distortion != 0.0f) {
+                // The phase moves with the noise times Distortion.
                 const double octaves = std::min(std::floor(static_cast<double>(wave.detail)) + 1.0, 8.0);
-                features = std::max(features, std::fabs(wave.scale * wave.detail_scale) * std::pow(2.0, octaves));
+                features = std::max(features, std::fabs(wave.scale * wave.detail_scale) * std::pow(2.0, octaves) *
+                                                  std::max(1.0, static_cast<double>(std::fabs(wave.distortion))));
             }
         } else if (kind == TextureKind::Voronoi) {
             constexpr double kFinestOctave = 8.0;  // as the Noise's below
