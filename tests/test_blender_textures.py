@@ -126,7 +126,15 @@ def test_srgb_byte_texture_is_decoded_to_linear_like_cycles(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("interpolation", "extension"), [("Closest", "REPEAT"), ("Linear", "MIRROR"), ("Closest", "MIRROR")]
+    ("interpolation", "extension"),
+    [
+        ("Closest", "REPEAT"),
+        ("Linear", "MIRROR"),
+        ("Closest", "MIRROR"),
+        ("Cubic", "REPEAT"),
+        ("Smart", "EXTEND"),
+        ("Cubic", "CLIP"),
+    ],
 )
 def test_closest_interpolation_and_mirror_extension_match_cycles(tmp_path, rng, interpolation, extension):
     """Nearest texels and mirrored tiling as the Image Texture node sets them, through UVs
@@ -266,12 +274,12 @@ def test_unsupported_texture_setups_warn_once_and_render(tmp_path):
     material = bpy.data.materials["Textured"]
     tree = material.node_tree
     node = next(n for n in tree.nodes if n.type == "TEX_IMAGE")
-    node.interpolation = "Cubic"
+    node.projection = "BOX"
     coordinates = tree.nodes.new("ShaderNodeTexCoord")
     tree.links.new(coordinates.outputs["Camera"], node.inputs["Vector"])
     render_to_pixels(scene, tmp_path / "tandem.exr")
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
-    assert any("interpolation 'Cubic'" in w for w in warnings)
+    assert any("projection 'BOX' is rendered as 'Flat'" in w for w in warnings)
     assert any("Texture Coordinate's Camera are not supported" in w for w in warnings)
     assert session.LAST_STATS["samples"] == SAMPLES
 

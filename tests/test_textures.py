@@ -73,6 +73,36 @@ def bilinear(texels, u, v, extension):
     return out
 
 
+def cubic(texels, u, v, extension):
+    """Reference uniform cubic B-spline lookup over the 4 x 4 nearest texel centres."""
+    h, w, _ = texels.shape
+    if extension == "repeat":
+        u, v = u - np.floor(u), v - np.floor(v)
+    x, y = u * w - 0.5, v * h - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    tx, ty = (x - x0)[..., None], (y - y0)[..., None]
+
+    def weights(t):
+        return [(1 - t) ** 3 / 6, (3 * t**3 - 6 * t**2 + 4) / 6, (-3 * t**3 + 3 * t**2 + 3 * t + 1) / 6, t**3 / 6]
+
+    wx, wy = weights(tx), weights(ty)
+    out = np.zeros((*u.shape, 3))
+    for j in range(4):
+        for i in range(4):
+            cx, cy = x0 + i - 1, y0 + j - 1
+            if extension == "repeat":
+                cx, cy, keep = cx % w, cy % h, np.ones(u.shape, bool)
+            elif extension == "mirror":
+                cx, cy, keep = mirrored(cx, w), mirrored(cy, h), np.ones(u.shape, bool)
+            elif extension == "extend":
+                cx, cy, keep = np.clip(cx, 0, w - 1), np.clip(cy, 0, h - 1), np.ones(u.shape, bool)
+            else:
+                keep = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
+                cx, cy = np.clip(cx, 0, w - 1), np.clip(cy, 0, h - 1)
+            out += np.where(keep[..., None], texels[cy, cx] * wx[i] * wy[j], 0.0)
+    return out  # Clip: black taps past the image, no cut at its edge (Cycles' cubic lookup)
+
+
 def render(vertices, indices, samples=SAMPLES, **kwargs):
     job = make_job(
         vertices,
@@ -104,6 +134,9 @@ def srgb_decode(values):
         ("repeat", 2.5, -0.3, "linear", "closest"),
         ("mirror", 2.5, -0.3, "linear", "closest"),
         ("clip", 1.6, -0.3, "srgb", "closest"),
+        ("repeat", 2.5, -0.3, "linear", "cubic"),
+        ("extend", 1.6, -0.3, "srgb", "cubic"),
+        ("clip", 1.6, -0.3, "linear", "cubic"),
     ],
 )
 def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offset, colorspace, interpolation, rng):
@@ -121,7 +154,7 @@ def test_texture_lookup_matches_bilinear_reference(extension, uv_scale, uv_offse
     # hardly changes across one pixel).
     points = (np.arange(SIZE * SUB) + 0.5) / (SIZE * SUB)
     u, v = np.meshgrid(points * uv_scale + uv_offset, points * uv_scale + uv_offset)
-    lookup = closest if interpolation == "closest" else bilinear
+    lookup = {"closest": closest, "cubic": cubic}.get(interpolation, bilinear)
     fine = lookup(texels.astype(np.float64), u, v, extension)
     if colorspace == "srgb":  # decoded after interpolation, as Cycles does
         fine = srgb_decode(fine)
@@ -200,19 +233,22 @@ def test_a_texture_of_corner_coordinates_reads_their_transformed_point(rng):
     np.testing.assert_allclose(from_coords, from_uvs, rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize("interpolation", ["linear", "cubic"])
 @pytest.mark.parametrize("extension", ["repeat", "mirror", "extend", "clip"])
-def test_uv_transforms_far_past_the_image_read_texels_of_it(extension):
+def test_uv_transforms_far_past_the_image_read_texels_of_it(extension, interpolation):
     """Mapped coordinates of 1e30 and beyond float (Extend clamps them before the texel
-    index, so no integer overflows): every value is one of the image's (or Clip's black)."""
+    index, so no integer overflows): every value is one of the image's (or Clip's black),
+    also through the cubic B-spline (whose weights keep it within the texels)."""
     pixels = np.array([[(0.2, 0.2, 0.2), (0.6, 0.6, 0.6)]], np.float32)
     vertices, indices, uvs = quad()
     for scale in (1e30, 1e300):
+        transform = affine_of([[scale, 0, 0], [0, scale, 0]])
         image = render(
             vertices,
             indices,
             samples=4,
             textures=[
-                {"pixels": pixels, "extension": extension, "transform": affine_of([[scale, 0, 0], [0, scale, 0]])}
+                {"pixels": pixels, "extension": extension, "interpolation": interpolation, "transform": transform}
             ],
             base_color_texture=np.array([0], np.int32),
             corner_uvs=uvs,
@@ -258,8 +294,8 @@ def test_materials_without_a_texture_need_no_uvs():
         ({"textures": [{"pixels": np.full((2, 2, 3), np.nan, np.float32)}]}, "non-finite texel"),
         ({"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "extension": "spiral"}]}, r"\['extension'\] must be"),
         (
-            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "interpolation": "cubic"}]},
-            r"\['interpolation'\] must be 'linear' or 'closest'",
+            {"textures": [{"pixels": np.ones((2, 2, 3), np.float32), "interpolation": "smart"}]},
+            r"\['interpolation'\] must be 'linear', 'closest' or 'cubic'",
         ),
         ({"textures": [np.ones((2, 2, 3), np.float32)]}, "must be a dict"),
         (

@@ -19,9 +19,9 @@ LINEAR_SPACES = frozenset({"Non-Color", "Linear Rec.709", "Linear", "Linear CIE-
 # Data colour spaces: Cycles associates no alpha with their colour.
 DATA_SPACES = frozenset({"Non-Color"})
 EXTENSIONS = {"REPEAT": "repeat", "EXTEND": "extend", "CLIP": "clip", "MIRROR": "mirror"}
-# The Image Texture node's interpolations Tandem samples as Blender names them; Cubic and
-# Smart are rendered as Linear (with a warning).
-INTERPOLATIONS = {"Linear": "linear", "Closest": "closest"}
+# The Image Texture node's interpolations as RenderJob names them (Smart is Cubic in
+# Cycles' CPU kernels, which Tandem's renders are compared with).
+INTERPOLATIONS = {"Linear": "linear", "Closest": "closest", "Cubic": "cubic", "Smart": "cubic"}
 
 
 def _image_alpha(image, pixels):

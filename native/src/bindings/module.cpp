@@ -416,7 +416,8 @@ void read_image_texture(const nb::dict& entry, const std::string& at, Texture& t
         entry.contains("interpolation") ? nb::cast<std::string>(entry["interpolation"]) : "linear";
     if (interpolation == "linear") texture.interpolation = TextureInterpolation::Linear;
     else if (interpolation == "closest") texture.interpolation = TextureInterpolation::Closest;
-    else fail(at + "['interpolation'] must be 'linear' or 'closest', got '" + interpolation + "'");
+    else if (interpolation == "cubic") texture.interpolation = TextureInterpolation::Cubic;
+    else fail(at + "['interpolation'] must be 'linear', 'closest' or 'cubic', got '" + interpolation + "'");
     const std::string space = entry.contains("colorspace") ? nb::cast<std::string>(entry["colorspace"]) : "linear";
     if (space != "linear" && space != "srgb") fail(at + "['colorspace'] must be 'linear' or 'srgb', got '" + space + "'");
     texture.srgb = space == "srgb";
@@ -1413,7 +1414,7 @@ NB_MODULE(tandem_core, m) {
              "Cycles' Emission Sampling; off: only rays that hit them see them) (M,), bump_map_correction (bools, default all: "
              "Cycles' Bump Map Correction, the normal of metal, glass and the specular layer turned toward the geometric "
              "normal where its mirror image of the view would leave the surface too low) (M,); textures: a list of {'pixels': (H, W, 3|4) linear float, rows bottom-up, 'extension': "
-             "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest', 'colorspace': 'linear'|'srgb', "
+             "'repeat'|'extend'|'clip'|'mirror', 'interpolation': 'linear'|'closest'|'cubic', 'colorspace': 'linear'|'srgb', "
              "'source': 'uv'|'coordinates' (corner_coords), 'transform': 3 x 4 affine map of that point, 'ops': the colour and math nodes after the image, a list of "
              "{'kind': 'affine', 'matrix', 'offset', 'low', 'high'} | {'kind': 'grey'} | {'kind': 'ramp', 'table', "
              "'interpolate'}}, base_color_texture (M,) indices (-1: none), factor_textures (a dict of (M,) indices keyed 'roughness', "

@@ -32,6 +32,7 @@ enum class TextureExtension : std::uint8_t {
 enum class TextureInterpolation : std::uint8_t {
     Linear,   // bilinear between the four nearest texel centres (Blender's default)
     Closest,  // the texel the point lies in
+    Cubic,    // uniform cubic B-spline over the 4 x 4 nearest texel centres (Cycles' Cubic and Smart)
 };
 
 // A point in a texture's source space, in double: tiled UVs far from 0 and the small
@@ -300,6 +301,36 @@ struct Texture {
         return 0;
     }
 
+    // Cycles' cubic B-spline weights of the four texels around a point `t` past the second
+    // (non-negative and adding up to 1: the value stays within the texels' range).
+    static std::array<double, 4> cubic_weights(double t) {
+        return {(((-1.0 / 6.0) * t + 0.5) * t - 0.5) * t + 1.0 / 6.0, ((0.5 * t - 1.0) * t) * t + 2.0 / 3.0,
+                ((-0.5 * t + 0.5) * t + 0.5) * t + 1.0 / 6.0, (1.0 / 6.0) * t * t * t};
+    }
+
+    // The B-spline over texels ix - 1 .. ix + 2 and iy - 1 .. iy + 2 (a texel Clip leaves
+    // out is black), in double.
+    Vec3f cubic(std::int64_t ix, std::int64_t iy, double fx, double fy) const {
+        const std::array<double, 4> wx = cubic_weights(fx), wy = cubic_weights(fy);
+        double sum[3] = {0.0, 0.0, 0.0};
+        for (int j = 0; j < 4; ++j) {
+            const std::int64_t ty = resolve(iy + j - 1, height);
+            if (ty < 0) continue;
+            for (int i = 0; i < 4; ++i) {
+                const std::int64_t tx = resolve(ix + i - 1, width);
+                if (tx < 0) continue;
+                const Vec3f& t = texel(tx, ty);
+                const double w = wx[static_cast<std::size_t>(i)] * wy[static_cast<std::size_t>(j)];
+                sum[0] += w * t.x;
+                sum[1] += w * t.y;
+                sum[2] += w * t.z;
+            }
+        }
+        // The weights' double roundings are far below float's: the value rounds into the
+        // texels' range (uniform texels give theirs exactly), so prepare()'s bounds hold.
+        return {static_cast<float>(sum[0]), static_cast<float>(sum[1]), static_cast<float>(sum[2])};
+    }
+
     // The image's decoded value at image coordinates (u, v).
     Vec3f lookup(double u, double v) const {
         if (texels.empty()) return {0.0f, 0.0f, 0.0f};
@@ -307,7 +338,15 @@ struct Texture {
         // A UV past float (interpolated from huge ones, or mapped there) reads the first
         // texel: any texel keeps the value within the bounds prepare() states.
         if (!std::isfinite(fu) || !std::isfinite(fv)) fu = fv = 0.0;
-        if (extension == TextureExtension::Clip && (fu < 0.0 || fu > 1.0 || fv < 0.0 || fv > 1.0)) {
+        // Clip is black outside the image; Cubic's taps reach up to two texels past it, as
+        // Cycles' do (its cubic lookup cuts only where no tap is inside).
+        if (extension == TextureExtension::Clip && interpolation != TextureInterpolation::Cubic &&
+            (fu < 0.0 || fu > 1.0 || fv < 0.0 || fv > 1.0)) {
+            return {0.0f, 0.0f, 0.0f};
+        }
+        // Two images' widths away every tap is outside (black), whatever the image's size;
+        // cut there, which also keeps the texel index below far inside an integer.
+        if (extension == TextureExtension::Clip && (fu < -2.0 || fu > 3.0 || fv < -2.0 || fv > 3.0)) {
             return {0.0f, 0.0f, 0.0f};
         }
         // Wrap first in double: a UV of 1e6 keeps its fraction; texel centres sit at +0.5.
@@ -333,6 +372,7 @@ struct Texture {
         const double x0 = std::floor(x), y0 = std::floor(y);
         const double fx = x - x0, fy = y - y0;
         const std::int64_t ix = static_cast<std::int64_t>(x0), iy = static_cast<std::int64_t>(y0);
+        if (interpolation == TextureInterpolation::Cubic) return decoded(cubic(ix, iy, fx, fy));
         // A texel Clip leaves out is black.
         const auto at = [&](std::int64_t dx, std::int64_t dy) {
             const std::int64_t tx = resolve(ix + dx, width), ty = resolve(iy + dy, height);
