@@ -78,6 +78,15 @@ def _setup_noise_roughness(tree, bsdf):
     tree.links.new(noise.outputs["Fac"], bsdf.inputs["Roughness"])
 
 
+def _setup_noise_2d(tree, bsdf):
+    """2D noise (of x and y) with Distortion, its Color at Object coordinates."""
+    noise = _noise(tree, Scale=2.0, Detail=3.0, Distortion=0.5)
+    noise.noise_dimensions = "2D"
+    coordinates = tree.nodes.new("ShaderNodeTexCoord")
+    tree.links.new(coordinates.outputs["Object"], noise.inputs["Vector"])
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+
+
 def _setup_noise_bump(tree, bsdf):
     noise = _noise(tree, Scale=4.0, Detail=2.0)
     bump = tree.nodes.new("ShaderNodeBump")
@@ -115,6 +124,7 @@ SETUPS = {
     "noise through a ramp": _setup_noise_ramp,
     "noise on roughness": _setup_noise_roughness,
     "noise bump": _setup_noise_bump,
+    "2D noise": _setup_noise_2d,
     "checker on UVs": _setup_checker_on_uvs,
     "noise far from the origin": _setup_noise_far_away,
 }
@@ -339,4 +349,4 @@ def test_noise_settings_tandem_does_not_render_warn(tmp_path):
     tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
     render_to_pixels(scene, tmp_path / "tandem.exr")
     warnings = [m for level, m in session.LAST_REPORTS if level == "WARNING"]
-    assert any("4D Noise Texture; only 3D noise is supported" in w for w in warnings), warnings
+    assert any("4D Noise Texture; only 2D and 3D noise are supported" in w for w in warnings), warnings

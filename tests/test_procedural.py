@@ -143,6 +143,27 @@ def test_hard_pattern_settings_give_finite_values(texture):
     assert np.isfinite(base_colour(texture)).all()
 
 
+def test_2d_noise_ignores_z():
+    """2D noise reads x and y alone: the same at any z, and unlike the 3D noise there."""
+    vertices, indices, uvs = quad()
+    white = render(vertices, indices, samples=4)
+
+    def at_z(z, dimensions):
+        texture = {"kind": "noise", "source": "coordinates", "dimensions": dimensions, "distortion": 0.4}
+        image = render(
+            vertices,
+            indices,
+            samples=4,
+            textures=[texture],
+            base_color_texture=np.array([0], np.int32),
+            corner_coords=coords_of(uvs, z),
+        )
+        return image / white
+
+    np.testing.assert_array_equal(at_z(0.25, 2), at_z(3.75, 2))
+    assert np.abs(at_z(0.25, 3) - at_z(3.75, 3)).mean() > 0.01
+
+
 def _left_out(texture):
     vertices, indices, uvs = quad()
     job = make_job(
@@ -175,6 +196,7 @@ def test_the_plan_reads_a_pattern_s_range():
         ({"kind": "brick", "offset_frequency": -1}, r"\['offset_frequency'\] must lie in \[0, 1000\]"),
         ({"kind": "brick", "mortar": (np.inf, 0, 0)}, r"\['mortar'\] must be finite"),
         ({"kind": "noise", "noise": "perlin"}, r"\['noise'\] must be 'fbm', 'multifractal'"),
+        ({"kind": "noise", "dimensions": 4}, r"\['dimensions'\] must be 2 or 3"),
         ({"kind": "wave", "wave": "spiral"}, r"\['wave'\] must be 'bands' or 'rings'"),
         ({"kind": "wave", "direction": "spherical"}, r"\['direction'\] must be 'x', 'y', 'z' or 'diagonal'"),
         ({"kind": "wave", "profile": "square"}, r"\['profile'\] must be 'sin', 'saw' or 'tri'"),

@@ -385,10 +385,10 @@ class TextureTable:
                 "supported, using the unlinked value"
             )
             return None
-        if kind == "noise" and node.noise_dimensions != "3D":
+        if kind == "noise" and node.noise_dimensions not in ("2D", "3D"):
             warnings.append(
-                f"{owner}: {input_name} comes from a {node.noise_dimensions} Noise Texture; only 3D noise is "
-                "supported, using the unlinked value"
+                f"{owner}: {input_name} comes from a {node.noise_dimensions} Noise Texture; only 2D and 3D noise "
+                "are supported, using the unlinked value"
             )
             return None
         entry = {"kind": kind, "output": "fac" if output in ("Fac", "Distance") else "color"}
@@ -404,6 +404,7 @@ class TextureTable:
             entry["normalize"] = bool(node.normalize)
         if kind == "noise":
             entry["noise"] = node.noise_type.lower()
+            entry["dimensions"] = 2 if node.noise_dimensions == "2D" else 3
             for name, key in (("Offset", "offset"), ("Gain", "gain")):
                 socket = next(s for s in node.inputs if s.identifier == name)
                 if socket.enabled:

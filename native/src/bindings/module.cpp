@@ -439,7 +439,7 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
 // "squash_frequency"; for "wave", "wave" ('bands' or 'rings'), "direction", "profile", "scale", "distortion",
 // "detail", "detail_scale", "detail_roughness", "phase"; for "voronoi", "scale", "detail", "roughness", "lacunarity", "exponent", "randomness",
 // "normalize", "feature" ('f1' or 'f2') and "metric"; for "noise", its "noise" type
-// (Blender's, lower case), "offset" and "gain" too; for "gradient", its
+// (Blender's, lower case), "dimensions" (2 or 3), "offset" and "gain" too; for "gradient", its
 // "gradient" type (Blender's, lower case); for "checker",
 // "color1", "color2", "scale"; for "noise", "scale", "detail" (clamped to [0, 15]),
 // "roughness" (to >= 0), "lacunarity", "distortion", "normalize" (Blender's defaults).
@@ -565,6 +565,11 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
     n.roughness = std::max(texture_float(entry, at, "roughness", n.roughness), 0.0f);
     n.lacunarity = texture_float(entry, at, "lacunarity", n.lacunarity);
     n.distortion = texture_float(entry, at, "distortion", n.distortion);
+    if (entry.contains("dimensions")) {
+        const auto dimensions = nb::cast<std::int64_t>(entry["dimensions"]);
+        if (dimensions != 2 && dimensions != 3) fail(at + "['dimensions'] must be 2 or 3");
+        n.dimensions = static_cast<int>(dimensions);
+    }
     n.offset = texture_float(entry, at, "offset", n.offset);
     n.gain = texture_float(entry, at, "gain", n.gain);
     if (entry.contains("normalize")) n.normalize = nb::cast<bool>(entry["normalize"]);

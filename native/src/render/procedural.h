@@ -101,18 +101,39 @@ inline float perlin(float x, float y, float z) {
     return lerp(lerp(x00, x10, v), lerp(x01, x11, v), w);
 }
 
-// Cycles' scale of 3D Perlin noise to about [-1, 1] (OSL's measured 0.9820).
+// 2D Perlin noise at (x, y): Cycles' perlin_2d, its gradients from lookup3 of two keys
+// (grad2: one of eight directions, the second coordinate doubled).
+inline float perlin2(float x, float y) {
+    const float fx0 = std::floor(x), fy0 = std::floor(y);
+    const auto cx = static_cast<std::uint32_t>(static_cast<std::int32_t>(fx0));
+    const auto cy = static_cast<std::uint32_t>(static_cast<std::int32_t>(fy0));
+    const float fx = x - fx0, fy = y - fy0;
+    const float u = fade(fx), v = fade(fy);
+    const auto g = [&](std::uint32_t dx, std::uint32_t dy) {
+        const std::uint32_t h = hash2(cx + dx, cy + dy) & 7u;
+        const float px = fx - static_cast<float>(dx), py = fy - static_cast<float>(dy);
+        const float a = h < 4 ? px : py;
+        const float b = 2.0f * (h < 4 ? py : px);
+        return ((h & 1u) ? -a : a) + ((h & 2u) ? -b : b);
+    };
+    return lerp(lerp(g(0, 0), g(1, 0), u), lerp(g(0, 1), g(1, 1), u), v);
+}
+
+// Cycles' scales of 3D and 2D Perlin noise to about [-1, 1] (OSL's measured 0.9820, 0.6616).
 constexpr float kNoiseScale3 = 0.9820f;
-// A bound on |signed_noise|: each of perlin's corner terms is at most |u| + |v| <= 2, and
-// the blend of them no larger.
-constexpr float kSignedNoiseBound = 2.0f * kNoiseScale3;
+constexpr float kNoiseScale2 = 0.6616f;
+// Bounds on |signed_noise|: each of perlin's corner terms is at most |u| + |v| <= 2 (in 2D
+// |u| + 2 |v| <= 3), and the blend of them no larger.
+constexpr float signed_noise_bound(int dimensions) {
+    return dimensions == 2 ? 3.0f * kNoiseScale2 : 2.0f * kNoiseScale3;
+}
 
 // Signed noise, wrapped every 1e5 on each axis as Cycles wraps it (so cells fit an int),
 // and moved half a cell where the coordinate reaches 1e6 (Cycles 5.0's precision
 // correction: float's whole numbers there would put every point on the lattice, where
 // Perlin noise is 0); a coordinate past float reads the origin.
-inline float signed_noise(Vec3f p) {
-    for (int a = 0; a < 3; ++a) {
+inline float signed_noise(Vec3f p, int dimensions = 3) {
+    for (int a = 0; a < dimensions; ++a) {
         if (!std::isfinite(p[a])) {
             p[a] = 0.0f;
             continue;
@@ -120,6 +141,7 @@ inline float signed_noise(Vec3f p) {
         const float correction = std::fabs(p[a]) >= 1000000.0f ? 0.5f : 0.0f;
         p[a] = std::fmod(p[a], 100000.0f) + correction;
     }
+    if (dimensions == 2) return kNoiseScale2 * perlin2(p.x, p.y);
     return kNoiseScale3 * perlin(p.x, p.y, p.z);
 }
 
@@ -137,6 +159,7 @@ struct NoiseSettings {
     float offset = 0.0f;  // the multifractal types'
     float gain = 1.0f;
     bool normalize = true;  // fBm's
+    int dimensions = 3;     // 3, or 2: the noise of (x, y)
 };
 
 // Fractal Brownian motion: octaves of signed noise, each `lacunarity` times finer and
@@ -146,14 +169,14 @@ inline float fbm(const Vec3f& p, const NoiseSettings& s) {
     float frequency = 1.0f, amplitude = 1.0f, total_amplitude = 0.0f, sum = 0.0f;
     const int octaves = static_cast<int>(s.detail);
     for (int i = 0; i <= octaves; ++i) {
-        sum += signed_noise(p * frequency) * amplitude;
+        sum += signed_noise(p * frequency, s.dimensions) * amplitude;
         total_amplitude += amplitude;
         amplitude *= s.roughness;
         frequency *= s.lacunarity;
     }
     const float remainder = s.detail - std::floor(s.detail);
     if (remainder != 0.0f) {
-        const float sum2 = sum + signed_noise(p * frequency) * amplitude;
+        const float sum2 = sum + signed_noise(p * frequency, s.dimensions) * amplitude;
         if (!s.normalize) return lerp(sum, sum2, remainder);
         return lerp(0.5f * sum / total_amplitude + 0.5f, 0.5f * sum2 / (total_amplitude + amplitude) + 0.5f, remainder);
     }
@@ -164,27 +187,27 @@ inline float fbm(const Vec3f& p, const NoiseSettings& s) {
 inline float multi_fractal(Vec3f p, const NoiseSettings& s) {
     float value = 1.0f, power = 1.0f;
     for (int i = 0; i <= static_cast<int>(s.detail); ++i) {
-        value *= power * signed_noise(p) + 1.0f;
+        value *= power * signed_noise(p, s.dimensions) + 1.0f;
         power *= s.roughness;
         p = p * s.lacunarity;
     }
     const float remainder = s.detail - std::floor(s.detail);
-    if (remainder != 0.0f) value *= remainder * power * signed_noise(p) + 1.0f;
+    if (remainder != 0.0f) value *= remainder * power * signed_noise(p, s.dimensions) + 1.0f;
     return value;
 }
 
 // Cycles' noise_hetero_terrain: octaves scaled by the value so far.
 inline float hetero_terrain(Vec3f p, const NoiseSettings& s) {
     float power = s.roughness;
-    float value = s.offset + signed_noise(p);
+    float value = s.offset + signed_noise(p, s.dimensions);
     p = p * s.lacunarity;
     for (int i = 1; i <= static_cast<int>(s.detail); ++i) {
-        value += (signed_noise(p) + s.offset) * power * value;
+        value += (signed_noise(p, s.dimensions) + s.offset) * power * value;
         power *= s.roughness;
         p = p * s.lacunarity;
     }
     const float remainder = s.detail - std::floor(s.detail);
-    if (remainder != 0.0f) value += remainder * ((signed_noise(p) + s.offset) * power * value);
+    if (remainder != 0.0f) value += remainder * ((signed_noise(p, s.dimensions) + s.offset) * power * value);
     return value;
 }
 
@@ -194,7 +217,7 @@ inline float hybrid_multi_fractal(Vec3f p, const NoiseSettings& s) {
     float power = 1.0f, value = 0.0f, weight = 1.0f;
     for (int i = 0; weight > 0.001f && i <= static_cast<int>(s.detail); ++i) {
         weight = std::min(weight, 1.0f);
-        const float signal = (signed_noise(p) + s.offset) * power;
+        const float signal = (signed_noise(p, s.dimensions) + s.offset) * power;
         power *= s.roughness;
         value += weight * signal;
         weight *= s.gain * signal;
@@ -203,7 +226,7 @@ inline float hybrid_multi_fractal(Vec3f p, const NoiseSettings& s) {
     const float remainder = s.detail - std::floor(s.detail);
     if (remainder != 0.0f && weight > 0.001f) {
         weight = std::min(weight, 1.0f);
-        value += remainder * weight * ((signed_noise(p) + s.offset) * power);
+        value += remainder * weight * ((signed_noise(p, s.dimensions) + s.offset) * power);
     }
     return value;
 }
@@ -211,14 +234,14 @@ inline float hybrid_multi_fractal(Vec3f p, const NoiseSettings& s) {
 // Cycles' noise_ridged_multi_fractal: squared ridges of |noise|, each weighted by the last.
 inline float ridged_multi_fractal(Vec3f p, const NoiseSettings& s) {
     float power = s.roughness;
-    float signal = s.offset - std::fabs(signed_noise(p));
+    float signal = s.offset - std::fabs(signed_noise(p, s.dimensions));
     signal *= signal;
     float value = signal;
     for (int i = 1; i <= static_cast<int>(s.detail); ++i) {
         p = p * s.lacunarity;
         const float product = signal * s.gain;
         const float weight = product >= 0.0f ? std::min(product, 1.0f) : 0.0f;  // saturate, NaN to 0
-        signal = s.offset - std::fabs(signed_noise(p));
+        signal = s.offset - std::fabs(signed_noise(p, s.dimensions));
         signal *= signal;
         signal *= weight;
         value += signal * power;
@@ -242,17 +265,27 @@ inline float noise_of_type(const Vec3f& p, const NoiseSettings& s) {
 // The Noise Texture at `co` (before Scale): Fac, and the Color (Fac and two more
 // evaluations at seeded offsets) when `color` is wanted.
 inline Vec3f noise_texture(const Vec3f& co, const NoiseSettings& s, bool color) {
+    const bool flat = s.dimensions == 2;
     Vec3f p = co * s.scale;
+    if (flat) p.z = 0.0f;
+    // Cycles' random_float2_offset: the 3D offsets' first two components, z unused.
+    const auto offset = [&](float seed) {
+        Vec3f o = seed_offset(seed);
+        if (flat) o.z = 0.0f;
+        return o;
+    };
     if (s.distortion != 0.0f) {
-        p = p + Vec3f{signed_noise(p + seed_offset(0.0f)) * s.distortion,
-                      signed_noise(p + seed_offset(1.0f)) * s.distortion,
-                      signed_noise(p + seed_offset(2.0f)) * s.distortion};
+        const int d = s.dimensions;
+        p = p + Vec3f{signed_noise(p + offset(0.0f), d) * s.distortion, signed_noise(p + offset(1.0f), d) * s.distortion,
+                      flat ? 0.0f : signed_noise(p + offset(2.0f), d) * s.distortion};
     }
     // A value past float (amplitudes of a huge Roughness overflowing) is 0, in the bounds.
     const auto finite = [](float v) { return std::isfinite(v) ? v : 0.0f; };
     const float value = finite(noise_of_type(p, s));
     if (!color) return Vec3f(value);
-    return {value, finite(noise_of_type(p + seed_offset(3.0f), s)), finite(noise_of_type(p + seed_offset(4.0f), s))};
+    // The colour's seeds follow the distortion's: 3 and 4 in 3D, 2 and 3 in 2D.
+    const float first = flat ? 2.0f : 3.0f;
+    return {value, finite(noise_of_type(p + offset(first), s)), finite(noise_of_type(p + offset(first + 1.0f), s))};
 }
 
 inline void fbm_bounds(const NoiseSettings& s, float& low, float& high);
@@ -270,9 +303,10 @@ inline Interval operator*(Interval a, Interval b) {
 inline Interval operator*(Interval a, double b) { return a * Interval{b, b}; }
 
 // Bounds on noise_of_type: the same recurrences over intervals (the noise within
-// +-kSignedNoiseBound; a weight within [0, 1]), widened past their roundings.
+// +-signed_noise_bound; a weight within [0, 1]), widened past their roundings.
 inline void noise_type_bounds(const NoiseSettings& s, float& low, float& high) {
-    const Interval noise{-kSignedNoiseBound, kSignedNoiseBound};
+    const double bound = signed_noise_bound(s.dimensions);
+    const Interval noise{-bound, bound};
     const int octaves = static_cast<int>(s.detail);
     const double remainder = s.detail - std::floor(s.detail);
     const double r = s.roughness;
@@ -305,7 +339,7 @@ inline void noise_type_bounds(const NoiseSettings& s, float& low, float& high) {
             break;
         }
         case NoiseType::RidgedMultifractal: {
-            const Interval ridge{s.offset - kSignedNoiseBound, s.offset};
+            const Interval ridge{s.offset - bound, s.offset};
             const double a = ridge.lo * ridge.lo, b = ridge.hi * ridge.hi;
             const Interval squared{ridge.lo <= 0.0 && ridge.hi >= 0.0 ? 0.0 : std::min(a, b), std::max(a, b)};
             value = squared;
@@ -323,12 +357,12 @@ inline void noise_type_bounds(const NoiseSettings& s, float& low, float& high) {
     high = finite ? static_cast<float>(std::max(hi, 0.0)) : std::numeric_limits<float>::max();
 }
 
-// Bounds on what fbm() returns (each octave's noise within +-kSignedNoiseBound; the
+// Bounds on what fbm() returns (each octave's noise within +-signed_noise_bound; the
 // amplitudes are >= 0).
 inline void fbm_bounds(const NoiseSettings& s, float& low, float& high) {
     if (s.normalize) {
-        low = 0.5f - 0.5f * kSignedNoiseBound;
-        high = 0.5f + 0.5f * kSignedNoiseBound;
+        low = 0.5f - 0.5f * signed_noise_bound(s.dimensions);
+        high = 0.5f + 0.5f * signed_noise_bound(s.dimensions);
         return;
     }
     float amplitude = 1.0f, total = 0.0f;
@@ -336,7 +370,7 @@ inline void fbm_bounds(const NoiseSettings& s, float& low, float& high) {
         total += amplitude;
         amplitude *= s.roughness;
     }
-    high = kSignedNoiseBound * total;
+    high = signed_noise_bound(s.dimensions) * total;
     // Past float (a huge Roughness): noise_texture gives 0 or any float.
     if (!std::isfinite(high)) high = std::numeric_limits<float>::max();
     low = -high;
