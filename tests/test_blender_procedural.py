@@ -37,6 +37,30 @@ def _noise(tree, **inputs):
     return node
 
 
+def _through_ramp(tree, output, bsdf, high=(1.0, 0.8, 0.2, 1.0), positions=None):
+    """`output` through a Color Ramp from dark blue to `high` (at `positions`, else the
+    ramp's own) onto the Base Color."""
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    stops = ramp.color_ramp.elements
+    stops[0].color = (0.05, 0.1, 0.4, 1.0)
+    stops[1].color = high
+    if positions is not None:
+        stops[0].position, stops[1].position = positions
+    tree.links.new(output, ramp.inputs["Fac"])
+    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _assert_like_cycles(scene, tmp_path, label, median=0.01):
+    """Tandem's render as Cycles' on the channel means (within 1 %) and per pixel (the
+    median within `median`), and the pattern shows: the plane far from one flat shade."""
+    tandem, cycles, warnings = _both(scene, tmp_path)
+    assert not warnings
+    means, relative = _compare(tandem, cycles, label)
+    assert np.abs(means - 1).max() < 0.01, means
+    assert np.median(relative) < median
+    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+
+
 def _setup_checker(tree, bsdf):
     checker = tree.nodes.new("ShaderNodeTexChecker")
     checker.inputs["Color1"].default_value = (0.9, 0.3, 0.1, 1.0)
@@ -59,13 +83,7 @@ def _setup_noise_ramp(tree, bsdf):
     mapping.inputs["Scale"].default_value = (1.5, 0.7, 1.0)
     tree.links.new(coordinates.outputs["Object"], mapping.inputs["Vector"])
     tree.links.new(mapping.outputs["Vector"], noise.inputs["Vector"])
-    ramp = tree.nodes.new("ShaderNodeValToRGB")
-    ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
-    ramp.color_ramp.elements[1].color = (1.0, 0.8, 0.2, 1.0)
-    ramp.color_ramp.elements[0].position = 0.35
-    ramp.color_ramp.elements[1].position = 0.65
-    tree.links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
-    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    _through_ramp(tree, noise.outputs["Fac"], bsdf, positions=(0.35, 0.65))
 
 
 def _setup_noise_roughness(tree, bsdf):
@@ -135,13 +153,7 @@ def test_procedural_textures_match_cycles(tmp_path, label):
     scene, tree, bsdf = _plain_plane()
     SETUPS[label](tree, bsdf)
     bpy.data.objects["Light"].location = (2.5, -1.5, 2.0)
-    tandem, cycles, warnings = _both(scene, tmp_path)
-    assert not warnings
-    means, relative = _compare(tandem, cycles, label)
-    assert np.abs(means - 1).max() < 0.01, means
-    assert np.median(relative) < 0.02
-    # The pattern shows: the plane is far from one flat shade.
-    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+    _assert_like_cycles(scene, tmp_path, label, median=0.02)
 
 
 @pytest.mark.parametrize(
@@ -159,17 +171,8 @@ def test_gradient_textures_match_cycles(tmp_path, gradient):
     mapping.inputs["Scale"].default_value = (0.45, 0.4, 1.0)
     tree.links.new(coordinates.outputs["Object"], mapping.inputs["Vector"])
     tree.links.new(mapping.outputs["Vector"], node.inputs["Vector"])
-    ramp = tree.nodes.new("ShaderNodeValToRGB")
-    ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
-    ramp.color_ramp.elements[1].color = (1.0, 0.8, 0.2, 1.0)
-    tree.links.new(node.outputs["Fac"], ramp.inputs["Fac"])
-    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
-    tandem, cycles, warnings = _both(scene, tmp_path)
-    assert not warnings
-    means, relative = _compare(tandem, cycles, f"{gradient.lower()} gradient")
-    assert np.abs(means - 1).max() < 0.01, means
-    assert np.median(relative) < 0.01
-    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+    _through_ramp(tree, node.outputs["Fac"], bsdf)
+    _assert_like_cycles(scene, tmp_path, f"{gradient.lower()} gradient")
 
 
 @pytest.mark.parametrize(
@@ -196,19 +199,10 @@ def test_voronoi_textures_match_cycles(tmp_path, feature, metric, output, detail
     next(s for s in node.inputs if s.identifier == "Exponent").default_value = 1.5
     node.normalize = detail > 0.0
     if output == "Distance":
-        ramp = tree.nodes.new("ShaderNodeValToRGB")
-        ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
-        ramp.color_ramp.elements[1].color = (1.0, 0.8, 0.2, 1.0)
-        tree.links.new(node.outputs["Distance"], ramp.inputs["Fac"])
-        tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+        _through_ramp(tree, node.outputs["Distance"], bsdf)
     else:
         tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
-    tandem, cycles, warnings = _both(scene, tmp_path)
-    assert not warnings
-    means, relative = _compare(tandem, cycles, f"Voronoi {feature} {metric.lower()} {output} detail {detail}")
-    assert np.abs(means - 1).max() < 0.01, means
-    assert np.median(relative) < 0.01
-    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+    _assert_like_cycles(scene, tmp_path, f"Voronoi {feature} {metric.lower()} {output} detail {detail}")
 
 
 @pytest.mark.parametrize(
@@ -234,14 +228,7 @@ def test_wave_textures_match_cycles(tmp_path, wave, direction, profile, distorti
     node.inputs["Distortion"].default_value = distortion
     node.inputs["Phase Offset"].default_value = 0.7
     tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
-    tandem, cycles, warnings = _both(scene, tmp_path)
-    assert not warnings
-    means, relative = _compare(
-        tandem, cycles, f"Wave {wave.lower()} {direction.lower()} {profile.lower()} {distortion}"
-    )
-    assert np.abs(means - 1).max() < 0.01, means
-    assert np.median(relative) < 0.01
-    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+    _assert_like_cycles(scene, tmp_path, f"Wave {wave.lower()} {direction.lower()} {profile.lower()} {distortion}")
 
 
 @pytest.mark.parametrize("noise_type", ["MULTIFRACTAL", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL", "HETERO_TERRAIN"])
@@ -259,12 +246,7 @@ def test_noise_types_match_cycles(tmp_path, noise_type):
     multiply.inputs[1].default_value = 0.25
     tree.links.new(noise.outputs["Fac"], multiply.inputs[0])
     tree.links.new(multiply.outputs[0], bsdf.inputs["Base Color"])
-    tandem, cycles, warnings = _both(scene, tmp_path)
-    assert not warnings
-    means, relative = _compare(tandem, cycles, f"{noise_type.lower()} noise")
-    assert np.abs(means - 1).max() < 0.01, means
-    assert np.median(relative) < 0.01
-    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+    _assert_like_cycles(scene, tmp_path, f"{noise_type.lower()} noise")
 
 
 @pytest.mark.parametrize("output", ["Color", "Fac"])
@@ -288,18 +270,10 @@ def test_brick_texture_matches_cycles(tmp_path, output):
     coordinates = tree.nodes.new("ShaderNodeTexCoord")
     tree.links.new(coordinates.outputs["Object"], node.inputs["Vector"])
     if output == "Fac":
-        ramp = tree.nodes.new("ShaderNodeValToRGB")
-        ramp.color_ramp.elements[0].color = (0.05, 0.1, 0.4, 1.0)
-        tree.links.new(node.outputs["Fac"], ramp.inputs["Fac"])
-        tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+        _through_ramp(tree, node.outputs["Fac"], bsdf, high=(1.0, 1.0, 1.0, 1.0))
     else:
         tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
-    tandem, cycles, warnings = _both(scene, tmp_path)
-    assert not warnings
-    means, relative = _compare(tandem, cycles, f"Brick {output}")
-    assert np.abs(means - 1).max() < 0.01, means
-    assert np.median(relative) < 0.01
-    assert tandem.std(axis=(0, 1)).max() > 0.05 * tandem.mean()
+    _assert_like_cycles(scene, tmp_path, f"Brick {output}")
 
 
 def _deformed_grid():

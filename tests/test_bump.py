@@ -6,8 +6,8 @@ from above (or below) through the normal pass."""
 
 import numpy as np
 import pytest
-from render_inputs import make_job, ortho_down_camera, render_with_passes
-from test_normal_maps import encoded, f32, normal_map_inputs
+from render_inputs import make_job, render_with_passes
+from test_normal_maps import camera_over_quad, encoded, f32, normal_map_inputs
 from test_textures import quad
 
 SIZE = 16
@@ -34,17 +34,12 @@ def bump_inputs(indices, uvs, heights, distance, strength=1.0):
 def normal_pass(options, from_below=False):
     """The normal pass over the quad's interior pixels (away from the ramp's flat edges)."""
     vertices, indices, uvs = quad()
-    camera = ortho_down_camera()
-    if from_below:
-        camera = ortho_down_camera(center=(0.0, 0.0, -10.0))
-        camera["back"] = f32([0, 0, -1])
-        camera["up"] = f32([0, -1, 0])
     job = make_job(
         vertices,
         indices,
         SIZE,
         SIZE,
-        camera=camera,
+        camera=camera_over_quad(from_below),
         world_color=(0.2, 0.2, 0.2),
         samples=4,
         passes=("normal",),

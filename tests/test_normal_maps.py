@@ -78,6 +78,16 @@ def normal_map_inputs(indices, uvs, texel, strength=1.0, sign=1.0, tangents=None
     }
 
 
+def camera_over_quad(from_below=False):
+    """The orthographic camera looking down at the quad, or up at its back from below."""
+    if not from_below:
+        return ortho_down_camera()
+    camera = ortho_down_camera(center=(0.0, 0.0, -10.0))
+    camera["back"] = f32([0, 0, -1])
+    camera["up"] = f32([0, -1, 0])
+    return camera
+
+
 def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False, soften=True):
     """The quad's mean radiance under a sun from `toward`, seen from above (or below), with
     a 1 x 1 normal map of colour `texel` (None: no map); `soften`: Bump Map Correction."""
@@ -85,11 +95,7 @@ def render(toward, texel=None, strength=1.0, sign=1.0, from_below=False, soften=
     options = {}
     if texel is not None:
         options = normal_map_inputs(indices, uvs, texel, strength, sign) | {"bump_map_correction": [soften]}
-    camera = ortho_down_camera()
-    if from_below:
-        camera = ortho_down_camera(center=(0.0, 0.0, -10.0))
-        camera["back"] = f32([0, 0, -1])
-        camera["up"] = f32([0, -1, 0])
+    camera = camera_over_quad(from_below)
     job = make_job(
         vertices,
         indices,

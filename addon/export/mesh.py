@@ -27,19 +27,12 @@ class LocalMesh:
     # The mesh's texture space (location, size: the half extent), which Generated
     # coordinates map to [0, 1] (Blender's auto texture space: the bounds).
     texspace: tuple = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
-    # (V, 3) float32: the vertices before the object's modifiers and shape keys moved them,
-    # where those kept the vertices (Blender's undeformed coordinates, which Generated
-    # coordinates follow); None where nothing deforms the mesh.
-    undeformed: np.ndarray | None = None
-    # Modifiers changed the vertices, so the undeformed ones are not known: Generated
-    # coordinates follow the deformed mesh (a warning).
-    deformed_topology: bool = False
 
-    def corner_coordinates(self, kind):
+    def corner_coordinates(self, kind, undeformed=None):
         """(3T, 3) float32 corner coordinates of `kind`: "object" (the mesh's own space) or
-        "generated" ((p - location) / (2 size) + 1/2 of the undeformed vertices, as Cycles
-        makes them from the texture space; 1/2 along an axis of size 0)."""
-        source = self.undeformed if kind == "generated" and self.undeformed is not None else self.vertices
+        "generated" ((p - location) / (2 size) + 1/2 of the `undeformed` vertices where
+        given, as Cycles makes them from the texture space; 1/2 along an axis of size 0)."""
+        source = undeformed if kind == "generated" and undeformed is not None else self.vertices
         corners = source[self.triangles.reshape(-1)].astype(np.float64)
         if kind == "generated":
             location, size = (np.asarray(v, np.float64) for v in self.texspace)
@@ -154,15 +147,14 @@ def _read_local_mesh(obj, uv_map=None, warnings=None, tangent_map=None):
     finally:
         obj.to_mesh_clear()
     triangles = triangles.reshape(-1, 3).astype(np.uint32)
-    local = LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents, texspace)
-    local.undeformed, local.deformed_topology = _undeformed_vertices(obj, vertex_count)
-    return local
+    return LocalMesh(vertices.reshape(-1, 3), triangles, slots, corner_normals, smooth, uvs, tangents, texspace)
 
 
 def _undeformed_vertices(obj, vertex_count):
     """(the original mesh's vertices, or None, whether they cannot be matched) for an object
     whose modifiers or shape keys may move its evaluated vertices: Blender's undeformed
-    coordinates where the stack kept the vertices one for one, as deforming modifiers do."""
+    coordinates, which Generated coordinates follow, where the stack kept the vertices one
+    for one, as deforming modifiers do. Read only for meshes a Generated texture reads."""
     original = getattr(obj, "original", obj)
     data = original.data if original is not None else None
     if data is None or not hasattr(data, "vertices"):
@@ -204,6 +196,7 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
     unique = {}  # the evaluated meshes used: one shared by instances counts once
     parts_vertices, parts_indices, parts_material, parts_normals, parts_uvs, parts_offset = [], [], [], [], [], []
     parts_tangents, parts_coords = [], []
+    undeformed_of = {}  # mesh key -> _undeformed_vertices, for meshes a Generated texture reads
     vertex_offset = 0
     instances = 0
     faceless = {}  # dicts as ordered sets of object names
@@ -253,14 +246,20 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
         parts_uvs.append(None if local.corner_uvs is None else turn(local.corner_uvs))
         kinds = materials.coordinate_kinds()  # the table grows as objects name their materials
         triangle_kinds = [kinds[m] for m in slot_to_material[slot]]
-        if local.deformed_topology and "generated" in triangle_kinds:
-            note = (
-                f"object '{obj.name}': its modifiers change its vertices, so its Generated coordinates follow the "
-                "modified mesh (Cycles: the undeformed one)"
-            )
-            if note not in warnings:
-                warnings.append(note)
-        parts_coords.append(_corner_coordinates(local, triangle_kinds, turn))
+        undeformed = None
+        if "generated" in triangle_kinds:
+            key = _mesh_key(obj)
+            if key not in undeformed_of:
+                undeformed_of[key] = _undeformed_vertices(obj, len(local.vertices))
+            undeformed, deformed_topology = undeformed_of[key]
+            if deformed_topology:
+                note = (
+                    f"object '{obj.name}': its modifiers change its vertices, so its Generated coordinates follow "
+                    "the modified mesh (Cycles: the undeformed one)"
+                )
+                if note not in warnings:
+                    warnings.append(note)
+        parts_coords.append(_corner_coordinates(local, triangle_kinds, turn, undeformed))
         tangents = local.corner_tangents
         parts_tangents.append(
             None if tangents is None else turn(_world_tangent_frames(tangents, local.corner_normals, matrix[:3, :3]))
@@ -324,10 +323,11 @@ def export_meshes(depsgraph, materials, warnings, local_mesh=None):
     )
 
 
-def _corner_coordinates(local, triangle_kinds, turn):
+def _corner_coordinates(local, triangle_kinds, turn, undeformed=None):
     """(3T, 3) corner coordinates of an instance's triangles, each of the kind its
     material's textures read (`triangle_kinds`, None: zeros), or None when none reads any.
-    Object coordinates are the mesh's own space, whatever the instance's transform."""
+    Object coordinates are the mesh's own space, whatever the instance's transform;
+    Generated ones follow the `undeformed` vertices where given."""
     wanted = set(triangle_kinds) - {None}
     if not wanted:
         return None
@@ -335,7 +335,7 @@ def _corner_coordinates(local, triangle_kinds, turn):
     per_corner = np.repeat(np.array(triangle_kinds, dtype=object), 3)
     for kind in wanted:
         rows = per_corner == kind
-        coords[rows] = local.corner_coordinates(kind)[rows]
+        coords[rows] = local.corner_coordinates(kind, undeformed)[rows]
     return turn(coords)
 
 

@@ -433,6 +433,14 @@ float texture_float(const nb::dict& entry, const std::string& at, const char* ke
     return static_cast<float>(value);
 }
 
+// A colour of a procedural texture's entry into `out`, left as it is when absent; finite.
+void texture_colour(const nb::dict& entry, const std::string& at, const char* key, Vec3f& out) {
+    if (!entry.contains(key)) return;
+    const std::string name = at + "['" + key + "']";
+    out = vec3_item(entry[key], name.c_str());
+    if (!all_finite(out)) fail(name + " must be finite");
+}
+
 // A procedural texture's entry: "output" ("color" or "fac": a Voronoi's Distance) and,
 // for "brick", "color1", "color2", "mortar", "scale", "mortar_size", "mortar_smooth",
 // "bias", "brick_width", "row_height", "offset", "offset_frequency", "squash",
@@ -448,14 +456,8 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
     if (output != "color" && output != "fac") fail(at + "['output'] must be 'color' or 'fac', got '" + output + "'");
     texture.fac_output = output == "fac";
     if (texture.kind == TextureKind::Checker) {
-        const auto colour = [&](const char* key, Vec3f& out) {
-            if (!entry.contains(key)) return;
-            const std::string name = at + "['" + key + "']";
-            out = vec3_item(entry[key], name.c_str());
-            if (!all_finite(out)) fail(at + "['" + key + "'] must be finite");
-        };
-        colour("color1", texture.checker_color1);
-        colour("color2", texture.checker_color2);
+        texture_colour(entry, at, "color1", texture.checker_color1);
+        texture_colour(entry, at, "color2", texture.checker_color2);
         texture.checker_scale = texture_float(entry, at, "scale", texture.checker_scale);
         return;
     }
@@ -481,15 +483,9 @@ void read_procedural_texture(const nb::dict& entry, const std::string& at, Textu
     }
     if (texture.kind == TextureKind::Brick) {
         procedural::BrickSettings& b = texture.brick;
-        const auto colour = [&](const char* key, Vec3f& out) {
-            if (!entry.contains(key)) return;
-            const std::string name = at + "['" + key + "']";
-            out = vec3_item(entry[key], name.c_str());
-            if (!all_finite(out)) fail(name + " must be finite");
-        };
-        colour("color1", b.color1);
-        colour("color2", b.color2);
-        colour("mortar", b.mortar);
+        texture_colour(entry, at, "color1", b.color1);
+        texture_colour(entry, at, "color2", b.color2);
+        texture_colour(entry, at, "mortar", b.mortar);
         b.scale = texture_float(entry, at, "scale", b.scale);
         b.mortar_size = texture_float(entry, at, "mortar_size", b.mortar_size);
         b.mortar_smooth = texture_float(entry, at, "mortar_smooth", b.mortar_smooth);

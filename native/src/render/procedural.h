@@ -41,11 +41,7 @@ constexpr std::uint32_t lookup3_final(std::uint32_t a, std::uint32_t b, std::uin
     return c;
 }
 
-// lookup3 of one, two and three 32-bit keys (the seed counts the keys: 0xdeadbeef + 4 n + 13).
-constexpr std::uint32_t hash1(std::uint32_t x) {
-    constexpr std::uint32_t seed = 0xdeadbeefu + (1u << 2) + 13u;
-    return lookup3_final(seed + x, seed, seed);
-}
+// lookup3 of two and three 32-bit keys (the seed counts the keys: 0xdeadbeef + 4 n + 13).
 constexpr std::uint32_t hash2(std::uint32_t x, std::uint32_t y) {
     constexpr std::uint32_t seed = 0xdeadbeefu + (2u << 2) + 13u;
     return lookup3_final(seed + x, seed + y, seed);

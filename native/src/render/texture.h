@@ -112,7 +112,6 @@ struct Texture {
             // Fac is 0 or 1; Color one of the two.
             color_low = fac_output ? Vec3f(0.0f) : vmin(checker_color1, checker_color2);
             color_high = fac_output ? Vec3f(1.0f) : vmax(checker_color1, checker_color2);
-            const auto is_grey = [](const Vec3f& c) { return c.x == c.y && c.y == c.z; };
             grey = fac_output || (is_grey(checker_color1) && is_grey(checker_color2));
             return;
         }
@@ -129,7 +128,6 @@ struct Texture {
             const auto& b = brick;
             color_low = fac_output ? Vec3f(0.0f) : vmin(vmin(b.color1, b.color2), b.mortar);
             color_high = fac_output ? Vec3f(1.0f) : vmax(vmax(b.color1, b.color2), b.mortar);
-            const auto is_grey = [](const Vec3f& c) { return c.x == c.y && c.y == c.z; };
             grey = fac_output || (is_grey(b.color1) && is_grey(b.color2) && is_grey(b.mortar));
             return;
         }
@@ -153,7 +151,7 @@ struct Texture {
         constexpr float kInf = std::numeric_limits<float>::infinity();
         Vec3f low{kInf, kInf, kInf}, high{-kInf, -kInf, -kInf};
         for (const Vec3f& t : texels) {
-            grey = grey && t.x == t.y && t.y == t.z;
+            grey = grey && is_grey(t);
             low = vmin(low, t);
             high = vmax(high, t);
         }

@@ -21,11 +21,13 @@ namespace tandem {
 // conversion takes (linear_rgb_to_gray, OpenColorIO's coefficients for Linear Rec.709).
 constexpr Vec3f kLuminanceWeights{0.2126729f, 0.7151522f, 0.0721750f};
 
+inline bool is_grey(const Vec3f& c) { return c.x == c.y && c.y == c.z; }
+
 // A colour to a float as Cycles converts one linked into a float socket, given as grey:
 // a grey colour is its value exactly (a grey image's 1 stays 1; the weights add up to
 // just below it).
 inline Vec3f grey_of(const Vec3f& c) {
-    const float g = c.x == c.y && c.y == c.z ? c.x : dot(c, kLuminanceWeights);
+    const float g = is_grey(c) ? c.x : dot(c, kLuminanceWeights);
     return {g, g, g};
 }
 
@@ -99,7 +101,7 @@ struct TextureOp {
                 for (std::size_t i = first; i <= end; ++i) {
                     lo = vmin(lo, ramp[i]);
                     hi = vmax(hi, ramp[i]);
-                    grey = grey && ramp[i].x == ramp[i].y && ramp[i].y == ramp[i].z;
+                    grey = grey && is_grey(ramp[i]);
                 }
                 return;
             }
