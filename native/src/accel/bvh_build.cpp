@@ -1,6 +1,7 @@
 #include "bvh_build.h"
 
 #include "../core/huge_pages.h"
+#include "../core/prefetch.h"
 #include "../core/ray.h"
 #include "../simd/vfloat4.h"
 
@@ -49,22 +50,6 @@ vfloat4 upper_of(const PrimRef& r) { return vfloat4::load(r.upper); }
 // corner holds the primitive index: cleared first, as its bit pattern is a denormal that
 // would make the multiply slow (or a NaN).
 vfloat4 centroid_of(vfloat4 lower, vfloat4 upper) { return clear_lane3(lower) * vfloat4(0.5f) + upper * vfloat4(0.5f); }
-
-// A hint to load p's cache line before it is used (nothing where there is no builtin).
-void prefetch(const void* p) {
-#if defined(__GNUC__) || defined(__clang__)
-    __builtin_prefetch(p);
-#else
-    (void)p;
-#endif
-}
-
-// The same hint for the line `bytes` past p, which may lie past the end of p's array: the
-// address is computed as an integer, as pointer arithmetic out of the array would be
-// undefined (and clamping it into the array cost more than the prefetch gained).
-void prefetch_ahead(const void* p, std::size_t bytes) {
-    prefetch(reinterpret_cast<const void*>(reinterpret_cast<std::uintptr_t>(p) + bytes));
-}
 
 // A box in two SIMD registers; lane 3 is not part of it. Starts empty (+inf, -inf).
 struct Box4 {

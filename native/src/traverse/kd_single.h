@@ -24,6 +24,7 @@
 #include "../core/float_bounds.h"
 #include "../core/ray.h"
 #include "../core/triangle.h"
+#include "pending_prefetch.h"
 #include "query.h"
 #include "slab.h"
 
@@ -121,7 +122,10 @@ bool trace_kd_single_ray(const KdTree& kd, const Ray& ray, Hit& hit, TraceStats&
             const bool need_first = !(near_limit < t0);
             const bool need_second = !(far_limit > t1);
             if (need_first) {
-                if (need_second) stack[top++] = {second, std::max(t0, far_limit), t1};
+                if (need_second) {
+                    if constexpr (kQuery == Query::Any) prefetch_pending_subtree(kd, second);
+                    stack[top++] = {second, std::max(t0, far_limit), t1};
+                }
                 current = first;
                 t1 = std::min(t1, near_limit);
                 continue;
