@@ -1,5 +1,7 @@
 #include "dispatch.h"
 
+#include <algorithm>
+#include <array>
 #include <stdexcept>
 #include <string>
 
@@ -107,7 +109,51 @@ void RayDispatcher::ensure_tree(TreeKind tree) const {
     }
 }
 
-// Traces `rays` in at most two calls, one per route, in the caller's order within each.
+namespace {
+
+// Incoherent rays (AO, GI, and shadow and secondary rays from scattered points) reach the
+// dispatcher in the order they were made: a 16-ray packet of AO rays holds 4 rays of each
+// of 4 points, in all directions. Packet kernels cull a node for a packet only when every
+// lane misses it, so they trace rays of one direction octant from neighbouring points
+// faster: the rays are sorted by octant within windows of this many rays (a stable
+// counting sort, so each octant's rays stay in the points' order). 256 rays are 64 points
+// of 4 AO rays, a few pixels of a tile row: wide enough that most octants fill whole
+// packets, narrow enough that their origins stay close. Every packet returns each lane
+// what that ray alone returns, so the order changes speed, never an answer.
+constexpr std::size_t kOctantWindow = 256;
+
+std::uint32_t direction_octant(const Vec3f& d) {
+    return static_cast<std::uint32_t>(d.x < 0.0f) | (static_cast<std::uint32_t>(d.y < 0.0f) << 1) |
+           (static_cast<std::uint32_t>(d.z < 0.0f) << 2);
+}
+
+// Rays whose directions are drawn about each point's normal, so neighbours' rays point every
+// which way. (Shadow rays toward a light and mirror reflections from neighbouring points
+// share their octants already; sorting them only cost time: 2-4 %.)
+bool sorted_by_octant(RayType type, const TraceRoute& r) {
+    const bool scattered = type == RayType::AmbientOcclusion || type == RayType::DiffuseBounce;
+    return scattered && (r.mode == TraceMode::Simd || r.mode == TraceMode::Wide);
+}
+
+// Reorders `index` (rays of `rays`) by direction octant within each window of kOctantWindow.
+void order_by_octant(std::span<const Ray> rays, std::vector<std::uint32_t>& index, std::vector<std::uint32_t>& scratch) {
+    scratch.resize(index.size());
+    for (std::size_t begin = 0; begin < index.size(); begin += kOctantWindow) {
+        const std::size_t end = std::min(index.size(), begin + kOctantWindow);
+        std::array<std::uint32_t, 9> start{};  // start[o + 1]: rays of octant o, then prefix sums
+        for (std::size_t k = begin; k < end; ++k) ++start[direction_octant(rays[index[k]].dir) + 1];
+        for (std::size_t o = 1; o < start.size(); ++o) start[o] += start[o - 1];
+        for (std::size_t k = begin; k < end; ++k) {
+            scratch[begin + start[direction_octant(rays[index[k]].dir)]++] = index[k];
+        }
+    }
+    index.swap(scratch);
+}
+
+}  // namespace
+
+// Traces `rays` in at most two calls, one per route: the coherent ones in the caller's
+// order (bundles stay whole), the others in packets sorted by octant (order_by_octant).
 // `trace(route, rays, results)` does the tracing of one contiguous batch.
 template <class Result, class TraceFn>
 void RayDispatcher::split_by_route(RayType type, std::span<const Ray> rays, std::span<const std::uint8_t> coherent,
@@ -119,37 +165,46 @@ void RayDispatcher::split_by_route(RayType type, std::span<const Ray> rays, std:
     for (const std::uint8_t c : coherent) coherent_count += c != 0;
     RayTypeCounts& type_counts = counts.of(type);
 
-    auto timed_trace = [&](const TraceRoute& r, std::span<const Ray> batch, std::span<Result> out) {
+    // The rays of one route (`is_coherent`: 1 for the coherent ones), gathered (and sorted)
+    // where they are not traced in place, traced, and counted; the time counted includes
+    // the gathering, which is part of what the route costs.
+    auto trace_route = [&](int is_coherent, bool all_rays) {
+        const TraceRoute& r = routes[is_coherent];
         ensure_tree(r.tree);  // a lazy build is not trace time
         const double t0 = thread_cpu_seconds();
-        trace(r, batch, out);
+        const bool sorted = is_coherent == 0 && sorted_by_octant(type, r);
+        std::size_t traced = rays.size();
+        if (all_rays && !sorted) {
+            trace(r, rays, results);
+        } else {
+            gathered_index_.clear();
+            for (std::size_t i = 0; i < rays.size(); ++i) {
+                if (all_rays || (coherent[i] != 0) == (is_coherent == 1)) gathered_index_.push_back(static_cast<std::uint32_t>(i));
+            }
+            if (sorted) order_by_octant(rays, gathered_index_, sort_scratch_);
+            gathered_rays_.clear();
+            for (const std::uint32_t i : gathered_index_) gathered_rays_.push_back(rays[i]);
+            gathered_results.resize(gathered_rays_.size());
+            trace(r, gathered_rays_, gathered_results);
+            for (std::size_t k = 0; k < gathered_index_.size(); ++k) results[gathered_index_[k]] = gathered_results[k];
+            traced = gathered_rays_.size();
+        }
         const double dt = thread_cpu_seconds() - t0;
         const auto tree = static_cast<std::size_t>(r.tree);
         const auto mode = static_cast<std::size_t>(r.mode);
-        type_counts.rays[tree][mode] += batch.size();
+        type_counts.rays[tree][mode] += traced;
         type_counts.seconds[tree][mode] += dt;
     };
 
     const bool one_route = coherent_count == 0 || coherent_count == rays.size() ||
                            (routes[0].tree == routes[1].tree && routes[0].mode == routes[1].mode);
     if (one_route) {
-        timed_trace(routes[coherent_count == rays.size() ? 1 : 0], rays, results);
+        trace_route(coherent_count == rays.size() ? 1 : 0, true);
         return;
     }
     // Coherent rays first (BVH work of the tile before BSP work, §4.2), then the rest.
-    for (const int pass : {1, 0}) {
-        gathered_rays_.clear();
-        gathered_index_.clear();
-        for (std::size_t i = 0; i < rays.size(); ++i) {
-            if ((coherent[i] != 0) == (pass == 1)) {
-                gathered_rays_.push_back(rays[i]);
-                gathered_index_.push_back(static_cast<std::uint32_t>(i));
-            }
-        }
-        gathered_results.resize(gathered_rays_.size());
-        timed_trace(routes[pass], gathered_rays_, gathered_results);
-        for (std::size_t k = 0; k < gathered_index_.size(); ++k) results[gathered_index_[k]] = gathered_results[k];
-    }
+    trace_route(1, false);
+    trace_route(0, false);
 }
 
 void RayDispatcher::intersect(RayType type, std::span<const Ray> rays, std::span<const std::uint8_t> coherent,

@@ -92,6 +92,7 @@ private:
     const std::atomic<bool>* cancel_;
     std::vector<Ray> gathered_rays_;
     std::vector<std::uint32_t> gathered_index_;
+    std::vector<std::uint32_t> sort_scratch_;
     std::vector<Hit> gathered_hits_;
     std::vector<std::uint8_t> gathered_blocked_;
 };
