@@ -249,10 +249,11 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
                                   stream_key(shading_key(m, wave.paths[i]), SampleUse::AmbientOcclusion));
+        const CosineFrame frame(ns);
         for (std::uint32_t j = 0; j < kAoPassRays; ++j) {
             float u1, u2;
             stream.sample(sample_index, j, kAoPassRays, u1, u2);
-            s.ao.push({origin, cosine_hemisphere(u1, u2, ns, n), 0.0f, settings_.ao_distance}, 0, wave.paths[i]);
+            s.ao.push({origin, frame.direction_above(u1, u2, n), 0.0f, settings_.ao_distance}, 0, wave.paths[i]);
         }
         s.ao_pass_pixel.push_back(pixel);
     }
@@ -895,12 +896,12 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
+        const CosineFrame frame(point.shading_normal);
         for (std::uint32_t j = 0; j < n; ++j) {
             float u1, u2;
             stream.sample(sample_index, j, n, u1, u2);
-            s.ao.push({point.origin, cosine_hemisphere(u1, u2, point.shading_normal, point.normal), 0.0f,
-                       settings_.ao_distance},
-                      0, point.path);
+            s.ao.push({point.origin, frame.direction_above(u1, u2, point.normal), 0.0f, settings_.ao_distance}, 0,
+                      point.path);
         }
     }
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
