@@ -142,7 +142,9 @@ def test_cancel_stops_the_render_within_100_ms():
     job.join()
     elapsed = time.perf_counter() - t0
     stats = job.stats()
-    assert stats["cancelled"] and stats["tiles_done"] < stats["tiles_total"]
+    # Cut short: fewer samples than asked for. (A cancel between two passes leaves every
+    # tile at the last pass's count, so tiles_done may equal tiles_total.)
+    assert stats["cancelled"] and stats["samples_done"] < 256
     assert elapsed < 0.1, f"cancellation took {elapsed * 1000:.0f} ms"
 
 

@@ -893,15 +893,18 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     if (!plan_.shading_ao || s.points.empty()) return;
     const std::uint32_t n = settings_.ao_samples;
     s.ao.clear();
+    // A point's n samples and directions are made together, in loops the compiler
+    // vectorizes (sample_all, directions_above), then pushed as rays.
+    std::vector<float>& u = s.ao_samples;
+    u.resize(5 * static_cast<std::size_t>(n));
+    float *u1 = u.data(), *u2 = u1 + n, *dx = u2 + n, *dy = dx + n, *dz = dy + n;
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
-        const CosineFrame frame(point.shading_normal);
+        stream.sample_all(sample_index, n, u1, u2);
+        CosineFrame(point.shading_normal).directions_above(u1, u2, n, point.normal, dx, dy, dz);
         for (std::uint32_t j = 0; j < n; ++j) {
-            float u1, u2;
-            stream.sample(sample_index, j, n, u1, u2);
-            s.ao.push({point.origin, frame.direction_above(u1, u2, point.normal), 0.0f, settings_.ao_distance}, 0,
-                      point.path);
+            s.ao.push({point.origin, {dx[j], dy[j], dz[j]}, 0.0f, settings_.ao_distance}, 0, point.path);
         }
     }
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);

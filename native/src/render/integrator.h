@@ -186,6 +186,7 @@ struct TileScratch {
     std::vector<std::uint32_t> shadow_pixel;
     std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
     OcclusionBatch ao;
+    std::vector<float> ao_samples;  // one point's AO samples and directions, by coordinate
     std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
     // Transparent shadows: the blocked rays being followed through alpha surfaces.
     std::vector<std::uint32_t> through_index, next_through_index;

@@ -152,6 +152,19 @@ struct SampleStream {
         sy = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(index), r.y)));
     }
     void sample(std::uint32_t pixel_sample, float& sx, float& sy) const { sample(pixel_sample, 0, 1, sx, sy); }
+
+    // All `subs` points of pixel sample `pixel_sample` (sx[sub], sy[sub] as sample() gives
+    // them): a loop without branches, which the compiler turns into SIMD integer code, for
+    // the AO rays of a point (a few hundred cycles of hashing a point, one by one).
+    void sample_all(std::uint32_t pixel_sample, std::uint32_t subs, float* sx, float* sy) const {
+        const Scramble& r = replicas[pixel_sample & 1u];
+        const std::uint32_t first = (pixel_sample >> 1) * subs;
+        for (std::uint32_t sub = 0; sub < subs; ++sub) {
+            const std::uint32_t index = owen_scramble(first + sub, r.shuffle);
+            sx[sub] = u32_to_unit(reverse_bits(laine_karras_permutation(index, r.x)));
+            sy[sub] = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(index), r.y)));
+        }
+    }
 };
 
 }  // namespace tandem

@@ -42,7 +42,11 @@ inline void concentric_disk(float u1, float u2, float& x, float& y) {
 // and diffuse ray's path.
 inline void sincos_turn(float u, float& sin_out, float& cos_out) {
     const float quarters = 4.0f * u;
-    const float whole = std::nearbyint(quarters);
+    // The nearest whole quarter (u >= 0, so truncation rounds down; a tie either way leaves
+    // |x| at pi/4, where both polynomials hold). By conversion, not nearbyint, which the
+    // compiler would not vectorize.
+    const int quarter_index = static_cast<int>(quarters + 0.5f);
+    const float whole = static_cast<float>(quarter_index);
     const float x = (quarters - whole) * (0.5f * std::numbers::pi_v<float>);
     const float x2 = x * x;
     const float sin_x = x * (1.0f + x2 * (-1.0f / 6.0f + x2 * (1.0f / 120.0f + x2 * (-1.0f / 5040.0f + x2 * (1.0f / 362880.0f)))));
@@ -50,7 +54,7 @@ inline void sincos_turn(float u, float& sin_out, float& cos_out) {
     // The angle is whole quarter turns plus x: rotate (cos x, sin x) by them, without a
     // branch (the quarter of a random azimuth is not predictable): odd quarters swap sin
     // and cos, and the signs follow the quarter's bits.
-    const int quarter = static_cast<int>(whole) & 3;
+    const int quarter = quarter_index & 3;
     const bool swap = (quarter & 1) != 0;
     const float s = swap ? cos_x : sin_x;
     const float c = swap ? sin_x : cos_x;
@@ -74,6 +78,32 @@ struct CosineFrame {
         float sin_phi, cos_phi;
         sincos_turn(u2, sin_phi, cos_phi);
         return t * (r * cos_phi) + b * (r * sin_phi) + n * z;
+    }
+
+    // directions_above() of count (u1, u2) pairs, as separate coordinates: the same
+    // arithmetic as direction_above, in a loop the compiler vectorizes.
+    void directions_above(const float* __restrict u1, const float* __restrict u2, std::uint32_t count, const Vec3f& ng,
+                          float* __restrict x, float* __restrict y, float* __restrict z) const {
+        // The frame in locals: stores through x, y, z could otherwise change it, as far as
+        // the compiler knows, and it would not vectorize the loop.
+        const Vec3f ft = t, fb = b, fn = n, g = ng;
+        for (std::uint32_t j = 0; j < count; ++j) {
+            const float r = std::sqrt(u1[j]);
+            const float up = std::sqrt(std::max(0.0f, 1.0f - u1[j]));
+            float sin_phi, cos_phi;
+            sincos_turn(u2[j], sin_phi, cos_phi);
+            const float along_t = r * cos_phi, along_b = r * sin_phi;
+            const float dx = ft.x * along_t + fb.x * along_b + fn.x * up;
+            const float dy = ft.y * along_t + fb.y * along_b + fn.y * up;
+            const float dz = ft.z * along_t + fb.z * along_b + fn.z * up;
+            const float below = dx * g.x + dy * g.y + dz * g.z;
+            // 2 below where below <= 0, else 0, exactly, and without a comparison (which the
+            // compiler does not vectorize under strict floating-point exception semantics).
+            const float lift = below - std::fabs(below);
+            x[j] = dx - g.x * lift;
+            y[j] = dy - g.y * lift;
+            z[j] = dz - g.z * lift;
+        }
     }
 
     // direction(), with one that the shading normal puts below the geometric surface
