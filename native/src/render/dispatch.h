@@ -11,6 +11,7 @@
 //
 // A coherent secondary bundle is the 64 reflection (or refraction) rays of a bundle whose
 // rays all hit one homogeneous surface: coplanar triangles of one material (Fig. 7).
+// AO and GI rays traced in packets are sorted by direction octant first (dispatch.cpp).
 // Every tree and mode returns the same hits, so the strategy changes speed, never the image.
 #pragma once
 
