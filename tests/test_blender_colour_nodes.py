@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 from blender_helpers import render_to_pixels
-from test_blender_textures import _both, _compare, _float_image, _textured_plane
+from test_blender_textures import _both, _change_from, _compare, _float_image, _textured_plane
 
 import addon
 from addon import session
@@ -126,8 +126,7 @@ def test_colour_and_math_nodes_after_an_image_match_cycles(tmp_path, rng, chain)
     for link in [link for link in tree.links if link.to_node == bsdf]:
         tree.links.remove(link)
     tree.links.new(image.outputs["Color"], bsdf.inputs["Base Color"])
-    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
-    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    changed = _change_from(scene, tmp_path, tandem)
     assert np.median(changed) > 0.1
 
 

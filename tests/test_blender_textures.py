@@ -206,8 +206,8 @@ def test_mapping_and_vector_math_on_texture_coordinates_match_cycles(tmp_path, r
     # The mapping matters: without it the image lies elsewhere.
     scene.render.engine = "TANDEM"
     tree.links.new(tree.nodes.new("ShaderNodeTexCoord").outputs["UV"], image_node.inputs["Vector"])
-    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
-    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    plain = _render_rgb(scene, tmp_path)
+    changed = _relative_change(plain, tandem)
     assert np.median(changed) > 0.1
     if kind == "constant":
         # Every point reads the one texel under the Mapping's location: one hue, which the
@@ -250,8 +250,7 @@ def test_generated_and_object_coordinates_match_cycles(tmp_path, rng, output):
     # span the quad as its Generated coordinates do).
     scene.render.engine = "TANDEM"
     tree.links.new(coordinates.outputs["Object" if output == "Generated" else "Generated"], mapping.inputs["Vector"])
-    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
-    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    changed = _change_from(scene, tmp_path, tandem)
     assert np.median(changed) > 0.1
 
 
@@ -264,8 +263,7 @@ def test_uv_map_node_selects_the_named_map(tmp_path, rng):
     # And the choice matters: the same material through the plain map renders otherwise.
     scene.render.engine = "TANDEM"
     next(n for n in bpy.data.materials["Textured"].node_tree.nodes if n.type == "UVMAP").uv_map = "UVMap"
-    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
-    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    changed = _change_from(scene, tmp_path, tandem)
     assert np.median(changed) > 0.1
 
 
@@ -342,6 +340,21 @@ def _link_image(material, image, input_name, output="Color"):
     node.image = image
     tree.links.new(node.outputs[output], bsdf.inputs[input_name])
     return node
+
+
+def _relative_change(other, tandem):
+    """Per pixel, how far `other` lies from `tandem`, relative to it."""
+    return np.abs(other - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+
+
+def _render_rgb(scene, tmp_path):
+    return render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
+
+
+def _change_from(scene, tmp_path, tandem):
+    """Per pixel, how far the scene's render now (changed by the caller) lies from
+    `tandem`, relative to it."""
+    return _relative_change(_render_rgb(scene, tmp_path), tandem)
 
 
 def _compare(tandem, cycles, label):
@@ -601,8 +614,7 @@ def test_tangent_space_normal_map_matches_cycles(tmp_path, label, rotation, scal
     # The map shows: without it the plane is far smoother.
     tree.links.remove(bsdf.inputs["Normal"].links[0])
     scene.render.engine = "TANDEM"
-    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
-    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    changed = _change_from(scene, tmp_path, tandem)
     assert np.median(changed) > 0.05
 
 
@@ -673,8 +685,7 @@ def test_bump_node_matches_cycles(tmp_path, label, invert, strength, metallic, o
     # The bumps show: without them the plane is far smoother.
     tree.links.remove(bsdf.inputs["Normal"].links[0])
     scene.render.engine = "TANDEM"
-    plain = render_to_pixels(scene, tmp_path / "plain.exr")[..., :3].astype(np.float64)
-    changed = np.abs(plain - tandem).sum(axis=-1) / np.maximum(tandem.sum(axis=-1), 1e-3)
+    changed = _change_from(scene, tmp_path, tandem)
     assert np.median(changed) > 0.05
 
 

@@ -44,6 +44,17 @@ def closest(texels, u, v, extension):
     return out
 
 
+def texel_address(tx, ty, w, h, extension):
+    """Texel indices (tx, ty) wrapped, mirrored or clamped into the image by `extension`,
+    and where they count (Clip: only inside the image)."""
+    if extension == "repeat":
+        return tx % w, ty % h, np.ones(np.shape(tx), bool)
+    if extension == "mirror":
+        return mirrored(tx, w), mirrored(ty, h), np.ones(np.shape(tx), bool)
+    keep = np.ones(np.shape(tx), bool) if extension == "extend" else (tx >= 0) & (tx < w) & (ty >= 0) & (ty < h)
+    return np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1), keep
+
+
 def bilinear(texels, u, v, extension):
     """Reference lookup in float64 with the conventions of native/src/render/texture.h."""
     h, w, _ = texels.shape
@@ -55,16 +66,7 @@ def bilinear(texels, u, v, extension):
     out = np.zeros((*u.shape, 3))
     for dy in (0, 1):
         for dx in (0, 1):
-            tx, ty = x0 + dx, y0 + dy
-            if extension == "repeat":
-                tx, ty, keep = tx % w, ty % h, np.ones(u.shape, bool)
-            elif extension == "mirror":
-                tx, ty, keep = mirrored(tx, w), mirrored(ty, h), np.ones(u.shape, bool)
-            elif extension == "extend":
-                tx, ty, keep = np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1), np.ones(u.shape, bool)
-            else:
-                keep = (tx >= 0) & (tx < w) & (ty >= 0) & (ty < h)
-                tx, ty = np.clip(tx, 0, w - 1), np.clip(ty, 0, h - 1)
+            tx, ty, keep = texel_address(x0 + dx, y0 + dy, w, h, extension)
             weight = (fx if dx else 1 - fx) * (fy if dy else 1 - fy)
             out += np.where(keep[..., None], texels[ty, tx] * weight, 0.0)
     if extension == "clip":
@@ -89,16 +91,7 @@ def cubic(texels, u, v, extension):
     out = np.zeros((*u.shape, 3))
     for j in range(4):
         for i in range(4):
-            cx, cy = x0 + i - 1, y0 + j - 1
-            if extension == "repeat":
-                cx, cy, keep = cx % w, cy % h, np.ones(u.shape, bool)
-            elif extension == "mirror":
-                cx, cy, keep = mirrored(cx, w), mirrored(cy, h), np.ones(u.shape, bool)
-            elif extension == "extend":
-                cx, cy, keep = np.clip(cx, 0, w - 1), np.clip(cy, 0, h - 1), np.ones(u.shape, bool)
-            else:
-                keep = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
-                cx, cy = np.clip(cx, 0, w - 1), np.clip(cy, 0, h - 1)
+            cx, cy, keep = texel_address(x0 + i - 1, y0 + j - 1, w, h, extension)
             out += np.where(keep[..., None], texels[cy, cx] * wx[i] * wy[j], 0.0)
     return out  # Clip: black taps past the image, no cut at its edge (Cycles' cubic lookup)
 

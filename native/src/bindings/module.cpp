@@ -658,6 +658,18 @@ constexpr std::pair<const char*, std::int32_t Material::*> kFactorTextureInputs[
     {"emission_strength", &Material::emission_strength_texture},
 };
 
+// The per-corner rows of `obj`, `cols` floats each, three per triangle in index-buffer
+// order (corner_coords, corner_uvs, corner_tangents, corner_normals).
+std::vector<float> corner_rows(nb::handle obj, const char* name, std::size_t cols, std::size_t triangles) {
+    std::size_t corners = 0;
+    std::vector<float> rows = float_rows(obj, name, cols, corners);
+    if (corners != 3 * triangles) {
+        fail(std::string(name) + " must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
+             std::to_string(corners));
+    }
+    return rows;
+}
+
 // `normal_map`: {"texture": (M,) indices (-1: none), "strength": (M,) optional, default 1}
 // with `corner_tangents` (3T, 6): per corner the tangent and the bitangent (normal_map.h).
 void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingInputs& shading) {
@@ -688,12 +700,8 @@ void read_normal_maps(const MaterialInputs& in, std::size_t triangles, ShadingIn
                                     [](const Material& m) { return m.normal_map_texture >= 0; });
     if (!mapped) return;
     if (in.corner_tangents.is_none()) fail("a material with a normal map needs corner_tangents (3T, 6)");
-    std::size_t corners = 0;
-    const std::vector<float> rows = float_rows(in.corner_tangents, "corner_tangents", 6, corners);
-    if (corners != 3 * triangles) {
-        fail("corner_tangents must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
-             std::to_string(corners));
-    }
+    const std::vector<float> rows = corner_rows(in.corner_tangents, "corner_tangents", 6, triangles);
+    const std::size_t corners = 3 * triangles;
     shading.corner_tangents.resize(corners);
     shading.corner_bitangents.resize(corners);
     for (std::size_t c = 0; c < corners; ++c) {
@@ -783,12 +791,8 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
     }
     if (!in.normal_map.is_none()) read_normal_maps(in, triangles, shading);
     if (!in.corner_coords.is_none()) {
-        std::size_t corners = 0;
-        const std::vector<float> coords = float_rows(in.corner_coords, "corner_coords", 3, corners);
-        if (corners != 3 * triangles) {
-            fail("corner_coords must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
-                 std::to_string(corners));
-        }
+        const std::vector<float> coords = corner_rows(in.corner_coords, "corner_coords", 3, triangles);
+        const std::size_t corners = 3 * triangles;
         shading.corner_coords.resize(corners);
         for (std::size_t c = 0; c < corners; ++c) {
             shading.corner_coords[c] = {coords[3 * c], coords[3 * c + 1], coords[3 * c + 2]};
@@ -796,12 +800,7 @@ void read_texture_inputs(const MaterialInputs& in, std::size_t triangles, Shadin
         }
     }
     if (!in.corner_uvs.is_none()) {
-        std::size_t corners = 0;
-        shading.corner_uvs = float_rows(in.corner_uvs, "corner_uvs", 2, corners);
-        if (corners != 3 * triangles) {
-            fail("corner_uvs must have 3 rows per triangle (" + std::to_string(3 * triangles) + "), got " +
-                 std::to_string(corners));
-        }
+        shading.corner_uvs = corner_rows(in.corner_uvs, "corner_uvs", 2, triangles);
         for (std::size_t i = 0; i < shading.corner_uvs.size(); ++i) {
             if (!std::isfinite(shading.corner_uvs[i])) fail("corner_uvs row " + std::to_string(i / 2) + " is not finite");
         }
@@ -1071,12 +1070,8 @@ RenderJobArgs render_job_args(const PyScene& scene, std::uint32_t width, std::ui
     shading.world_color = vec3_item(world_color, "world_color");
     if (!all_finite(shading.world_color)) fail("world_color is not finite");
     if (!corner_normals.is_none()) {
-        std::size_t corners = 0;
-        const std::vector<float> normals = float_rows(corner_normals, "corner_normals", 3, corners);
-        if (corners != 3 * scene.scene->triangle_count()) {
-            fail("corner_normals must have 3 rows per triangle (" + std::to_string(3 * scene.scene->triangle_count()) +
-                 "), got " + std::to_string(corners));
-        }
+        const std::vector<float> normals = corner_rows(corner_normals, "corner_normals", 3, scene.scene->triangle_count());
+        const std::size_t corners = normals.size() / 3;
         shading.corner_normals.resize(corners);
         for (std::size_t c = 0; c < corners; ++c) {
             shading.corner_normals[c] = {normals[3 * c], normals[3 * c + 1], normals[3 * c + 2]};

@@ -138,14 +138,16 @@ bool sorted_by_octant(RayType type, const TraceRoute& r) {
 // Reorders `index` (rays of `rays`) by direction octant within each window of kOctantWindow.
 void order_by_octant(std::span<const Ray> rays, std::vector<std::uint32_t>& index, std::vector<std::uint32_t>& scratch) {
     scratch.resize(index.size());
+    std::array<std::uint8_t, kOctantWindow> octant;  // of each ray of the window
     for (std::size_t begin = 0; begin < index.size(); begin += kOctantWindow) {
         const std::size_t end = std::min(index.size(), begin + kOctantWindow);
         std::array<std::uint32_t, 9> start{};  // start[o + 1]: rays of octant o, then prefix sums
-        for (std::size_t k = begin; k < end; ++k) ++start[direction_octant(rays[index[k]].dir) + 1];
-        for (std::size_t o = 1; o < start.size(); ++o) start[o] += start[o - 1];
         for (std::size_t k = begin; k < end; ++k) {
-            scratch[begin + start[direction_octant(rays[index[k]].dir)]++] = index[k];
+            octant[k - begin] = static_cast<std::uint8_t>(direction_octant(rays[index[k]].dir));
+            ++start[octant[k - begin] + 1u];
         }
+        for (std::size_t o = 1; o < start.size(); ++o) start[o] += start[o - 1];
+        for (std::size_t k = begin; k < end; ++k) scratch[begin + start[octant[k - begin]]++] = index[k];
     }
     index.swap(scratch);
 }

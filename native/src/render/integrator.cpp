@@ -249,12 +249,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
                                   stream_key(shading_key(m, wave.paths[i]), SampleUse::AmbientOcclusion));
-        const CosineFrame frame(ns);
-        for (std::uint32_t j = 0; j < kAoPassRays; ++j) {
-            float u1, u2;
-            stream.sample(sample_index, j, kAoPassRays, u1, u2);
-            s.ao.push({origin, frame.direction_above(u1, u2, n), 0.0f, settings_.ao_distance}, 0, wave.paths[i]);
-        }
+        push_ao_rays(stream, sample_index, kAoPassRays, origin, ns, n, wave.paths[i], s);
         s.ao_pass_pixel.push_back(pixel);
     }
     if (s.ao.size() == 0) return;
@@ -884,6 +879,20 @@ void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratc
     }
 }
 
+// The `n` AO rays of one point (from `origin`, cosine-weighted about `ns`, above the
+// surface of normal `ng`) into s.ao: its samples and directions made together, in loops the
+// compiler vectorizes (sample_all, directions_above), then pushed as rays.
+void Integrator::push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n,
+                              const Vec3f& origin, const Vec3f& ns, const Vec3f& ng, const PathVertex& path,
+                              TileScratch& s) const {
+    std::vector<float>& u = s.ao_samples;
+    u.resize(5 * static_cast<std::size_t>(n));
+    float *u1 = u.data(), *u2 = u1 + n, *dx = u2 + n, *dy = dx + n, *dz = dy + n;
+    stream.sample_all(sample_index, n, u1, u2);
+    CosineFrame(ns).directions_above(u1, u2, n, ng, dx, dy, dz);
+    for (std::uint32_t j = 0; j < n; ++j) s.ao.push({origin, {dx[j], dy[j], dz[j]}, 0.0f, settings_.ao_distance}, 0, path);
+}
+
 // Ambient occlusion: the world's light on a diffuse point, seen through N cosine-weighted
 // rays of length ao_distance: albedo * world * (unblocked fraction). With `ao_pass` (the
 // camera's points), the unblocked fraction is added to the AO pass too.
@@ -893,19 +902,10 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     if (!plan_.shading_ao || s.points.empty()) return;
     const std::uint32_t n = settings_.ao_samples;
     s.ao.clear();
-    // A point's n samples and directions are made together, in loops the compiler
-    // vectorizes (sample_all, directions_above), then pushed as rays.
-    std::vector<float>& u = s.ao_samples;
-    u.resize(5 * static_cast<std::size_t>(n));
-    float *u1 = u.data(), *u2 = u1 + n, *dx = u2 + n, *dy = dx + n, *dz = dy + n;
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
-        stream.sample_all(sample_index, n, u1, u2);
-        CosineFrame(point.shading_normal).directions_above(u1, u2, n, point.normal, dx, dy, dz);
-        for (std::uint32_t j = 0; j < n; ++j) {
-            s.ao.push({point.origin, {dx[j], dy[j], dz[j]}, 0.0f, settings_.ao_distance}, 0, point.path);
-        }
+        push_ao_rays(stream, sample_index, n, point.origin, point.shading_normal, point.normal, point.path, s);
     }
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     const float per_ray = 1.0f / static_cast<float>(n);

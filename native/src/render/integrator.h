@@ -25,6 +25,7 @@
 #include "normal_map.h"
 #include "render_plan.h"
 #include "rough_lobes.h"
+#include "sampler.h"
 #include "settings.h"
 #include "shading.h"
 
@@ -230,6 +231,8 @@ private:
                         std::vector<float>& accum, bool casts_shadow, TileScratch& s) const;
     void trace_occlusion(RayType type, OcclusionBatch& batch, TileScratch& s, RayDispatcher& dispatcher,
                          RayCounts& counts) const;
+    void push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& origin,
+                      const Vec3f& ns, const Vec3f& ng, const PathVertex& path, TileScratch& s) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
     void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,

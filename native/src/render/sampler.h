@@ -144,12 +144,7 @@ struct SampleStream {
 
     // Point `sub` of `subs` (e.g. AO ray j of n) of pixel sample `pixel_sample`, in [0, 1)^2.
     void sample(std::uint32_t pixel_sample, std::uint32_t sub, std::uint32_t subs, float& sx, float& sy) const {
-        const Scramble& r = replicas[pixel_sample & 1u];
-        const std::uint32_t index = owen_scramble((pixel_sample >> 1) * subs + sub, r.shuffle);
-        // owen_scramble(sobol_dimension0(index), r.x) and owen_scramble(sobol_dimension1(index),
-        // r.y), without the bit reversals that cancel (reverse_bits is its own inverse).
-        sx = u32_to_unit(reverse_bits(laine_karras_permutation(index, r.x)));
-        sy = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(index), r.y)));
+        point(replicas[pixel_sample & 1u], (pixel_sample >> 1) * subs + sub, sx, sy);
     }
     void sample(std::uint32_t pixel_sample, float& sx, float& sy) const { sample(pixel_sample, 0, 1, sx, sy); }
 
@@ -159,11 +154,17 @@ struct SampleStream {
     void sample_all(std::uint32_t pixel_sample, std::uint32_t subs, float* sx, float* sy) const {
         const Scramble& r = replicas[pixel_sample & 1u];
         const std::uint32_t first = (pixel_sample >> 1) * subs;
-        for (std::uint32_t sub = 0; sub < subs; ++sub) {
-            const std::uint32_t index = owen_scramble(first + sub, r.shuffle);
-            sx[sub] = u32_to_unit(reverse_bits(laine_karras_permutation(index, r.x)));
-            sy[sub] = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(index), r.y)));
-        }
+        for (std::uint32_t sub = 0; sub < subs; ++sub) point(r, first + sub, sx[sub], sy[sub]);
+    }
+
+private:
+    // Point `index` of replica `r`: owen_scramble(sobol_dimension0(index'), r.x) and
+    // owen_scramble(sobol_dimension1(index'), r.y) of the shuffled index', without the bit
+    // reversals that cancel (reverse_bits is its own inverse).
+    static void point(const Scramble& r, std::uint32_t index, float& sx, float& sy) {
+        const std::uint32_t shuffled = owen_scramble(index, r.shuffle);
+        sx = u32_to_unit(reverse_bits(laine_karras_permutation(shuffled, r.x)));
+        sy = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(shuffled), r.y)));
     }
 };
 

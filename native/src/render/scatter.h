@@ -72,48 +72,36 @@ struct CosineFrame {
 
     explicit CosineFrame(const Vec3f& normal) : n(normal) { orthonormal_basis(n, t, b); }
 
-    Vec3f direction(float u1, float u2) const {
-        const float r = std::sqrt(u1);
-        const float z = std::sqrt(std::max(0.0f, 1.0f - u1));
-        float sin_phi, cos_phi;
-        sincos_turn(u2, sin_phi, cos_phi);
-        return t * (r * cos_phi) + b * (r * sin_phi) + n * z;
-    }
+    Vec3f direction(float u1, float u2) const { return in_frame(t, b, n, u1, u2); }
 
-    // directions_above() of count (u1, u2) pairs, as separate coordinates: the same
-    // arithmetic as direction_above, in a loop the compiler vectorizes.
+    // direction() of `count` (u1, u2) pairs, as separate coordinates, with a direction
+    // that the shading normal puts below the geometric surface (normal `ng`, same side as
+    // n) mirrored back above it, so that AO rays, which stand for the sky above the
+    // surface, never start into the surface they leave. A loop the compiler vectorizes.
     void directions_above(const float* __restrict u1, const float* __restrict u2, std::uint32_t count, const Vec3f& ng,
                           float* __restrict x, float* __restrict y, float* __restrict z) const {
         // The frame in locals: stores through x, y, z could otherwise change it, as far as
         // the compiler knows, and it would not vectorize the loop.
         const Vec3f ft = t, fb = b, fn = n, g = ng;
         for (std::uint32_t j = 0; j < count; ++j) {
-            const float r = std::sqrt(u1[j]);
-            const float up = std::sqrt(std::max(0.0f, 1.0f - u1[j]));
-            float sin_phi, cos_phi;
-            sincos_turn(u2[j], sin_phi, cos_phi);
-            const float along_t = r * cos_phi, along_b = r * sin_phi;
-            const float dx = ft.x * along_t + fb.x * along_b + fn.x * up;
-            const float dy = ft.y * along_t + fb.y * along_b + fn.y * up;
-            const float dz = ft.z * along_t + fb.z * along_b + fn.z * up;
-            const float below = dx * g.x + dy * g.y + dz * g.z;
+            const Vec3f d = in_frame(ft, fb, fn, u1[j], u2[j]);
+            const float below = d.x * g.x + d.y * g.y + d.z * g.z;
             // 2 below where below <= 0, else 0, exactly, and without a comparison (which the
             // compiler does not vectorize under strict floating-point exception semantics).
             const float lift = below - std::fabs(below);
-            x[j] = dx - g.x * lift;
-            y[j] = dy - g.y * lift;
-            z[j] = dz - g.z * lift;
+            x[j] = d.x - g.x * lift;
+            y[j] = d.y - g.y * lift;
+            z[j] = d.z - g.z * lift;
         }
     }
 
-    // direction(), with one that the shading normal puts below the geometric surface
-    // (normal `ng`, same side as n) mirrored back above it, so that AO rays, which stand for
-    // the sky above the surface, never start into the surface they leave.
-    Vec3f direction_above(float u1, float u2, const Vec3f& ng) const {
-        Vec3f d = direction(u1, u2);
-        const float below = dot(d, ng);
-        if (below <= 0.0f) d = d - ng * (2.0f * below);
-        return d;
+private:
+    static Vec3f in_frame(const Vec3f& ft, const Vec3f& fb, const Vec3f& fn, float u1, float u2) {
+        const float r = std::sqrt(u1);
+        const float up = std::sqrt(std::max(0.0f, 1.0f - u1));
+        float sin_phi, cos_phi;
+        sincos_turn(u2, sin_phi, cos_phi);
+        return ft * (r * cos_phi) + fb * (r * sin_phi) + fn * up;
     }
 };
 
