@@ -11,6 +11,7 @@
 #include "../simd/isa.h"
 
 #include <array>
+#include <type_traits>
 
 #include "../accel/bvh_build.h"
 #include "../accel/bvh_node.h"
@@ -24,30 +25,49 @@
 namespace tandem {
 TANDEM_ISA_BEGIN
 
-// Counting convention: one box test per packet/box test and one triangle test per
-// lane of a packet/triangle test (the work the SIMD unit does), summed over the call.
-// `best` must have been started with begin_packet_search().
-template <Query kQuery, class VF>
-void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best, typename VF::Mask& occluded,
-                      TraceStats& stats) {
+namespace detail {
+
+// trace_bvh_packet's search; kOneOctant: the packet heads into one octant, so its box
+// tests choose their planes once per axis (slab_interval_one_octant).
+template <Query kQuery, bool kOneOctant, class VF>
+void trace_bvh_packet_search(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best,
+                             typename VF::Mask& occluded, TraceStats& stats) {
     using VB = typename VF::Mask;
-    if (bvh.tris.empty() || packet.valid.none()) return;
-    stats.rays += static_cast<std::uint64_t>(__builtin_popcount(static_cast<unsigned>(packet.valid.bits())));
     const BvhNode* nodes = bvh.nodes.data();
     VB active = packet.valid;  // any-hit: lanes still searching
     const VF missed(kInfinity);
 
-    struct Entry {
+    // A pushed subtree: its node, the lanes whose ray overlaps its box and, for closest-hit
+    // searches, their entry distances, checked against the hits found since. Any-hit
+    // searches keep no distances: their culling distance is the rays' own tmax, which the
+    // box test has already clipped the lanes to (16 entry distances made an entry 16 times
+    // larger, and a stack push a 64-byte store). Measured with the one-octant box test:
+    // shadow and AO rays 1.05-1.08x as fast.
+    struct ClosestEntry {
         std::uint32_t node;
-        VF t_entry;  // per lane
-        VB lanes;     // lanes whose ray overlaps the box
+        VF t_entry;
+        VB lanes;
+    };
+    struct AnyEntry {
+        std::uint32_t node;
+        VB lanes;
+    };
+    using Entry = std::conditional_t<kQuery == Query::Closest, ClosestEntry, AnyEntry>;
+    const auto entry = [](std::uint32_t node, VF t_entry, VB lanes) {
+        if constexpr (kQuery == Query::Closest) return Entry{node, t_entry, lanes};
+        else return Entry{node, lanes};
+    };
+    // The lanes of a pushed subtree still searching within their culling distance.
+    const auto reachable = [&](const Entry& e) {
+        if constexpr (kQuery == Query::Closest) return e.lanes & active & (e.t_entry <= best.cull);
+        else return e.lanes & active;
     };
     std::array<Entry, kBvhMaxDepth + 1> stack;
     int top = 0;
 
     VF t_root;
     ++stats.box_tests;
-    VB lanes = active & slab_test_packet(nodes[0], packet, best.cull, t_root);  // lanes inside `current`
+    VB lanes = active & slab_test_packet<kOneOctant>(nodes[0], packet, best.cull, t_root);  // lanes inside `current`
     if (lanes.none()) return;
     std::uint32_t current = 0;
 
@@ -74,8 +94,8 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<
             VF t_left, t_right;
             stats.box_tests += 2;
             const VB searching = lanes & active;
-            const VB hit_left = searching & slab_test_packet(nodes[left], packet, best.cull, t_left);
-            const VB hit_right = searching & slab_test_packet(nodes[left + 1], packet, best.cull, t_right);
+            const VB hit_left = searching & slab_test_packet<kOneOctant>(nodes[left], packet, best.cull, t_left);
+            const VB hit_right = searching & slab_test_packet<kOneOctant>(nodes[left + 1], packet, best.cull, t_right);
             if (hit_left.any() && hit_right.any()) {
                 // Nearer child first, except for wide packets' any-hit searches, which stop
                 // at the first blocker wherever it lies: for them the two reductions over
@@ -88,7 +108,7 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<
                     const VF entry_right = select(hit_right, t_right, missed);
                     left_first = reduce_min(entry_left) <= reduce_min(entry_right);
                 }
-                stack[top++] = left_first ? Entry{left + 1, t_right, hit_right} : Entry{left, t_left, hit_left};
+                stack[top++] = left_first ? entry(left + 1, t_right, hit_right) : entry(left, t_left, hit_left);
                 current = left_first ? left : left + 1;
                 lanes = left_first ? hit_left : hit_right;
                 descended = true;
@@ -100,11 +120,28 @@ void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<
         }
         if (descended) continue;
         // Pop the next subtree that some lane can still reach before its culling distance.
-        while (top > 0 && (stack[top - 1].lanes & active & (stack[top - 1].t_entry <= best.cull)).none()) --top;
+        while (top > 0 && reachable(stack[top - 1]).none()) --top;
         if (top == 0) break;
         --top;
         current = stack[top].node;
-        lanes = stack[top].lanes & active & (stack[top].t_entry <= best.cull);
+        lanes = reachable(stack[top]);
+    }
+}
+
+}  // namespace detail
+
+// Counting convention: one box test per packet/box test and one triangle test per
+// lane of a packet/triangle test (the work the SIMD unit does), summed over the call.
+// `best` must have been started with begin_packet_search().
+template <Query kQuery, class VF>
+void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best, typename VF::Mask& occluded,
+                      TraceStats& stats) {
+    if (bvh.tris.empty() || packet.valid.none()) return;
+    stats.rays += static_cast<std::uint64_t>(__builtin_popcount(static_cast<unsigned>(packet.valid.bits())));
+    if (packet.one_octant) {
+        detail::trace_bvh_packet_search<kQuery, true>(bvh, packet, best, occluded, stats);
+    } else {
+        detail::trace_bvh_packet_search<kQuery, false>(bvh, packet, best, occluded, stats);
     }
 }
 

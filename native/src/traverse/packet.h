@@ -81,6 +81,10 @@ struct RayPacket {
     VF sx, sy, sz;
     bool uniform_shear;  // all valid lanes share (kx, ky, kz): components need no per-lane select
     VB kx_is[3], ky_is[3], kz_is[3];
+    // All valid lanes' directions have the same signs (the packet heads into one octant),
+    // and which: a box test then picks each slab's near and far planes once for the packet.
+    bool one_octant;
+    bool octant_negative[3];
 
     RayPacket() = default;  // uninitialised; load() fills it
     RayPacket(const Ray* rays, int count) { load(rays, count); }
@@ -114,9 +118,13 @@ struct RayPacket {
             tmax = VF::join(t1);
             valid = VB::from_bits(valid_bits);
         }
+        one_octant = true;
         for (int a = 0; a < 3; ++a) {
             inv_dir[a] = VF(1.0f) / dir[a];
             negative[a] = signbit(inv_dir[a]);
+            const int negative_lanes = (negative[a] & valid).bits();
+            octant_negative[a] = negative_lanes != 0;
+            one_octant = one_octant && (negative_lanes == 0 || negative_lanes == valid.bits());
         }
         choose_shear_axes();
         const VF dir_kz = pick(kz_is, dir);

@@ -43,17 +43,42 @@ template <class VF>
     return t0 <= t1;
 }
 
-// Lanes whose ray overlaps the box on [tmin, tmax]; `t_entry` gets each lane's entry distance.
+// The same for a packet heading into one octant (RayPacket::one_octant): each axis' near
+// and far planes are chosen once for all lanes instead of by a select per lane, and every
+// valid lane computes bit for bit the distances slab_interval_packet gives it.
 template <class VF>
+[[gnu::always_inline]] inline typename VF::Mask slab_interval_one_octant(const float lower[3], const float upper[3],
+                                                                         const RayPacket<VF>& p, VF tmin, VF tmax,
+                                                                         VF& t0, VF& t1) {
+    VF t_near = tmin;
+    VF t_far = tmax;
+    for (int a = 0; a < 3; ++a) {
+        const bool negative = p.octant_negative[a];
+        const VF near_plane(negative ? upper[a] : lower[a]);
+        const VF far_plane(negative ? lower[a] : upper[a]);
+        const VF ta = (near_plane - p.org[a]) * p.inv_dir[a];
+        const VF tb = (far_plane - p.org[a]) * p.inv_dir[a];
+        t_near = select(ta > t_near, ta, t_near);
+        t_far = select(tb < t_far, tb, t_far);
+    }
+    t0 = t_near;
+    t1 = widen_far(t_far);
+    return t0 <= t1;
+}
+
+// Lanes whose ray overlaps the box on [tmin, tmax]; `t_entry` gets each lane's entry
+// distance. kOneOctant: the packet is known to head into one octant.
+template <bool kOneOctant = false, class VF>
 inline typename VF::Mask slab_test_packet(const float lower[3], const float upper[3], const RayPacket<VF>& p, VF tmax,
                                           VF& t_entry) {
     VF t_exit;
+    if constexpr (kOneOctant) return slab_interval_one_octant(lower, upper, p, p.tmin, tmax, t_entry, t_exit);
     return slab_interval_packet(lower, upper, p, p.tmin, tmax, t_entry, t_exit);
 }
 
-template <class VF>
+template <bool kOneOctant = false, class VF>
 inline typename VF::Mask slab_test_packet(const BvhNode& node, const RayPacket<VF>& p, VF tmax, VF& t_entry) {
-    return slab_test_packet(node.lower, node.upper, p, tmax, t_entry);
+    return slab_test_packet<kOneOctant>(node.lower, node.upper, p, tmax, t_entry);
 }
 
 TANDEM_ISA_END

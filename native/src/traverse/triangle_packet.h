@@ -19,10 +19,15 @@ struct PacketTriangleHitOf {
 
 using PacketTriangleHit = PacketTriangleHitOf<vfloat4>;
 
-// Returns the lanes of `active` that hit the triangle with tmin <= t <= tmax.
+// Returns the lanes of `active` that hit the triangle with tmin <= t <= tmax. Always
+// inlined: as a call (the compiler's choice once it grew), each leaf triangle's test wrote
+// its three results to memory for the caller to read back (measured inlined, 16-ray
+// packets: AO rays 1.04-1.09x as fast, shadow rays 1.02-1.05x; BSP bundles' primary rays 1.07x).
 template <class VF>
-inline typename VF::Mask intersect_triangle_packet(const RayPacket<VF>& p, const LeafTriangle& tri,
-                                                   typename VF::Mask active, VF tmax, PacketTriangleHitOf<VF>& out) {
+[[gnu::always_inline]] inline typename VF::Mask intersect_triangle_packet(const RayPacket<VF>& p,
+                                                                         const LeafTriangle& tri,
+                                                                         typename VF::Mask active, VF tmax,
+                                                                         PacketTriangleHitOf<VF>& out) {
     using VB = typename VF::Mask;
     constexpr int kWidth = VF::kWidth;
     VF a[3], b[3], c[3];
