@@ -92,8 +92,9 @@ struct BvhKernels {
     template <Query Q>
     bool single(const Ray& r, Hit& h, TraceStats& s) const { return trace_bvh_single<Q>(tree, r, h, s); }
     template <Query Q, class VF>
-    void packet(const RayPacket<VF>& p, PacketHitsOf<VF>& h, typename VF::Mask& o, TraceStats& s) const {
-        trace_bvh_packet<Q>(tree, p, h, o, s);
+    void packet(const RayPacket<VF>& p, PacketHitsOf<VF>& h, typename VF::Mask& o, TraceStats& s,
+                BlockerCache& blockers) const {
+        trace_bvh_packet<Q>(tree, p, h, o, s, &blockers);
     }
     template <Query Q>
     void bundle(const RayPacket4* p, int n, BundleResult& r, TraceStats& s) const { trace_bvh_bundle<Q>(tree, p, n, r, s); }
@@ -105,7 +106,9 @@ struct KdKernels {
     template <Query Q>
     bool single(const Ray& r, Hit& h, TraceStats& s) const { return trace_kd_single<Q>(tree, r, h, s); }
     template <Query Q>
-    void packet(const RayPacket4& p, PacketHits& h, vbool4& o, TraceStats& s) const { trace_kd_packet<Q>(tree, p, h, o, s); }
+    void packet(const RayPacket4& p, PacketHits& h, vbool4& o, TraceStats& s, BlockerCache& /*blockers*/) const {
+        trace_kd_packet<Q>(tree, p, h, o, s);
+    }
     template <Query Q>
     void bundle(const RayPacket4* p, int n, BundleResult& r, TraceStats& s) const { trace_kd_bundle<Q>(tree, p, n, r, s); }
     // The kd-tree's packet kernel is 2x2 only (kd_packet.h).
@@ -117,13 +120,14 @@ template <Query kQuery, class VF, class Kernels, class Emit>
 void trace_packets(const Kernels& kernels, std::span<const Ray> rays, std::size_t begin, std::size_t end,
                    TraceStats& stats, const Emit& emit) {
     constexpr std::size_t kWidth = VF::kWidth;
+    BlockerCache blockers;  // any-hit: the last blocking triangle, for the next packet
     for (std::size_t i = begin; i < end; i += kWidth) {
         const int n = static_cast<int>(std::min<std::size_t>(kWidth, end - i));
         const RayPacket<VF> packet(&rays[i], n);
         PacketHitsOf<VF> best;
         begin_packet_search(packet, best);
         typename VF::Mask occluded(false);
-        kernels.template packet<kQuery>(packet, best, occluded, stats);
+        kernels.template packet<kQuery>(packet, best, occluded, stats, blockers);
         for (int lane = 0; lane < n; ++lane) emit.lane(i + lane, best, occluded, lane);
     }
 }

@@ -5,7 +5,9 @@
 //
 // Each lane only ever tests the boxes and triangles its own ray reaches: a lane that
 // misses a node is masked off in its whole subtree, exactly as a single ray would never
-// enter it. That keeps every lane's answer identical to the single-ray answer.
+// enter it. That keeps every lane's answer identical to the single-ray answer. (Any-hit
+// searches may also test one triangle from the cache below first: any hit ends them with
+// the same answer.)
 #pragma once
 
 #include "../simd/isa.h"
@@ -25,17 +27,37 @@
 namespace tandem {
 TANDEM_ISA_BEGIN
 
+// The leaf triangle (an index into Bvh::tris) that last blocked a lane of an any-hit
+// packet, which a thread's next packet tests before it walks the tree (Haines & Greenberg's
+// shadow cache, 1986): neighbouring AO and shadow rays are often blocked by the same wall.
+// A hit on it is a hit of the ray, which is all an any-hit search answers, so the cache
+// changes the work, never an answer.
+struct BlockerCache {
+    static constexpr std::uint32_t kNone = ~0u;
+    std::uint32_t tri = kNone;
+};
+
 namespace detail {
 
 // trace_bvh_packet's search; kOneOctant: the packet heads into one octant, so its box
 // tests choose their planes once per axis (slab_interval_one_octant).
 template <Query kQuery, bool kOneOctant, class VF>
 void trace_bvh_packet_search(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best,
-                             typename VF::Mask& occluded, TraceStats& stats) {
+                             typename VF::Mask& occluded, TraceStats& stats, BlockerCache* blockers) {
     using VB = typename VF::Mask;
     const BvhNode* nodes = bvh.nodes.data();
     VB active = packet.valid;  // any-hit: lanes still searching
     const VF missed(kInfinity);
+    if constexpr (kQuery == Query::Any) {
+        if (blockers && blockers->tri != BlockerCache::kNone) {
+            stats.tri_tests += VF::kWidth;
+            PacketTriangleHitOf<VF> th;
+            const VB hit = intersect_triangle_packet(packet, bvh.tris[blockers->tri], active, best.cull, th);
+            occluded = occluded | hit;
+            active = andnot(active, hit);
+            if (active.none()) return;
+        }
+    }
 
     // A pushed subtree: its node, the lanes whose ray overlaps its box and, for closest-hit
     // searches, their entry distances, checked against the hits found since. Any-hit
@@ -82,6 +104,7 @@ void trace_bvh_packet_search(const Bvh& bvh, const RayPacket<VF>& packet, Packet
                 const VB hit = intersect_triangle_packet(packet, tri, lanes & active, best.cull, th);
                 if (hit.none()) continue;
                 if constexpr (kQuery == Query::Any) {
+                    if (blockers) blockers->tri = i;
                     occluded = occluded | hit;
                     active = andnot(active, hit);
                     if (active.none()) return;
@@ -132,16 +155,17 @@ void trace_bvh_packet_search(const Bvh& bvh, const RayPacket<VF>& packet, Packet
 
 // Counting convention: one box test per packet/box test and one triangle test per
 // lane of a packet/triangle test (the work the SIMD unit does), summed over the call.
-// `best` must have been started with begin_packet_search().
+// `best` must have been started with begin_packet_search(). Any-hit searches given
+// `blockers` test its triangle first and record in it the triangle that blocks a lane.
 template <Query kQuery, class VF>
 void trace_bvh_packet(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best, typename VF::Mask& occluded,
-                      TraceStats& stats) {
+                      TraceStats& stats, BlockerCache* blockers = nullptr) {
     if (bvh.tris.empty() || packet.valid.none()) return;
     stats.rays += static_cast<std::uint64_t>(__builtin_popcount(static_cast<unsigned>(packet.valid.bits())));
     if (packet.one_octant) {
-        detail::trace_bvh_packet_search<kQuery, true>(bvh, packet, best, occluded, stats);
+        detail::trace_bvh_packet_search<kQuery, true>(bvh, packet, best, occluded, stats, blockers);
     } else {
-        detail::trace_bvh_packet_search<kQuery, false>(bvh, packet, best, occluded, stats);
+        detail::trace_bvh_packet_search<kQuery, false>(bvh, packet, best, occluded, stats, blockers);
     }
 }
 
