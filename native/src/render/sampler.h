@@ -30,8 +30,12 @@ constexpr std::uint32_t hash_u32(std::uint32_t x) {
     return (word >> 22u) ^ word;
 }
 
-// Maps 24 random bits to [0, 1); never returns 1.
-constexpr float u32_to_unit(std::uint32_t bits) { return static_cast<float>(bits >> 8) * (1.0f / 16777216.0f); }
+// Maps 24 random bits to [0, 1); never returns 1. (Through a signed int, the same value:
+// SSE converts only signed integers to floats, and the compiler left loops of unsigned
+// conversions scalar.)
+constexpr float u32_to_unit(std::uint32_t bits) {
+    return static_cast<float>(static_cast<std::int32_t>(bits >> 8)) * (1.0f / 16777216.0f);
+}
 
 // Streams of a path vertex, mixed into its key (see path_child_key).
 enum class SampleUse : std::uint32_t {
@@ -150,7 +154,8 @@ struct SampleStream {
 
     // All `subs` points of pixel sample `pixel_sample` (sx[sub], sy[sub] as sample() gives
     // them): a loop without branches, which the compiler turns into SIMD integer code, for
-    // the AO rays of a point (a few hundred cycles of hashing a point, one by one).
+    // the AO rays of a point (a few hundred cycles of hashing a point, one by one). It does
+    // so only with point() inlined and u32_to_unit converting a signed integer.
     void sample_all(std::uint32_t pixel_sample, std::uint32_t subs, float* sx, float* sy) const {
         const Scramble& r = replicas[pixel_sample & 1u];
         const std::uint32_t first = (pixel_sample >> 1) * subs;
@@ -161,7 +166,7 @@ private:
     // Point `index` of replica `r`: owen_scramble(sobol_dimension0(index'), r.x) and
     // owen_scramble(sobol_dimension1(index'), r.y) of the shuffled index', without the bit
     // reversals that cancel (reverse_bits is its own inverse).
-    static void point(const Scramble& r, std::uint32_t index, float& sx, float& sy) {
+    [[gnu::always_inline]] static void point(const Scramble& r, std::uint32_t index, float& sx, float& sy) {
         const std::uint32_t shuffled = owen_scramble(index, r.shuffle);
         sx = u32_to_unit(reverse_bits(laine_karras_permutation(shuffled, r.x)));
         sy = u32_to_unit(reverse_bits(laine_karras_permutation(sobol_dimension1_reversed(shuffled), r.y)));
