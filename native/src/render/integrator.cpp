@@ -6,6 +6,7 @@
 #include <numbers>
 
 #include "../core/float_bounds.h"
+#include "../scene/trace_kernels.h"
 #include "rough_lobes.h"
 #include "sampler.h"
 #include "scatter.h"
@@ -231,6 +232,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
     add_line_passes(wave, sample_index, passes);
     if (passes.ao.empty()) return;
     s.ao.clear();
+    s.ao_maker.clear();
     s.ao_pass_pixel.clear();
     std::optional<Material> scratch;  // the material of a hit with factor textures
     for (std::size_t i = 0; i < wave.size(); ++i) {
@@ -253,6 +255,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         s.ao_pass_pixel.push_back(pixel);
     }
     if (s.ao.size() == 0) return;
+    make_ao_directions(s);
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     constexpr float kPerRay = 1.0f / static_cast<float>(kAoPassRays);
     for (std::size_t k = 0; k < s.ao_pass_pixel.size(); ++k) {
@@ -880,17 +883,20 @@ void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratc
 }
 
 // The `n` AO rays of one point (from `origin`, cosine-weighted about `ns`, above the
-// surface of normal `ng`) into s.ao: its samples and directions made together, in loops the
-// compiler vectorizes (sample_all, directions_above), then pushed as rays.
+// surface of normal `ng`) into s.ao, their directions left to make_ao_directions, which
+// makes those of all the points' rays together (AoRayMaker).
 void Integrator::push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n,
                               const Vec3f& origin, const Vec3f& ns, const Vec3f& ng, const PathVertex& path,
                               TileScratch& s) const {
-    std::vector<float>& u = s.ao_samples;
-    u.resize(5 * static_cast<std::size_t>(n));
-    float *u1 = u.data(), *u2 = u1 + n, *dx = u2 + n, *dy = dx + n, *dz = dy + n;
-    stream.sample_all(sample_index, n, u1, u2);
-    CosineFrame(ns).directions_above(u1, u2, n, ng, dx, dy, dz);
-    for (std::uint32_t j = 0; j < n; ++j) s.ao.push({origin, {dx[j], dy[j], dz[j]}, 0.0f, settings_.ao_distance}, 0, path);
+    s.ao_maker.add(stream, sample_index, n, ns, ng);
+    const Ray ray{origin, ns, 0.0f, settings_.ao_distance};  // the direction: make_ao_directions'
+    for (std::uint32_t j = 0; j < n; ++j) s.ao.push(ray, 0, path);
+}
+
+// The directions of the rays push_ao_rays put into s.ao since both were cleared.
+void Integrator::make_ao_directions(TileScratch& s) const {
+    s.ao_maker.make(active_trace_kernels().sample_points);
+    for (std::size_t k = 0; k < s.ao.size(); ++k) s.ao.rays[k].dir = s.ao_maker.dir(k);
 }
 
 // Ambient occlusion: the world's light on a diffuse point, seen through N cosine-weighted
@@ -902,11 +908,13 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     if (!plan_.shading_ao || s.points.empty()) return;
     const std::uint32_t n = settings_.ao_samples;
     s.ao.clear();
+    s.ao_maker.clear();
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
         push_ao_rays(stream, sample_index, n, point.origin, point.shading_normal, point.normal, point.path, s);
     }
+    make_ao_directions(s);
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     const float per_ray = 1.0f / static_cast<float>(n);
     for (std::size_t k = 0; k < s.points.size(); ++k) {

@@ -19,6 +19,7 @@
 
 #include "../core/ray.h"
 #include "../scene/scene.h"
+#include "ao_rays.h"
 #include "camera.h"
 #include "dispatch.h"
 #include "emitters.h"
@@ -187,7 +188,7 @@ struct TileScratch {
     std::vector<std::uint32_t> shadow_pixel;
     std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
     OcclusionBatch ao;
-    std::vector<float> ao_samples;  // one point's AO samples and directions, by coordinate
+    AoRayMaker ao_maker;  // the directions of the rays of `ao`
     std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
     // Transparent shadows: the blocked rays being followed through alpha surfaces.
     std::vector<std::uint32_t> through_index, next_through_index;
@@ -233,6 +234,7 @@ private:
                          RayCounts& counts) const;
     void push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& origin,
                       const Vec3f& ns, const Vec3f& ng, const PathVertex& path, TileScratch& s) const;
+    void make_ao_directions(TileScratch& s) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
     void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,

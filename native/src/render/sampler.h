@@ -148,24 +148,21 @@ struct SampleStream {
 
     // Point `sub` of `subs` (e.g. AO ray j of n) of pixel sample `pixel_sample`, in [0, 1)^2.
     void sample(std::uint32_t pixel_sample, std::uint32_t sub, std::uint32_t subs, float& sx, float& sy) const {
-        point(replicas[pixel_sample & 1u], (pixel_sample >> 1) * subs + sub, sx, sy);
+        point(replica(pixel_sample), point_index(pixel_sample, sub, subs), sx, sy);
     }
     void sample(std::uint32_t pixel_sample, float& sx, float& sy) const { sample(pixel_sample, 0, 1, sx, sy); }
 
-    // All `subs` points of pixel sample `pixel_sample` (sx[sub], sy[sub] as sample() gives
-    // them): a loop without branches, which the compiler turns into SIMD integer code, for
-    // the AO rays of a point (a few hundred cycles of hashing a point, one by one). It does
-    // so only with point() inlined and u32_to_unit converting a signed integer.
-    void sample_all(std::uint32_t pixel_sample, std::uint32_t subs, float* sx, float* sy) const {
-        const Scramble& r = replicas[pixel_sample & 1u];
-        const std::uint32_t first = (pixel_sample >> 1) * subs;
-        for (std::uint32_t sub = 0; sub < subs; ++sub) point(r, first + sub, sx[sub], sy[sub]);
+    // Where sample(pixel_sample, sub, subs) draws from: a replica, and a point index in it.
+    const Scramble& replica(std::uint32_t pixel_sample) const { return replicas[pixel_sample & 1u]; }
+    static constexpr std::uint32_t point_index(std::uint32_t pixel_sample, std::uint32_t sub, std::uint32_t subs) {
+        return (pixel_sample >> 1) * subs + sub;
     }
 
-private:
     // Point `index` of replica `r`: owen_scramble(sobol_dimension0(index'), r.x) and
     // owen_scramble(sobol_dimension1(index'), r.y) of the shuffled index', without the bit
-    // reversals that cancel (reverse_bits is its own inverse).
+    // reversals that cancel (reverse_bits is its own inverse). Branch-free integer code,
+    // always inlined, and u32_to_unit converts a signed integer: so a loop of points over
+    // many streams (the ISA kernels' sample_points, scene/trace_kernels.cpp) vectorizes.
     [[gnu::always_inline]] static void point(const Scramble& r, std::uint32_t index, float& sx, float& sy) {
         const std::uint32_t shuffled = owen_scramble(index, r.shuffle);
         sx = u32_to_unit(reverse_bits(laine_karras_permutation(shuffled, r.x)));

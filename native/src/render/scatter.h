@@ -74,29 +74,24 @@ struct CosineFrame {
 
     Vec3f direction(float u1, float u2) const { return in_frame(t, b, n, u1, u2); }
 
-    // direction() of `count` (u1, u2) pairs, as separate coordinates, with a direction
-    // that the shading normal puts below the geometric surface (normal `ng`, same side as
-    // n) mirrored back above it, so that AO rays, which stand for the sky above the
-    // surface, never start into the surface they leave. A loop the compiler vectorizes.
-    void directions_above(const float* __restrict u1, const float* __restrict u2, std::uint32_t count, const Vec3f& ng,
-                          float* __restrict x, float* __restrict y, float* __restrict z) const {
-        // The frame in locals: stores through x, y, z could otherwise change it, as far as
-        // the compiler knows, and it would not vectorize the loop.
-        const Vec3f ft = t, fb = b, fn = n, g = ng;
-        for (std::uint32_t j = 0; j < count; ++j) {
-            const Vec3f d = in_frame(ft, fb, fn, u1[j], u2[j]);
-            const float below = d.x * g.x + d.y * g.y + d.z * g.z;
-            // 2 below where below <= 0, else 0, exactly, and without a comparison (which the
-            // compiler does not vectorize under strict floating-point exception semantics).
-            const float lift = below - std::fabs(below);
-            x[j] = d.x - g.x * lift;
-            y[j] = d.y - g.y * lift;
-            z[j] = d.z - g.z * lift;
-        }
+    // A direction about the frame (t, b, n), as direction() gives it, but one that the
+    // shading normal n puts below the geometric surface (normal `ng`, same side as n)
+    // mirrored back above it, so that AO rays, which stand for the sky above the surface,
+    // never start into the surface they leave. Branch-free and always inlined: a loop of
+    // a point's AO rays vectorizes (AoRayMaker, ao_rays.h).
+    [[gnu::always_inline]] static Vec3f direction_above(const Vec3f& t, const Vec3f& b, const Vec3f& n,
+                                                        const Vec3f& ng, float u1, float u2) {
+        const Vec3f d = in_frame(t, b, n, u1, u2);
+        const float below = dot(d, ng);
+        // 2 below where below <= 0, else 0, exactly, and without a comparison (which the
+        // compiler does not vectorize under strict floating-point exception semantics).
+        const float lift = below - std::fabs(below);
+        return d - ng * lift;
     }
 
 private:
-    static Vec3f in_frame(const Vec3f& ft, const Vec3f& fb, const Vec3f& fn, float u1, float u2) {
+    [[gnu::always_inline]] static Vec3f in_frame(const Vec3f& ft, const Vec3f& fb, const Vec3f& fn, float u1,
+                                                 float u2) {
         const float r = std::sqrt(u1);
         const float up = std::sqrt(std::max(0.0f, 1.0f - u1));
         float sin_phi, cos_phi;

@@ -28,6 +28,7 @@
 #include "../core/parallel.h"
 #include "../core/ray.h"
 #include "../core/vec.h"
+#include "../render/sampler.h"
 #include "scene.h"
 #include "trace_kernels.h"
 
@@ -302,6 +303,17 @@ void occluded_arrays(const Scene& scene, const RayArrays& rays, bool* occluded, 
     });
 }
 
+// SampleStream::point, included before the target pragma and so compiled for the
+// baseline, is inlined here, where the loop is compiled for this ISA: the same integer
+// operations, 4, 8 or 16 lanes at a time.
+void sample_points(const std::uint32_t* __restrict shuffle, const std::uint32_t* __restrict scramble_x,
+                   const std::uint32_t* __restrict scramble_y, const std::uint32_t* __restrict index, std::size_t count,
+                   float* __restrict sx, float* __restrict sy) {
+    for (std::size_t k = 0; k < count; ++k) {
+        SampleStream::point({shuffle[k], scramble_x[k], scramble_y[k]}, index[k], sx[k], sy[k]);
+    }
+}
+
 }  // namespace
 TANDEM_ISA_END
 
@@ -312,7 +324,8 @@ TANDEM_ISA_END
 
 const TraceKernels& TANDEM_CONCAT(trace_kernels_, TANDEM_ISA)() {
     static const TraceKernels kernels{TANDEM_STRING(TANDEM_ISA), TANDEM_ISA::vfloatw::kWidth, &TANDEM_ISA::intersect_span, &TANDEM_ISA::occluded_span,
-                                      &TANDEM_ISA::intersect_arrays, &TANDEM_ISA::occluded_arrays};
+                                      &TANDEM_ISA::intersect_arrays, &TANDEM_ISA::occluded_arrays,
+                                      &TANDEM_ISA::sample_points};
     return kernels;
 }
 

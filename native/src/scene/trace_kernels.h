@@ -2,6 +2,7 @@
 // time: the best ISA this CPU supports, or the one TANDEM_ISA (sse42|avx2|avx512) names.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <span>
 #include <string>
@@ -24,6 +25,11 @@ struct TraceKernels {
                              TraceStats&, unsigned);
     void (*occluded_arrays)(const Scene&, const RayArrays&, bool*, TreeKind, TraceMode, unsigned, TraceStats&,
                             unsigned);
+    // The sampler's points of many streams (render/sampler.h): sample k is point index[k]
+    // of the replica (shuffle[k], scramble_x[k], scramble_y[k]). Integer hashing that runs
+    // as many lanes wide as the ISA has (AoRayMaker, render/ao_rays.h, draws AO rays' samples with it).
+    void (*sample_points)(const std::uint32_t* shuffle, const std::uint32_t* scramble_x, const std::uint32_t* scramble_y,
+                          const std::uint32_t* index, std::size_t count, float* sx, float* sy);
 };
 
 // What the process traces with, and why.

@@ -1,0 +1,96 @@
+// The directions of the AO rays of many points, made in two passes: add() records each
+// point (its cosine frame and its sample stream's replica), and make() draws the samples
+// of all the points' rays in one call of the ISA kernels' sample_points, 16 lanes wide
+// with AVX-512, then turns each point's samples into directions about its frame. Drawn
+// point by point, in the baseline SSE code, a point's 4 samples were one chain of
+// dependent integer hashing that the SIMD unit waited on: about 50 ns a point, where the
+// batch takes about 5 (AVX-512). The arithmetic is the same either way, and so are the
+// directions, bit for bit, on every ISA.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "../core/vec.h"
+#include "sampler.h"
+#include "scatter.h"
+
+namespace tandem {
+
+class AoRayMaker {
+public:
+    // What draws the samples: a TraceKernels::sample_points.
+    using SamplePoints = void (*)(const std::uint32_t*, const std::uint32_t*, const std::uint32_t*,
+                                  const std::uint32_t*, std::size_t, float*, float*);
+
+    void clear() {
+        points_.clear();
+        rays_ = 0;
+    }
+
+    // n rays about the shading normal ns, kept above the geometric normal ng (same side):
+    // samples 0..n-1 of `stream` for pixel sample `sample_index`.
+    void add(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& ns,
+             const Vec3f& ng) {
+        const CosineFrame frame(ns);
+        points_.push_back({frame.t, frame.b, frame.n, ng, stream.replica(sample_index),
+                           SampleStream::point_index(sample_index, 0, n), n});
+        rays_ += n;
+    }
+
+    std::size_t size() const { return rays_; }
+
+    // The direction of every ray added, in the order added: dir(k) afterwards.
+    void make(SamplePoints sample_points) {
+        for (std::vector<std::uint32_t>* v : {&shuffle_, &scramble_x_, &scramble_y_, &index_}) v->resize(rays_);
+        for (std::vector<float>* v : {&u1_, &u2_, &dir_[0], &dir_[1], &dir_[2]}) v->resize(rays_);
+        std::size_t k = 0;
+        for (const Point& p : points_) {
+            for (std::uint32_t j = 0; j < p.rays; ++j, ++k) {
+                shuffle_[k] = p.replica.shuffle;
+                scramble_x_[k] = p.replica.x;
+                scramble_y_[k] = p.replica.y;
+                index_[k] = p.first_index + j;
+            }
+        }
+        sample_points(shuffle_.data(), scramble_x_.data(), scramble_y_.data(), index_.data(), rays_, u1_.data(),
+                      u2_.data());
+        k = 0;
+        for (const Point& p : points_) {
+            directions(p, u1_.data() + k, u2_.data() + k, dir_[0].data() + k, dir_[1].data() + k, dir_[2].data() + k);
+            k += p.rays;
+        }
+    }
+
+    Vec3f dir(std::size_t k) const { return {dir_[0][k], dir_[1][k], dir_[2][k]}; }
+
+private:
+    struct Point {
+        Vec3f t, b, n;  // the cosine frame about the shading normal
+        Vec3f ng;
+        SampleStream::Scramble replica;
+        std::uint32_t first_index;  // of its samples in the replica
+        std::uint32_t rays;
+    };
+
+    // One point's directions: the frame in locals and the arrays restrict, so the compiler
+    // knows the stores leave the inputs alone, and vectorizes the loop.
+    static void directions(const Point& p, const float* __restrict u1, const float* __restrict u2,
+                           float* __restrict x, float* __restrict y, float* __restrict z) {
+        const Vec3f t = p.t, b = p.b, n = p.n, ng = p.ng;
+        for (std::uint32_t j = 0; j < p.rays; ++j) {
+            const Vec3f d = CosineFrame::direction_above(t, b, n, ng, u1[j], u2[j]);
+            x[j] = d.x;
+            y[j] = d.y;
+            z[j] = d.z;
+        }
+    }
+
+    std::vector<Point> points_;
+    std::size_t rays_ = 0;
+    std::vector<std::uint32_t> shuffle_, scramble_x_, scramble_y_, index_;  // per ray: its stream's replica, point
+    std::vector<float> u1_, u2_, dir_[3];                                   // per ray: sample, direction
+};
+
+}  // namespace tandem
