@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "../core/ray.h"
 #include "../core/vec.h"
 #include "sampler.h"
 #include "scatter.h"
@@ -29,20 +30,46 @@ public:
         rays_ = 0;
     }
 
-    // n rays about the shading normal ns, kept above the geometric normal ng (same side):
-    // samples 0..n-1 of `stream` for pixel sample `sample_index`.
-    void add(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& ns,
-             const Vec3f& ng) {
+    // n rays from `origin` about the shading normal ns, kept above the geometric normal ng
+    // (same side): samples 0..n-1 of `stream` for pixel sample `sample_index`. `crossings`:
+    // the alpha surfaces each may still cross.
+    void add(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& origin,
+             const Vec3f& ns, const Vec3f& ng, std::uint8_t crossings) {
         const CosineFrame frame(ns);
-        points_.push_back({frame.t, frame.b, frame.n, ng, stream.replica(sample_index),
-                           SampleStream::point_index(sample_index, 0, n), n});
+        points_.push_back({frame.t, frame.b, frame.n, ng, origin, stream.replica(sample_index),
+                           SampleStream::point_index(sample_index, 0, n), n, crossings});
         rays_ += n;
     }
 
     std::size_t size() const { return rays_; }
 
-    // The direction of every ray added, in the order added: dir(k) afterwards.
-    void make(SamplePoints sample_points) {
+    // Every ray added, in the order added, of length tmax, into `rays` and `crossings`
+    // (replacing what they held).
+    void make(SamplePoints sample_points, float tmax, std::vector<Ray>& rays, std::vector<std::uint8_t>& crossings) {
+        draw_directions(sample_points);
+        rays.resize(rays_);
+        crossings.resize(rays_);
+        std::size_t k = 0;
+        for (const Point& p : points_) {
+            for (std::uint32_t j = 0; j < p.rays; ++j, ++k) {
+                rays[k] = {p.origin, {dir_[0][k], dir_[1][k], dir_[2][k]}, 0.0f, tmax};
+                crossings[k] = p.crossings;
+            }
+        }
+    }
+
+private:
+    struct Point {
+        Vec3f t, b, n;  // the cosine frame about the shading normal
+        Vec3f ng;
+        Vec3f origin;
+        SampleStream::Scramble replica;
+        std::uint32_t first_index;  // of its samples in the replica
+        std::uint32_t rays;
+        std::uint8_t crossings;
+    };
+
+    void draw_directions(SamplePoints sample_points) {
         for (std::vector<std::uint32_t>* v : {&shuffle_, &scramble_x_, &scramble_y_, &index_}) v->resize(rays_);
         for (std::vector<float>* v : {&u1_, &u2_, &dir_[0], &dir_[1], &dir_[2]}) v->resize(rays_);
         std::size_t k = 0;
@@ -62,17 +89,6 @@ public:
             k += p.rays;
         }
     }
-
-    Vec3f dir(std::size_t k) const { return {dir_[0][k], dir_[1][k], dir_[2][k]}; }
-
-private:
-    struct Point {
-        Vec3f t, b, n;  // the cosine frame about the shading normal
-        Vec3f ng;
-        SampleStream::Scramble replica;
-        std::uint32_t first_index;  // of its samples in the replica
-        std::uint32_t rays;
-    };
 
     // One point's directions: the frame in locals and the arrays restrict, so the compiler
     // knows the stores leave the inputs alone, and vectorizes the loop.

@@ -231,7 +231,6 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
     const Wave& wave = s.camera;
     add_line_passes(wave, sample_index, passes);
     if (passes.ao.empty()) return;
-    s.ao.clear();
     s.ao_maker.clear();
     s.ao_pass_pixel.clear();
     std::optional<Material> scratch;  // the material of a hit with factor textures
@@ -254,8 +253,8 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         push_ao_rays(stream, sample_index, kAoPassRays, origin, ns, n, wave.paths[i], s);
         s.ao_pass_pixel.push_back(pixel);
     }
-    if (s.ao.size() == 0) return;
-    make_ao_directions(s);
+    if (s.ao_maker.size() == 0) return;
+    make_ao_rays(s);
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     constexpr float kPerRay = 1.0f / static_cast<float>(kAoPassRays);
     for (std::size_t k = 0; k < s.ao_pass_pixel.size(); ++k) {
@@ -883,20 +882,17 @@ void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratc
 }
 
 // The `n` AO rays of one point (from `origin`, cosine-weighted about `ns`, above the
-// surface of normal `ng`) into s.ao, their directions left to make_ao_directions, which
-// makes those of all the points' rays together (AoRayMaker).
+// surface of normal `ng`), made by make_ao_rays together with the other points' (AoRayMaker).
 void Integrator::push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n,
                               const Vec3f& origin, const Vec3f& ns, const Vec3f& ng, const PathVertex& path,
                               TileScratch& s) const {
-    s.ao_maker.add(stream, sample_index, n, ns, ng);
-    const Ray ray{origin, ns, 0.0f, settings_.ao_distance};  // the direction: make_ao_directions'
-    for (std::uint32_t j = 0; j < n; ++j) s.ao.push(ray, 0, path);
+    s.ao_maker.add(stream, sample_index, n, origin, ns, ng, OcclusionBatch::crossings_left(path));
 }
 
-// The directions of the rays push_ao_rays put into s.ao since both were cleared.
-void Integrator::make_ao_directions(TileScratch& s) const {
-    s.ao_maker.make(active_trace_kernels().sample_points);
-    for (std::size_t k = 0; k < s.ao.size(); ++k) s.ao.rays[k].dir = s.ao_maker.dir(k);
+// s.ao: the rays push_ao_rays asked for since s.ao_maker was cleared.
+void Integrator::make_ao_rays(TileScratch& s) const {
+    s.ao_maker.make(active_trace_kernels().sample_points, settings_.ao_distance, s.ao.rays, s.ao.crossings);
+    s.ao.coherent.assign(s.ao.rays.size(), 0);
 }
 
 // Ambient occlusion: the world's light on a diffuse point, seen through N cosine-weighted
@@ -907,14 +903,13 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
                                 std::vector<float>* ao_pass) const {
     if (!plan_.shading_ao || s.points.empty()) return;
     const std::uint32_t n = settings_.ao_samples;
-    s.ao.clear();
     s.ao_maker.clear();
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
         push_ao_rays(stream, sample_index, n, point.origin, point.shading_normal, point.normal, point.path, s);
     }
-    make_ao_directions(s);
+    make_ao_rays(s);
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);
     const float per_ray = 1.0f / static_cast<float>(n);
     for (std::size_t k = 0; k < s.points.size(); ++k) {

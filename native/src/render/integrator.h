@@ -163,7 +163,10 @@ struct OcclusionBatch {
     void push(const Ray& ray, std::uint8_t is_coherent, const PathVertex& path) {
         rays.push_back(ray);
         coherent.push_back(is_coherent);
-        crossings.push_back(static_cast<std::uint8_t>(kMaxTransparentBounces - path.transparent_depth));
+        crossings.push_back(crossings_left(path));
+    }
+    static std::uint8_t crossings_left(const PathVertex& path) {
+        return static_cast<std::uint8_t>(kMaxTransparentBounces - path.transparent_depth);
     }
     std::size_t size() const { return rays.size(); }
 };
@@ -188,7 +191,7 @@ struct TileScratch {
     std::vector<std::uint32_t> shadow_pixel;
     std::vector<Vec3f> shadow_radiance;  // what each shadow ray adds if unblocked
     OcclusionBatch ao;
-    AoRayMaker ao_maker;  // the directions of the rays of `ao`
+    AoRayMaker ao_maker;  // makes the rays of `ao`
     std::vector<std::uint32_t> ao_pass_pixel;  // pixel of each camera hit the AO pass traces rays for
     // Transparent shadows: the blocked rays being followed through alpha surfaces.
     std::vector<std::uint32_t> through_index, next_through_index;
@@ -234,7 +237,7 @@ private:
                          RayCounts& counts) const;
     void push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& origin,
                       const Vec3f& ns, const Vec3f& ng, const PathVertex& path, TileScratch& s) const;
-    void make_ao_directions(TileScratch& s) const;
+    void make_ao_rays(TileScratch& s) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;
     void add_camera_passes(const TileRect& tile, std::uint32_t sample_index, PassSums& passes, TileScratch& s,
