@@ -1,11 +1,9 @@
-// The directions of the AO rays of many points, made in two passes: add() records each
-// point (its cosine frame and its sample stream's replica), and make() draws the samples
-// of all the points' rays in one call of the ISA kernels' sample_points, 16 lanes wide
-// with AVX-512, then turns each point's samples into directions about its frame. Drawn
-// point by point, in the baseline SSE code, a point's 4 samples were one chain of
-// dependent integer hashing that the SIMD unit waited on: about 50 ns a point, where the
-// batch takes about 5 (AVX-512). The arithmetic is the same either way, and so are the
-// directions, bit for bit, on every ISA.
+// The AO rays of many points, made in two passes: add() records each point (its origin,
+// cosine frame and sample stream's replica), and make() draws the samples of all the
+// points' rays together (SampleBatch: about 5 ns a point of 4 rays with AVX-512, where
+// drawn point by point they took about 50), then turns each point's samples into
+// directions about its frame and writes the rays. The arithmetic is the same either way,
+// and so are the rays, bit for bit, on every ISA.
 #pragma once
 
 #include <cstddef>
@@ -14,6 +12,7 @@
 
 #include "../core/ray.h"
 #include "../core/vec.h"
+#include "sample_batch.h"
 #include "sampler.h"
 #include "scatter.h"
 
@@ -21,10 +20,6 @@ namespace tandem {
 
 class AoRayMaker {
 public:
-    // What draws the samples: a TraceKernels::sample_points.
-    using SamplePoints = void (*)(const std::uint32_t*, const std::uint32_t*, const std::uint32_t*,
-                                  const std::uint32_t*, std::size_t, float*, float*);
-
     void clear() {
         points_.clear();
         rays_ = 0;
@@ -45,7 +40,8 @@ public:
 
     // Every ray added, in the order added, of length tmax, into `rays` and `crossings`
     // (replacing what they held).
-    void make(SamplePoints sample_points, float tmax, std::vector<Ray>& rays, std::vector<std::uint8_t>& crossings) {
+    void make(SampleBatch::SamplePoints sample_points, float tmax, std::vector<Ray>& rays,
+              std::vector<std::uint8_t>& crossings) {
         draw_directions(sample_points);
         rays.resize(rays_);
         crossings.resize(rays_);
@@ -69,23 +65,18 @@ private:
         std::uint8_t crossings;
     };
 
-    void draw_directions(SamplePoints sample_points) {
-        for (std::vector<std::uint32_t>* v : {&shuffle_, &scramble_x_, &scramble_y_, &index_}) v->resize(rays_);
-        for (std::vector<float>* v : {&u1_, &u2_, &dir_[0], &dir_[1], &dir_[2]}) v->resize(rays_);
+    void draw_directions(SampleBatch::SamplePoints sample_points) {
+        samples_.resize(rays_);
+        for (std::vector<float>& v : dir_) v.resize(rays_);
         std::size_t k = 0;
         for (const Point& p : points_) {
-            for (std::uint32_t j = 0; j < p.rays; ++j, ++k) {
-                shuffle_[k] = p.replica.shuffle;
-                scramble_x_[k] = p.replica.x;
-                scramble_y_[k] = p.replica.y;
-                index_[k] = p.first_index + j;
-            }
+            for (std::uint32_t j = 0; j < p.rays; ++j, ++k) samples_.set(k, p.replica, p.first_index + j);
         }
-        sample_points(shuffle_.data(), scramble_x_.data(), scramble_y_.data(), index_.data(), rays_, u1_.data(),
-                      u2_.data());
+        samples_.draw(sample_points);
         k = 0;
         for (const Point& p : points_) {
-            directions(p, u1_.data() + k, u2_.data() + k, dir_[0].data() + k, dir_[1].data() + k, dir_[2].data() + k);
+            directions(p, samples_.u1() + k, samples_.u2() + k, dir_[0].data() + k, dir_[1].data() + k,
+                       dir_[2].data() + k);
             k += p.rays;
         }
     }
@@ -105,8 +96,8 @@ private:
 
     std::vector<Point> points_;
     std::size_t rays_ = 0;
-    std::vector<std::uint32_t> shuffle_, scramble_x_, scramble_y_, index_;  // per ray: its stream's replica, point
-    std::vector<float> u1_, u2_, dir_[3];                                   // per ray: sample, direction
+    SampleBatch samples_;        // per ray
+    std::vector<float> dir_[3];  // per ray
 };
 
 }  // namespace tandem

@@ -119,27 +119,36 @@ void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_ind
     }
     Wave& wave = s.camera;
     wave.clear(RayType::Primary);
+    // The pixels' jitters, drawn together (SampleBatch).
+    s.jitter.resize(pixels);
+    constexpr std::uint32_t kJitterStream = stream_key(0, SampleUse::PixelJitter);
+    for (std::size_t k = 0; k < pixels; ++k) {
+        const std::uint32_t local = s.ray_pixel[k];
+        const SampleStream jitter(settings_.seed, image_pixel(tile, local), kJitterStream);
+        s.jitter.set(k, jitter.replica(sample_index), SampleStream::point_index(sample_index, 0, 1));
+    }
+    s.jitter.draw(active_trace_kernels().sample_points);
+    PathVertex camera_path;
+    camera_path.throughput = Vec3f(1.0f);
+    camera_path.camera_line = 1;
+    camera_path.passes_pending = 1;
+    camera_path.lights_seen = LightsSeen::Camera;
+    // Written in place: a ray and a path made on the stack and pushed were copied with
+    // loads wider than the stores that made them, which stall (a fifth of this function).
+    wave.rays.resize(pixels);
+    wave.paths.assign(pixels, camera_path);
+    // Camera rays come in bundles: all coherent, and each full 64-ray block is an 8x8
+    // bundle whose reflections may stay one.
+    wave.coherent.assign(pixels, 1);
     for (std::size_t k = 0; k < pixels; ++k) {
         const std::uint32_t local = s.ray_pixel[k];
         const std::uint32_t px = tile.x + local % tile.w;
         const std::uint32_t py = tile.y + local / tile.w;
-        const SampleStream jitter(settings_.seed, py * settings_.width + px,
-                                  stream_key(0, SampleUse::PixelJitter));
-        float jx, jy;
-        jitter.sample(sample_index, jx, jy);
-        const Ray ray = camera_.generate((static_cast<float>(px) + jx) / static_cast<float>(settings_.width),
-                                         (static_cast<float>(py) + jy) / static_cast<float>(settings_.height));
-        PathVertex path;
-        path.throughput = Vec3f(1.0f);
-        path.pixel = local;
-        path.camera_line = 1;
-        path.passes_pending = 1;
-        path.lights_seen = LightsSeen::Camera;
-        wave.push(ray, path);
+        const float jx = s.jitter.u1()[k], jy = s.jitter.u2()[k];
+        wave.rays[k] = camera_.generate((static_cast<float>(px) + jx) / static_cast<float>(settings_.width),
+                                        (static_cast<float>(py) + jy) / static_cast<float>(settings_.height));
+        wave.paths[k].pixel = local;
     }
-    // Camera rays come in bundles: all coherent, and each full 64-ray block is an 8x8
-    // bundle whose reflections may stay one.
-    std::fill(wave.coherent.begin(), wave.coherent.end(), std::uint8_t{1});
     for (std::uint32_t start = 0; start + kBundleRays <= pixels; start += kBundleRays) wave.bundle_starts.push_back(start);
 }
 

@@ -20,6 +20,7 @@
 #include "../core/ray.h"
 #include "../scene/scene.h"
 #include "ao_rays.h"
+#include "sample_batch.h"
 #include "camera.h"
 #include "dispatch.h"
 #include "emitters.h"
@@ -183,6 +184,7 @@ struct PassSums {
 struct TileScratch {
     TileRect order_rect;                   // the tile size ray_pixel was made for
     std::vector<std::uint32_t> ray_pixel;  // pixel (within the tile) of each camera ray
+    SampleBatch jitter;                    // of each camera ray
     Wave camera, secondary, bounce, next_secondary, next_bounce;
     std::vector<std::uint8_t> bundle_homogeneous;  // per ray of the wave being shaded
     std::vector<ShadePoint> points;
