@@ -422,10 +422,15 @@ void Integrator::spawn_secondary(const TileRect& tile, std::uint32_t sample_inde
         for (std::size_t i = 0; i < wave.size(); ++i) {
             const bool starts_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] == i;
             if (starts_bundle) bundle_first = next.size();
-            Ray ray;
-            PathVertex path;
+            // Made in place, and dropped if there is none: a child made on the stack and
+            // pushed was read back in pieces wider than the stores that made it, which stall.
+            Ray& ray = next.rays.emplace_back();
+            PathVertex& path = next.paths.emplace_back();
             if (wave.hits[i].found() && make_child(tile, sample_index, wave, i, child, ray, path, scratch)) {
-                next.push(ray, path);
+                next.coherent.push_back(0);
+            } else {
+                next.rays.pop_back();
+                next.paths.pop_back();
             }
             const bool ends_bundle = bundle < wave.bundle_starts.size() && wave.bundle_starts[bundle] + kBundleRays - 1 == i;
             if (ends_bundle) {
