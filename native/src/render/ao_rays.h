@@ -40,9 +40,8 @@ public:
 
     // Every ray added, in the order added, of length tmax, into `rays` and `crossings`
     // (replacing what they held).
-    void make(SampleBatch::SamplePoints sample_points, float tmax, std::vector<Ray>& rays,
-              std::vector<std::uint8_t>& crossings) {
-        draw_directions(sample_points);
+    void make(float tmax, std::vector<Ray>& rays, std::vector<std::uint8_t>& crossings) {
+        draw_directions();
         rays.resize(rays_);
         crossings.resize(rays_);
         std::size_t k = 0;
@@ -65,14 +64,14 @@ private:
         std::uint8_t crossings;
     };
 
-    void draw_directions(SampleBatch::SamplePoints sample_points) {
+    void draw_directions() {
         samples_.resize(rays_);
         for (std::vector<float>& v : dir_) v.resize(rays_);
         std::size_t k = 0;
         for (const Point& p : points_) {
             for (std::uint32_t j = 0; j < p.rays; ++j, ++k) samples_.set(k, p.replica, p.first_index + j);
         }
-        samples_.draw(sample_points);
+        samples_.draw();
         k = 0;
         for (const Point& p : points_) {
             directions(p, samples_.u1() + k, samples_.u2() + k, dir_[0].data() + k, dir_[1].data() + k,

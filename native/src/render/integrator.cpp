@@ -6,7 +6,6 @@
 #include <numbers>
 
 #include "../core/float_bounds.h"
-#include "../scene/trace_kernels.h"
 #include "rough_lobes.h"
 #include "sampler.h"
 #include "scatter.h"
@@ -127,7 +126,7 @@ void Integrator::make_camera_wave(const TileRect& tile, std::uint32_t sample_ind
         const SampleStream jitter(settings_.seed, image_pixel(tile, local), kJitterStream);
         s.jitter.set(k, jitter.replica(sample_index), SampleStream::point_index(sample_index, 0, 1));
     }
-    s.jitter.draw(active_trace_kernels().sample_points);
+    s.jitter.draw();
     PathVertex camera_path;
     camera_path.throughput = Vec3f(1.0f);
     camera_path.camera_line = 1;
@@ -259,7 +258,7 @@ void Integrator::add_camera_passes(const TileRect& tile, std::uint32_t sample_in
         const Vec3f origin = offset_ray_origin(scene_.surface_point(prim, hit.u, hit.v), n);
         const SampleStream stream(settings_.seed, image_pixel(tile, pixel),
                                   stream_key(shading_key(m, wave.paths[i]), SampleUse::AmbientOcclusion));
-        push_ao_rays(stream, sample_index, kAoPassRays, origin, ns, n, wave.paths[i], s);
+        s.ao_maker.add(stream, sample_index, kAoPassRays, origin, ns, n, OcclusionBatch::crossings_left(wave.paths[i]));
         s.ao_pass_pixel.push_back(pixel);
     }
     if (s.ao_maker.size() == 0) return;
@@ -895,17 +894,9 @@ void Integrator::trace_occlusion(RayType type, OcclusionBatch& batch, TileScratc
     }
 }
 
-// The `n` AO rays of one point (from `origin`, cosine-weighted about `ns`, above the
-// surface of normal `ng`), made by make_ao_rays together with the other points' (AoRayMaker).
-void Integrator::push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n,
-                              const Vec3f& origin, const Vec3f& ns, const Vec3f& ng, const PathVertex& path,
-                              TileScratch& s) const {
-    s.ao_maker.add(stream, sample_index, n, origin, ns, ng, OcclusionBatch::crossings_left(path));
-}
-
-// s.ao: the rays push_ao_rays asked for since s.ao_maker was cleared.
+// s.ao: the rays asked of s.ao_maker since it was cleared.
 void Integrator::make_ao_rays(TileScratch& s) const {
-    s.ao_maker.make(active_trace_kernels().sample_points, settings_.ao_distance, s.ao.rays, s.ao.crossings);
+    s.ao_maker.make(settings_.ao_distance, s.ao.rays, s.ao.crossings);
     s.ao.coherent.assign(s.ao.rays.size(), 0);
 }
 
@@ -921,7 +912,8 @@ void Integrator::occlude_points(const TileRect& tile, std::uint32_t sample_index
     for (const ShadePoint& point : s.points) {
         const SampleStream stream(settings_.seed, image_pixel(tile, point.path.pixel),
                                   stream_key(point.path.key, SampleUse::AmbientOcclusion));
-        push_ao_rays(stream, sample_index, n, point.origin, point.shading_normal, point.normal, point.path, s);
+        s.ao_maker.add(stream, sample_index, n, point.origin, point.shading_normal, point.normal,
+                       OcclusionBatch::crossings_left(point.path));
     }
     make_ao_rays(s);
     trace_occlusion(RayType::AmbientOcclusion, s.ao, s, dispatcher, counts);

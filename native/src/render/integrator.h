@@ -20,13 +20,13 @@
 #include "../core/ray.h"
 #include "../scene/scene.h"
 #include "ao_rays.h"
-#include "sample_batch.h"
 #include "camera.h"
 #include "dispatch.h"
 #include "emitters.h"
 #include "normal_map.h"
 #include "render_plan.h"
 #include "rough_lobes.h"
+#include "sample_batch.h"
 #include "sampler.h"
 #include "settings.h"
 #include "shading.h"
@@ -237,8 +237,6 @@ private:
                         std::vector<float>& accum, bool casts_shadow, TileScratch& s) const;
     void trace_occlusion(RayType type, OcclusionBatch& batch, TileScratch& s, RayDispatcher& dispatcher,
                          RayCounts& counts) const;
-    void push_ao_rays(const SampleStream& stream, std::uint32_t sample_index, std::uint32_t n, const Vec3f& origin,
-                      const Vec3f& ns, const Vec3f& ng, const PathVertex& path, TileScratch& s) const;
     void make_ao_rays(TileScratch& s) const;
     void occlude_points(const TileRect& tile, std::uint32_t sample_index, std::vector<float>& accum, TileScratch& s,
                         RayDispatcher& dispatcher, RayCounts& counts, std::vector<float>* ao_pass) const;

@@ -10,16 +10,13 @@
 #include <cstdint>
 #include <vector>
 
+#include "../scene/trace_kernels.h"
 #include "sampler.h"
 
 namespace tandem {
 
 class SampleBatch {
 public:
-    // What draws the points: a TraceKernels::sample_points.
-    using SamplePoints = void (*)(const std::uint32_t*, const std::uint32_t*, const std::uint32_t*,
-                                  const std::uint32_t*, std::size_t, float*, float*);
-
     // `count` samples, each to be set() before draw().
     void resize(std::size_t count) {
         for (std::vector<std::uint32_t>* v : {&shuffle_, &scramble_x_, &scramble_y_, &index_}) v->resize(count);
@@ -36,9 +33,9 @@ public:
         index_[k] = index;
     }
 
-    void draw(SamplePoints sample_points) {
-        sample_points(shuffle_.data(), scramble_x_.data(), scramble_y_.data(), index_.data(), size(), u1_.data(),
-                      u2_.data());
+    void draw() {
+        active_trace_kernels().sample_points(shuffle_.data(), scramble_x_.data(), scramble_y_.data(), index_.data(),
+                                             size(), u1_.data(), u2_.data());
     }
 
     // Sample k's coordinates, after draw().

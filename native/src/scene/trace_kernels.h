@@ -27,7 +27,7 @@ struct TraceKernels {
                             unsigned);
     // The sampler's points of many streams (render/sampler.h): sample k is point index[k]
     // of the replica (shuffle[k], scramble_x[k], scramble_y[k]). Integer hashing that runs
-    // as many lanes wide as the ISA has (AoRayMaker, render/ao_rays.h, draws AO rays' samples with it).
+    // as many lanes wide as the ISA has (SampleBatch, render/sample_batch.h, draws with it).
     void (*sample_points)(const std::uint32_t* shuffle, const std::uint32_t* scramble_x, const std::uint32_t* scramble_y,
                           const std::uint32_t* index, std::size_t count, float* sx, float* sy);
 };

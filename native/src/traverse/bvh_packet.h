@@ -40,7 +40,7 @@ struct BlockerCache {
 namespace detail {
 
 // trace_bvh_packet's search; kOneOctant: the packet heads into one octant, so its box
-// tests choose their planes once per axis (slab_interval_one_octant).
+// tests choose their planes once per axis (slab_interval_packet).
 template <Query kQuery, bool kOneOctant, class VF>
 void trace_bvh_packet_search(const Bvh& bvh, const RayPacket<VF>& packet, PacketHitsOf<VF>& best,
                              typename VF::Mask& occluded, TraceStats& stats, BlockerCache* blockers) {

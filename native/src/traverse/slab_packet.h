@@ -22,43 +22,30 @@ inline VF widen_far(VF t) {
 // [tmin, tmax], and the lanes whose interval is non-empty. Always inlined: the bundle
 // kernels call it in their innermost loops, where the compiler's size limits stopped
 // inlining it as the packet kernels inlined beside it grew (a call per packet and leaf).
-template <class VF>
+// kOneOctant: the packet heads into one octant (RayPacket::one_octant), so each axis' near
+// and far planes are chosen once for all lanes instead of by a select per lane; every
+// valid lane computes bit for bit the same distances.
+template <bool kOneOctant = false, class VF>
 [[gnu::always_inline]] inline typename VF::Mask slab_interval_packet(const float lower[3], const float upper[3],
                                                                      const RayPacket<VF>& p, VF tmin, VF tmax, VF& t0,
                                                                      VF& t1) {
     VF t_near = tmin;
     VF t_far = tmax;
     for (int a = 0; a < 3; ++a) {
-        const VF lo(lower[a]);
-        const VF hi(upper[a]);
-        const VF near_plane = select(p.negative[a], hi, lo);
-        const VF far_plane = select(p.negative[a], lo, hi);
+        VF near_plane, far_plane;
+        if constexpr (kOneOctant) {
+            const bool negative = p.octant_negative[a];
+            near_plane = VF(negative ? upper[a] : lower[a]);
+            far_plane = VF(negative ? lower[a] : upper[a]);
+        } else {
+            const VF lo(lower[a]);
+            const VF hi(upper[a]);
+            near_plane = select(p.negative[a], hi, lo);
+            far_plane = select(p.negative[a], lo, hi);
+        }
         const VF ta = (near_plane - p.org[a]) * p.inv_dir[a];
         const VF tb = (far_plane - p.org[a]) * p.inv_dir[a];
         t_near = select(ta > t_near, ta, t_near);  // NaN (0 * inf) slab distances are ignored
-        t_far = select(tb < t_far, tb, t_far);
-    }
-    t0 = t_near;
-    t1 = widen_far(t_far);
-    return t0 <= t1;
-}
-
-// The same for a packet heading into one octant (RayPacket::one_octant): each axis' near
-// and far planes are chosen once for all lanes instead of by a select per lane, and every
-// valid lane computes bit for bit the distances slab_interval_packet gives it.
-template <class VF>
-[[gnu::always_inline]] inline typename VF::Mask slab_interval_one_octant(const float lower[3], const float upper[3],
-                                                                         const RayPacket<VF>& p, VF tmin, VF tmax,
-                                                                         VF& t0, VF& t1) {
-    VF t_near = tmin;
-    VF t_far = tmax;
-    for (int a = 0; a < 3; ++a) {
-        const bool negative = p.octant_negative[a];
-        const VF near_plane(negative ? upper[a] : lower[a]);
-        const VF far_plane(negative ? lower[a] : upper[a]);
-        const VF ta = (near_plane - p.org[a]) * p.inv_dir[a];
-        const VF tb = (far_plane - p.org[a]) * p.inv_dir[a];
-        t_near = select(ta > t_near, ta, t_near);
         t_far = select(tb < t_far, tb, t_far);
     }
     t0 = t_near;
@@ -72,8 +59,7 @@ template <bool kOneOctant = false, class VF>
 inline typename VF::Mask slab_test_packet(const float lower[3], const float upper[3], const RayPacket<VF>& p, VF tmax,
                                           VF& t_entry) {
     VF t_exit;
-    if constexpr (kOneOctant) return slab_interval_one_octant(lower, upper, p, p.tmin, tmax, t_entry, t_exit);
-    return slab_interval_packet(lower, upper, p, p.tmin, tmax, t_entry, t_exit);
+    return slab_interval_packet<kOneOctant>(lower, upper, p, p.tmin, tmax, t_entry, t_exit);
 }
 
 template <bool kOneOctant = false, class VF>
