@@ -146,6 +146,36 @@ def test_shadow_bundles_from_different_origins_toward_a_light(rng):
     assert_modes_match(scene, points.astype(np.float32), (light - points).astype(np.float32), tmax=1.0)
 
 
+def test_the_shadow_cache_never_changes_an_answer(rng):
+    """Any-hit packets first test the triangle that last blocked a lane of the thread's
+    previous packet. Packets alternate between rays that the wall blocks (the wall enters
+    the cache) and rays the cached wall must not block: ending just short of it, passing
+    beside its edges, starting behind it, or blocked by another triangle; each tree's
+    packets give the single-ray answers."""
+    wall = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32)
+    floor = np.array([[-4, -4, -3], [4, -4, -3], [4, 4, -3], [-4, 4, -3]], np.float32)
+    vertices = np.concatenate([wall, floor])
+    indices = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]], np.int32)
+    scene = tandem_core.Scene(vertices, indices)
+    n = 4096
+    xy = rng.uniform(-0.9, 0.9, (n, 2)).astype(np.float32)
+    origins = np.column_stack([xy, np.full(n, 2.0, np.float32)])
+    directions = np.tile(np.array([0.0, 0.0, -1.0], np.float32), (n, 1))
+    tmax = np.full(n, 10.0, np.float32)
+    kind = (np.arange(n) // 16) % 5  # whole 16-ray packets of one kind, in turn
+    tmax[kind == 1] = np.nextafter(np.float32(2.0), np.float32(0.0))  # ends just short of the wall
+    beside = kind == 2  # just beyond the wall's edges, onto the floor
+    origins[beside, 0] = np.where(xy[beside, 0] > 0, 1.0, -1.0) * rng.uniform(1.0001, 1.5, beside.sum())
+    origins[kind == 3, 2] = -0.5  # behind the wall, toward the floor
+    directions[kind == 4] = -directions[kind == 4]  # away from everything
+    candidates = [(tree, mode) for tree in ("bvh", "bsp") for mode in MODES if (tree, mode) != ("bsp", "wide")]
+    hits = assert_same_answers(scene, candidates, origins, directions, tmax=tmax)
+    occluded = scene.occluded(origins, directions, tmax=tmax)
+    assert occluded[kind == 0].all() and not occluded[kind == 1].any() and not occluded[kind == 4].any()
+    assert occluded[kind == 2].all() and occluded[kind == 3].all()
+    assert (hits["prim"][kind == 2] >= 2).all() and (hits["prim"][kind == 3] >= 2).all()
+
+
 def test_bundles_cut_box_tests_and_report_fallbacks(rng):
     scene, _, _ = room_scene()
     rays = camera_rays(View((4.0, -4.0, 3.0), (0.0, 0.0, -1.0), (0, 0, 1)), 128, 128)
