@@ -147,11 +147,11 @@ def test_shadow_bundles_from_different_origins_toward_a_light(rng):
 
 
 def test_the_shadow_cache_never_changes_an_answer(rng):
-    """Any-hit packets first test the triangle that last blocked a lane of the thread's
-    previous packet. Packets alternate between rays that the wall blocks (the wall enters
-    the cache) and rays the cached wall must not block: ending just short of it, passing
-    beside its edges, starting behind it, or blocked by another triangle; each tree's
-    packets give the single-ray answers."""
+    """The BVH's any-hit packets first test the triangle that last blocked a lane of the
+    thread's previous packet. Packets alternate between rays that the wall blocks (the
+    wall enters the cache) and rays the cached wall must not block: ending just short of
+    it, passing beside its edges, starting behind it, or leaving everything; every tree's
+    packets and bundles give the single-ray answers."""
     wall = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32)
     floor = np.array([[-4, -4, -3], [4, -4, -3], [4, 4, -3], [-4, 4, -3]], np.float32)
     vertices = np.concatenate([wall, floor])

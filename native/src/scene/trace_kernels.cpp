@@ -107,8 +107,8 @@ struct KdKernels {
     template <Query Q>
     bool single(const Ray& r, Hit& h, TraceStats& s) const { return trace_kd_single<Q>(tree, r, h, s); }
     template <Query Q>
-    void packet(const RayPacket4& p, PacketHits& h, vbool4& o, TraceStats& s, BlockerCache& blockers) const {
-        trace_kd_packet<Q>(tree, p, h, o, s, &blockers);
+    void packet(const RayPacket4& p, PacketHits& h, vbool4& o, TraceStats& s, BlockerCache& /*blockers*/) const {
+        trace_kd_packet<Q>(tree, p, h, o, s);
     }
     template <Query Q>
     void bundle(const RayPacket4* p, int n, BundleResult& r, TraceStats& s) const { trace_kd_bundle<Q>(tree, p, n, r, s); }

@@ -18,7 +18,6 @@
 #include "../accel/bvh_build.h"
 #include "../accel/bvh_node.h"
 #include "../accel/stats.h"
-#include "blocker_cache.h"
 #include "hit_update.h"
 #include "packet.h"
 #include "query.h"
@@ -27,6 +26,16 @@
 
 namespace tandem {
 TANDEM_ISA_BEGIN
+
+// The leaf triangle (an index into Bvh::tris) that last blocked a lane of an any-hit
+// packet, which a thread's next packet tests before it walks the tree (Haines & Greenberg's
+// shadow cache, 1986): neighbouring AO and shadow rays are often blocked by the same wall.
+// A hit on it is a hit of the ray, which is all an any-hit search answers, so the cache
+// changes the work, never an answer.
+struct BlockerCache {
+    static constexpr std::uint32_t kNone = ~0u;
+    std::uint32_t tri = kNone;
+};
 
 namespace detail {
 

@@ -15,7 +15,6 @@
 
 #include "../accel/kd_node.h"
 #include "../accel/stats.h"
-#include "blocker_cache.h"
 #include "../simd/vfloat4.h"
 #include "hit_update.h"
 #include "kd_single.h"
@@ -100,7 +99,7 @@ bool lane_hits_triangle(const RayPacket4& p, int lane, const LeafTriangle& tri, 
 template <Query kQuery>
 void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uint32_t root, float t0, float t1,
                        const vfloat4 axis_reach_packet[3], PacketHits& best, vbool4& occluded, vbool4& active,
-                       PacketMailbox& mailbox, std::uint64_t& steps, std::uint64_t& tri_tests, BlockerCache* blockers) {
+                       PacketMailbox& mailbox, std::uint64_t& steps, std::uint64_t& tri_tests) {
     float org[3], inv_dir[3], axis_reach[3];
     bool parallel[3];
     std::uint32_t near_side[3];  // child the lane enters first on a split of this axis: 0 below, 1 above
@@ -176,7 +175,6 @@ void walk_lane_subtree(const KdTree& kd, const RayPacket4& p, int lane, std::uin
                     const vbool4 hit = vbool4::from_bits(bit);
                     occluded = occluded | hit;
                     active = andnot(active, hit);
-                    if (blockers) blockers->tri = kd.refs[i];
                     return;
                 } else {
                     if (th.t < best_t || (th.t == best_t && tri.prim < best_prim)) {
@@ -225,7 +223,7 @@ struct PacketAxes {
 template <Query kQuery, bool kMixed>
 void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfloat4 t0, vfloat4 t1,
                         const PacketAxes& axes, PacketHits& best, vbool4& occluded, vbool4& active,
-                        std::uint64_t& steps, std::uint64_t& tri_tests, BlockerCache* blockers) {
+                        std::uint64_t& steps, std::uint64_t& tri_tests) {
     struct Entry {
         std::uint32_t node;
         vfloat4 t0, t1;
@@ -249,7 +247,7 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
             if (!(lane_bits & (lane_bits - 1))) {
                 const int lane = first_lane(lane_bits);
                 walk_lane_subtree<kQuery>(kd, p, lane, current, t0[lane], t1[lane], axes.axis_reach, best, occluded,
-                                          active, mailbox, steps, tri_tests, blockers);
+                                          active, mailbox, steps, tri_tests);
             } else {
                 ++steps;
                 const int a = node.axis();
@@ -322,7 +320,6 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
                     const int lane = first_lane(testing);
                     if (!lane_hits_triangle<kQuery>(p, lane, tri, best)) continue;
                     if constexpr (kQuery == Query::Any) {
-                        if (blockers) blockers->tri = kd.refs[i];
                         const vbool4 hit = vbool4::from_bits(testing);
                         occluded = occluded | hit;
                         active = andnot(active, hit);
@@ -336,7 +333,6 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
                 const vbool4 hit = intersect_triangle_packet(p, tri, lanes, best.cull, th);
                 if (hit.none()) continue;
                 if constexpr (kQuery == Query::Any) {
-                    if (blockers) blockers->tri = kd.refs[i];
                     occluded = occluded | hit;
                     active = andnot(active, hit);
                     lanes = lanes & active;
@@ -368,23 +364,10 @@ void traverse_kd_packet(const KdTree& kd, const RayPacket4& p, vbool4 lanes, vfl
     }
 }
 
-// Traverses the lanes in `subset`, whatever their direction signs. Any hit: the blocker
-// cache's triangle is tested first (blocker_cache.h), and the triangle that blocks a lane
-// is recorded in it.
+// Traverses the lanes in `subset`, whatever their direction signs.
 template <Query kQuery>
 void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, PacketHits& best, vbool4& occluded,
-                     vbool4& active, TraceStats& stats, BlockerCache* blockers) {
-    if constexpr (kQuery == Query::Any) {
-        if (blockers && blockers->tri != BlockerCache::kNone) {
-            stats.tri_tests += kPacketWidth;
-            PacketTriangleHit th;
-            const vbool4 hit = intersect_triangle_packet(p, kd.tris[blockers->tri], active, best.cull, th);
-            occluded = occluded | hit;
-            active = andnot(active, hit);
-            subset = subset & active;
-            if (active.none()) return;
-        }
-    }
+                     vbool4& active, TraceStats& stats) {
     vfloat4 t0, t1;
     ++stats.box_tests;
     const vbool4 lanes = subset & clip_packet_to_box(kd.bounds, p, t0, t1);
@@ -410,9 +393,9 @@ void trace_kd_subset(const KdTree& kd, const RayPacket4& p, vbool4 subset, Packe
     }
     std::uint64_t steps = 0, tri_tests = 0;  // counted locally, added to stats once
     if (mixed) {
-        traverse_kd_packet<kQuery, true>(kd, p, lanes, t0, t1, axes, best, occluded, active, steps, tri_tests, blockers);
+        traverse_kd_packet<kQuery, true>(kd, p, lanes, t0, t1, axes, best, occluded, active, steps, tri_tests);
     } else {
-        traverse_kd_packet<kQuery, false>(kd, p, lanes, t0, t1, axes, best, occluded, active, steps, tri_tests, blockers);
+        traverse_kd_packet<kQuery, false>(kd, p, lanes, t0, t1, axes, best, occluded, active, steps, tri_tests);
     }
     stats.box_tests += steps;
     stats.tri_tests += tri_tests;
@@ -442,18 +425,16 @@ void trace_kd_lane(const KdTree& kd, const RayPacket4& p, int lane, PacketHits& 
 
 }  // namespace detail
 
-// `best` must have been started with begin_packet_search(). Any-hit searches given
-// `blockers` test its triangle first and record in it the triangle that blocks a lane
-// (shadow rays 1.1x as fast; AO rays unchanged).
+// `best` must have been started with begin_packet_search().
 template <Query kQuery>
 void trace_kd_packet(const KdTree& kd, const RayPacket4& packet, PacketHits& best, vbool4& occluded,
-                     TraceStats& stats, BlockerCache* blockers = nullptr) {
+                     TraceStats& stats) {
     if (kd.tris.empty() || packet.valid.none()) return;
     stats.rays += static_cast<std::uint64_t>(__builtin_popcount(static_cast<unsigned>(packet.valid.bits())));
     const int valid = packet.valid.bits();
     if (valid & (valid - 1)) {
         vbool4 active = packet.valid;
-        detail::trace_kd_subset<kQuery>(kd, packet, packet.valid, best, occluded, active, stats, blockers);
+        detail::trace_kd_subset<kQuery>(kd, packet, packet.valid, best, occluded, active, stats);
     } else {
         // A lone valid lane: the scalar kernel does the same work cheaper.
         detail::trace_kd_lane<kQuery>(kd, packet, first_lane(valid), best, occluded, stats);
