@@ -8,7 +8,7 @@ from meshes import grid, room_with_objects, sphere, triangle_soup
 from oracle import assert_same_answers
 
 import tandem_core
-from tools.rays import View, camera_rays, tile_order_pixels
+from tools.rays import RaySet, View, camera_rays, packets_in_random_order, tile_order_pixels
 
 MODES = ("simd", "bundle", "wide")
 
@@ -34,6 +34,21 @@ def test_camera_rays_come_in_square_blocks_of_4_16_and_64(tile):
         gx, gy = x.reshape(-1, group), y.reshape(-1, group)
         assert (gx.max(1) - gx.min(1) == side - 1).all() and (gy.max(1) - gy.min(1) == side - 1).all()
         assert (gx.min(1) % side == 0).all() and (gy.min(1) % side == 0).all()
+
+
+def test_packets_in_random_order_keep_each_packet_whole():
+    """The benchmark's shuffled AO diagnostic: the same rays, each packet's 4 together and
+    in order, the packets permuted, a partial last packet left last."""
+    count = 4 * 50 + 3
+    ids = np.arange(count, dtype=np.float32)
+    rays = RaySet(np.column_stack([ids, ids, ids]), np.ones((count, 3), np.float32), ids.copy(), "occluded")
+    shuffled = packets_in_random_order(rays)
+    order = shuffled.tmax.astype(int)
+    assert sorted(order.tolist()) == list(range(count)) and order.tolist() != list(range(count))
+    packets = order[:200].reshape(-1, 4)
+    assert (packets % 4 == np.arange(4)).all() and (np.diff(packets, axis=1) == 1).all()
+    assert order[200:].tolist() == [200, 201, 202]
+    assert np.array_equal(shuffled.origins[:, 0], shuffled.tmax)
 
 
 def test_coherent_camera_tiles():

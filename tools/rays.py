@@ -181,6 +181,22 @@ def ao_rays(surface, length, seed=7, cell_size=AO_PACKET_CELL):
     return RaySet(origins, directions.astype(np.float32), np.full(n, length, np.float32), "occluded")
 
 
+def packets_in_random_order(rays, lanes=4, seed=3):
+    """The same rays and packets, the whole packets in a random order (the partial last one
+    stays last): no packet follows its neighbour, so single rays lose the path their
+    neighbour has just walked (a diagnostic: what the benchmark's tile order gives them)."""
+    packets = rays.count // lanes
+    order = np.random.default_rng(seed).permutation(packets)
+    whole = (order[:, None] * lanes + np.arange(lanes)).ravel()
+    index = np.concatenate([whole, np.arange(packets * lanes, rays.count)])
+    return RaySet(
+        np.ascontiguousarray(rays.origins[index]),
+        np.ascontiguousarray(rays.directions[index]),
+        np.ascontiguousarray(rays.tmax[index]),
+        rays.query,
+    )
+
+
 def one_origin_per_packet(rays, lanes=4):
     """The rays with every whole packet's origins replaced by its first ray's: the packet's
     directions from one point (a diagnostic: what the spread of origins costs a packet)."""
