@@ -241,7 +241,8 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     assert (tmp_path / "bench-packet-sizes.png").stat().st_size > 0
     coherence = [r for r in records if r["kind"] == "packet_coherence"]
     assert {(r["scene"], r["ray_type"]) for r in coherence} == {
-        ("demo", ray_type) for ray_type in ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled")
+        ("demo", ray_type)
+        for ray_type in ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays")
     }
     for r in coherence:
         # A packet of 4 copies of a ray answers, lane by lane, as that ray alone.

@@ -70,6 +70,7 @@ from tools.rays import (  # noqa: E402
     camera_rays,
     one_origin_per_packet,
     packets_in_random_order,
+    rays_in_random_order,
     reflection_rays,
     shadow_rays,
     surface_hits,
@@ -164,7 +165,8 @@ def machine_record():
 def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
     primary = camera_rays(spec.view, width, height)
     sets = {"primary": primary}
-    if {"shadow", "secondary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled"} & set(ray_types):
+    needs_hits = {"shadow", "secondary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays"}
+    if needs_hits & set(ray_types):
         hits = tandem_scene.intersect(primary.origins, primary.directions, threads=0)
         surface = surface_hits(mesh.vertices, mesh.indices, primary, hits)
         diagonal = float(np.linalg.norm(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))
@@ -172,14 +174,16 @@ def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
         sets["secondary"] = reflection_rays(surface)
         sets["ao"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal)
         # Diagnostics of the AO packets' coherence (--packet-coherence): the AO rays with one
-        # direction sample per packet, with one origin per packet, and their packets in a
-        # random order.
+        # direction sample per packet, with one origin per packet, their packets in a random
+        # order, and the rays themselves in a random order.
         if "ao-one-sample" in ray_types:
             sets["ao-one-sample"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal, cell_size=0.0)
         if "ao-one-origin" in ray_types:
             sets["ao-one-origin"] = one_origin_per_packet(sets["ao"])
         if "ao-shuffled" in ray_types:
             sets["ao-shuffled"] = packets_in_random_order(sets["ao"])
+        if "ao-random-rays" in ray_types:
+            sets["ao-random-rays"] = rays_in_random_order(sets["ao"])
     return {name: sets[name] for name in ray_types}
 
 

@@ -16,9 +16,9 @@ From these:
   - speedup: the packets' actual gain on the ray set, below the ceiling by what
     divergence (lanes that part ways near the leaves) costs.
 
-Ray sets: primary and AO rays, and three AO diagnostics (see RAY_TYPES): "ao-one-sample",
-one direction sample per packet, "ao-one-origin", one origin per packet, and
-"ao-shuffled", the AO packets in a random order.
+Ray sets: primary and AO rays, and four AO diagnostics (see RAY_TYPES): "ao-one-sample",
+one direction sample per packet, "ao-one-origin", one origin per packet, "ao-shuffled",
+the AO packets in a random order, and "ao-random-rays", the AO rays in a random order.
 
 Records: {"kind": "packet_coherence", "scene", "triangles", "ray_type", "tree": "bsp",
 "rays", "lead_rays", "single_seconds", "simd_seconds", "lead_single_seconds",
@@ -38,13 +38,14 @@ import tandem_core
 from tools.rays import RaySet
 from tools.scenes import load_scene
 
-# Besides the benchmark's primary and AO rays, three AO diagnostics: one direction sample per
+# Besides the benchmark's primary and AO rays, four AO diagnostics: one direction sample per
 # packet (each lane's direction that sample in its own hit's frame: the most a renderer could
 # correlate its packets' samples), and the AO rays with each packet's origins replaced by its
-# first ray's, which show which spread parts the lanes; and the AO packets in a random
-# order, which shows what the tile order, where a ray follows its neighbour, gives single
-# rays and packets.
-RAY_TYPES = ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled")
+# first ray's, which show which spread parts the lanes; the AO packets in a random order,
+# which shows what the tile order, where a ray follows its neighbour, gives single rays and
+# packets; and the AO rays in a random order, whose packets' lanes part at once, which shows
+# what the packet kernel's parted steps cost against single rays in the same order.
+RAY_TYPES = ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays")
 LANES = 4  # a 2x2 packet
 
 

@@ -197,6 +197,19 @@ def packets_in_random_order(rays, lanes=4, seed=3):
     )
 
 
+def rays_in_random_order(rays, seed=5):
+    """The same rays in a random order, so each packet's lanes come from anywhere in the
+    image (a diagnostic: what a packet costs once its lanes have parted, against single
+    rays in the same order)."""
+    index = np.random.default_rng(seed).permutation(rays.count)
+    return RaySet(
+        np.ascontiguousarray(rays.origins[index]),
+        np.ascontiguousarray(rays.directions[index]),
+        np.ascontiguousarray(rays.tmax[index]),
+        rays.query,
+    )
+
+
 def one_origin_per_packet(rays, lanes=4):
     """The rays with every whole packet's origins replaced by its first ray's: the packet's
     directions from one point (a diagnostic: what the spread of origins costs a packet)."""
