@@ -165,8 +165,7 @@ def machine_record():
 def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
     primary = camera_rays(spec.view, width, height)
     sets = {"primary": primary}
-    needs_hits = {"shadow", "secondary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays"}
-    if needs_hits & set(ray_types):
+    if set(ray_types) - {"primary"}:  # every other set starts at the primary hits
         hits = tandem_scene.intersect(primary.origins, primary.directions, threads=0)
         surface = surface_hits(mesh.vertices, mesh.indices, primary, hits)
         diagonal = float(np.linalg.norm(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))

@@ -35,7 +35,6 @@ import time
 import numpy as np
 
 import tandem_core
-from tools.rays import RaySet
 from tools.scenes import load_scene
 
 # Besides the benchmark's primary and AO rays, four AO diagnostics: one direction sample per
@@ -52,17 +51,7 @@ LANES = 4  # a 2x2 packet
 def _lead_and_copies(rays):
     """The first ray of every whole packet, and those rays each repeated LANES times."""
     lead = np.arange(0, rays.count - rays.count % LANES, LANES)
-    copies = np.repeat(lead, LANES)
-
-    def take(index):
-        return RaySet(
-            np.ascontiguousarray(rays.origins[index]),
-            np.ascontiguousarray(rays.directions[index]),
-            np.ascontiguousarray(rays.tmax[index]),
-            rays.query,
-        )
-
-    return take(lead), take(copies)
+    return rays.take(lead), rays.take(np.repeat(lead, LANES))
 
 
 def _repeat_answers(answers):

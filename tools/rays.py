@@ -34,6 +34,15 @@ class RaySet:
     def count(self):
         return int(self.origins.shape[0])
 
+    def take(self, index):
+        """The rays at `index`, in that order, as contiguous arrays (the kernels read rows)."""
+        return RaySet(
+            np.ascontiguousarray(self.origins[index]),
+            np.ascontiguousarray(self.directions[index]),
+            np.ascontiguousarray(self.tmax[index]),
+            self.query,
+        )
+
 
 def _basis(view):
     eye = np.asarray(view.eye, dtype=np.float64)
@@ -188,26 +197,14 @@ def packets_in_random_order(rays, lanes=4, seed=3):
     packets = rays.count // lanes
     order = np.random.default_rng(seed).permutation(packets)
     whole = (order[:, None] * lanes + np.arange(lanes)).ravel()
-    index = np.concatenate([whole, np.arange(packets * lanes, rays.count)])
-    return RaySet(
-        np.ascontiguousarray(rays.origins[index]),
-        np.ascontiguousarray(rays.directions[index]),
-        np.ascontiguousarray(rays.tmax[index]),
-        rays.query,
-    )
+    return rays.take(np.concatenate([whole, np.arange(packets * lanes, rays.count)]))
 
 
 def rays_in_random_order(rays, seed=5):
     """The same rays in a random order, so each packet's lanes come from anywhere in the
     image (a diagnostic: what a packet costs once its lanes have parted, against single
     rays in the same order)."""
-    index = np.random.default_rng(seed).permutation(rays.count)
-    return RaySet(
-        np.ascontiguousarray(rays.origins[index]),
-        np.ascontiguousarray(rays.directions[index]),
-        np.ascontiguousarray(rays.tmax[index]),
-        rays.query,
-    )
+    return rays.take(np.random.default_rng(seed).permutation(rays.count))
 
 
 def one_origin_per_packet(rays, lanes=4):
