@@ -242,7 +242,15 @@ def test_bench_quick_writes_records_that_agree_with_embree(tmp_path):
     coherence = [r for r in records if r["kind"] == "packet_coherence"]
     assert {(r["scene"], r["ray_type"]) for r in coherence} == {
         ("demo", ray_type)
-        for ray_type in ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays")
+        for ray_type in (
+            "primary",
+            "ao",
+            "ao-one-sample",
+            "ao-one-origin",
+            "ao-shuffled",
+            "ao-random-rays",
+            "ao-per-point",
+        )
     }
     for r in coherence:
         # A packet of 4 copies of a ray answers, lane by lane, as that ray alone.

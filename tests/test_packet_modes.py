@@ -8,7 +8,15 @@ from meshes import grid, room_with_objects, sphere, triangle_soup
 from oracle import assert_same_answers
 
 import tandem_core
-from tools.rays import RaySet, View, camera_rays, packets_in_random_order, tile_order_pixels
+from tools.rays import (
+    RaySet,
+    SurfaceHits,
+    View,
+    ao_rays_per_point,
+    camera_rays,
+    packets_in_random_order,
+    tile_order_pixels,
+)
 
 MODES = ("simd", "bundle", "wide")
 
@@ -49,6 +57,39 @@ def test_packets_in_random_order_keep_each_packet_whole():
     assert (packets % 4 == np.arange(4)).all() and (np.diff(packets, axis=1) == 1).all()
     assert order[200:].tolist() == [200, 201, 202]
     assert np.array_equal(shuffled.origins[:, 0], shuffled.tmax)
+
+
+def test_ao_rays_per_point_pack_neighbouring_strata_of_one_point():
+    """The paper's AO workload in the benchmark: side^2 rays from every side^2-th hit, each
+    2x2 packet from one origin with its 4 samples in one 2x2 block of strata, one sample in
+    every stratum of a point."""
+    rng = np.random.default_rng(1)
+    side, hits = 6, 3 * 36 + 5
+    normals = rng.normal(size=(hits, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    surface = SurfaceHits(rng.random((hits, 3)) * 10, normals, np.ones(hits, bool), -normals)
+    rays = ao_rays_per_point(surface, 2.5, side=side)
+    per_point = side * side
+    assert rays.count == 4 * per_point and rays.query == "occluded" and (rays.tmax == 2.5).all()
+    points = np.repeat(np.arange(0, hits, per_point), per_point)
+    normal = normals[points]
+    d = rays.directions.astype(np.float64)
+    assert np.allclose(np.linalg.norm(d, axis=1), 1, atol=1e-6)
+    cos = np.einsum("ij,ij->i", d, normal)
+    assert (cos > 0).all()
+    packet_origins = rays.origins.reshape(-1, 4, 3)
+    assert (packet_origins == packet_origins[:, :1]).all()
+    assert (rays.origins.reshape(4, per_point, 3) == rays.origins.reshape(4, per_point, 3)[:, :1]).all()
+    # r1 = 1 - cos^2 (the sample's first coordinate): a packet's four lie in two adjacent
+    # strata of width 1/side, and a point's 36 fill every stratum of r1 equally.
+    r1 = 1 - cos**2
+    stratum = np.floor(np.clip(r1, 0, 1 - 1e-9) * side).astype(int)
+    packets = stratum.reshape(-1, 4)
+    assert (packets.max(1) - packets.min(1) <= 1).all() and (packets.min(1) % 2 == 0).all()
+    for point in stratum.reshape(4, per_point):
+        assert np.bincount(point, minlength=side).tolist() == [side] * side
+    with pytest.raises(ValueError, match="even"):
+        ao_rays_per_point(surface, 2.5, side=5)
 
 
 def test_coherent_camera_tiles():

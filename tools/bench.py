@@ -67,6 +67,7 @@ from tools.packet_sizes import packet_size_markdown, run_packet_sizes  # noqa: E
 from tools.plots import error_vs_time_plot, packet_size_plot, walkthrough_plot  # noqa: E402
 from tools.rays import (  # noqa: E402
     ao_rays,
+    ao_rays_per_point,
     camera_rays,
     one_origin_per_packet,
     packets_in_random_order,
@@ -174,7 +175,8 @@ def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
         sets["ao"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal)
         # Diagnostics of the AO packets' coherence (--packet-coherence): the AO rays with one
         # direction sample per packet, with one origin per packet, their packets in a random
-        # order, and the rays themselves in a random order.
+        # order, the rays themselves in a random order, and the paper's AO workload (many
+        # rays from each of fewer points).
         if "ao-one-sample" in ray_types:
             sets["ao-one-sample"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal, cell_size=0.0)
         if "ao-one-origin" in ray_types:
@@ -183,6 +185,8 @@ def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
             sets["ao-shuffled"] = packets_in_random_order(sets["ao"])
         if "ao-random-rays" in ray_types:
             sets["ao-random-rays"] = rays_in_random_order(sets["ao"])
+        if "ao-per-point" in ray_types:
+            sets["ao-per-point"] = ao_rays_per_point(surface, AO_LENGTH_FRACTION * diagonal)
     return {name: sets[name] for name in ray_types}
 
 

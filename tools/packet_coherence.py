@@ -16,9 +16,11 @@ From these:
   - speedup: the packets' actual gain on the ray set, below the ceiling by what
     divergence (lanes that part ways near the leaves) costs.
 
-Ray sets: primary and AO rays, and four AO diagnostics (see RAY_TYPES): "ao-one-sample",
+Ray sets: primary and AO rays, and five AO diagnostics (see RAY_TYPES): "ao-one-sample",
 one direction sample per packet, "ao-one-origin", one origin per packet, "ao-shuffled",
-the AO packets in a random order, and "ao-random-rays", the AO rays in a random order.
+the AO packets in a random order, "ao-random-rays", the AO rays in a random order, and
+"ao-per-point", the paper's AO workload: 196 rays from each of fewer points, each packet
+four neighbouring strata of one point's hemisphere.
 
 Records: {"kind": "packet_coherence", "scene", "triangles", "ray_type", "tree": "bsp",
 "rays", "lead_rays", "single_seconds", "simd_seconds", "lead_single_seconds",
@@ -43,8 +45,9 @@ from tools.scenes import load_scene
 # first ray's, which show which spread parts the lanes; the AO packets in a random order,
 # which shows what the tile order, where a ray follows its neighbour, gives single rays and
 # packets; and the AO rays in a random order, whose packets' lanes part at once, which shows
-# what the packet kernel's parted steps cost against single rays in the same order.
-RAY_TYPES = ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays")
+# what the packet kernel's parted steps cost against single rays in the same order; and the
+# paper's AO rays (its section 4: about 200 per AO point), whose packets share one origin.
+RAY_TYPES = ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays", "ao-per-point")
 LANES = 4  # a 2x2 packet
 
 

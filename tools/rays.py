@@ -168,26 +168,57 @@ AO_PACKET_CELL = 0.125
 AO_LANE_OFFSETS = np.array([[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]])
 
 
+def _cosine_directions(samples, normals):
+    """Cosine-weighted hemisphere directions about `normals` for unit-square `samples`
+    (r1: the squared radius of the disc point, r2: its angle in turns)."""
+    helper = np.where(np.abs(normals[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    tangent = np.cross(helper, normals)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    bitangent = np.cross(normals, tangent)
+    r1, r2 = samples[:, 0], samples[:, 1]
+    radius, phi = np.sqrt(r1), 2 * np.pi * r2
+    local = np.stack([radius * np.cos(phi), radius * np.sin(phi), np.sqrt(np.maximum(0.0, 1 - r1))], axis=1)
+    return local[:, :1] * tangent + local[:, 1:2] * bitangent + local[:, 2:] * normals
+
+
 def ao_rays(surface, length, seed=7, cell_size=AO_PACKET_CELL):
     """One cosine-hemisphere ray per primary hit, 4 consecutive rays (a 2x2 packet) sharing
     one stratified sample cell of side `cell_size` (0: one sample for the whole packet, each
     lane's direction that sample in its own hit's frame)."""
     rng = np.random.default_rng(seed)
     n = surface.points.shape[0]
-    normal = surface.normals
-    helper = np.where(np.abs(normal[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
-    tangent = np.cross(helper, normal)
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    bitangent = np.cross(normal, tangent)
     groups = (n + 3) // 4
     cell = rng.random((groups, 2)) * (1.0 - cell_size)
     samples = (cell[:, None, :] + AO_LANE_OFFSETS[None, :, :] * cell_size).reshape(-1, 2)[:n]
-    r1, r2 = samples[:, 0], samples[:, 1]
-    radius, phi = np.sqrt(r1), 2 * np.pi * r2
-    local = np.stack([radius * np.cos(phi), radius * np.sin(phi), np.sqrt(np.maximum(0.0, 1 - r1))], axis=1)
-    directions = local[:, :1] * tangent + local[:, 1:2] * bitangent + local[:, 2:] * normal
+    directions = _cosine_directions(samples, surface.normals)
     origins = offset_ray_origin(surface.points, surface.normals)
     return RaySet(origins, directions.astype(np.float32), np.full(n, length, np.float32), "occluded")
+
+
+# The paper's AO workload (its section 4): about 200 hemisphere rays per AO point, packed
+# into 2x2 packets. 196 = 14 x 14 strata, an even side so that 2x2 blocks tile the square.
+AO_STRATA_SIDE = 14
+
+
+def ao_rays_per_point(surface, length, side=AO_STRATA_SIDE, seed=9):
+    """side x side cosine-hemisphere rays from every (side^2)-th primary hit (as many rays
+    as the hits), one jittered sample per stratum; each 2x2 packet the 4 strata of one
+    2x2 block, the most coherent packing of one point's rays (a diagnostic: the paper's
+    AO packets, all four lanes from one origin)."""
+    if side % 2:
+        raise ValueError(f"the strata side must be even (2x2 blocks of strata), got {side}")
+    per_point = side * side
+    points = np.arange(0, surface.points.shape[0], per_point)
+    block = np.array([[0, 0], [1, 0], [0, 1], [1, 1]])
+    corners = np.array([[i, j] for j in range(0, side, 2) for i in range(0, side, 2)])
+    strata = (corners[:, None, :] + block[None, :, :]).reshape(-1, 2)  # packet by packet
+    jitter = np.random.default_rng(seed).random((points.size, per_point, 2))
+    samples = ((strata[None, :, :] + jitter) / side).reshape(-1, 2)
+    normals = np.repeat(surface.normals[points], per_point, axis=0)
+    directions = _cosine_directions(samples, normals)
+    origins = np.repeat(offset_ray_origin(surface.points[points], surface.normals[points]), per_point, axis=0)
+    count = origins.shape[0]
+    return RaySet(origins, directions.astype(np.float32), np.full(count, length, np.float32), "occluded")
 
 
 def packets_in_random_order(rays, lanes=4, seed=3):
