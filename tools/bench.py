@@ -170,15 +170,16 @@ def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
         hits = tandem_scene.intersect(primary.origins, primary.directions, threads=0)
         surface = surface_hits(mesh.vertices, mesh.indices, primary, hits)
         diagonal = float(np.linalg.norm(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))
+        ao_length = AO_LENGTH_FRACTION * diagonal
         sets["shadow"] = shadow_rays(surface, spec.light)
         sets["secondary"] = reflection_rays(surface)
-        sets["ao"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal)
+        sets["ao"] = ao_rays(surface, ao_length)
         # Diagnostics of the AO packets' coherence (--packet-coherence): the AO rays with one
         # direction sample per packet, with one origin per packet, their packets in a random
         # order, the rays themselves in a random order, and the paper's AO workload (many
         # rays from each of fewer points).
         if "ao-one-sample" in ray_types:
-            sets["ao-one-sample"] = ao_rays(surface, AO_LENGTH_FRACTION * diagonal, cell_size=0.0)
+            sets["ao-one-sample"] = ao_rays(surface, ao_length, cell_size=0.0)
         if "ao-one-origin" in ray_types:
             sets["ao-one-origin"] = one_origin_per_packet(sets["ao"])
         if "ao-shuffled" in ray_types:
@@ -186,7 +187,7 @@ def build_ray_sets(spec, mesh, tandem_scene, ray_types, width, height):
         if "ao-random-rays" in ray_types:
             sets["ao-random-rays"] = rays_in_random_order(sets["ao"])
         if "ao-per-point" in ray_types:
-            sets["ao-per-point"] = ao_rays_per_point(surface, AO_LENGTH_FRACTION * diagonal)
+            sets["ao-per-point"] = ao_rays_per_point(surface, ao_length)
     return {name: sets[name] for name in ray_types}
 
 

@@ -39,12 +39,12 @@ import numpy as np
 import tandem_core
 from tools.scenes import load_scene
 
-# Besides the benchmark's primary and AO rays, four AO diagnostics: one direction sample per
+# Besides the benchmark's primary and AO rays, five AO diagnostics: one direction sample per
 # packet (each lane's direction that sample in its own hit's frame: the most a renderer could
-# correlate its packets' samples), and the AO rays with each packet's origins replaced by its
+# correlate its packets' samples) and the AO rays with each packet's origins replaced by its
 # first ray's, which show which spread parts the lanes; the AO packets in a random order,
 # which shows what the tile order, where a ray follows its neighbour, gives single rays and
-# packets; and the AO rays in a random order, whose packets' lanes part at once, which shows
+# packets; the AO rays in a random order, whose packets' lanes part at once, which shows
 # what the packet kernel's parted steps cost against single rays in the same order; and the
 # paper's AO rays (its section 4: about 200 per AO point), whose packets share one origin.
 RAY_TYPES = ("primary", "ao", "ao-one-sample", "ao-one-origin", "ao-shuffled", "ao-random-rays", "ao-per-point")

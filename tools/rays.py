@@ -214,9 +214,9 @@ def ao_rays_per_point(surface, length, side=AO_STRATA_SIDE, seed=9):
     strata = (corners[:, None, :] + block[None, :, :]).reshape(-1, 2)  # packet by packet
     jitter = np.random.default_rng(seed).random((points.size, per_point, 2))
     samples = ((strata[None, :, :] + jitter) / side).reshape(-1, 2)
-    normals = np.repeat(surface.normals[points], per_point, axis=0)
-    directions = _cosine_directions(samples, normals)
-    origins = np.repeat(offset_ray_origin(surface.points[points], surface.normals[points]), per_point, axis=0)
+    point_normals = surface.normals[points]
+    directions = _cosine_directions(samples, np.repeat(point_normals, per_point, axis=0))
+    origins = np.repeat(offset_ray_origin(surface.points[points], point_normals), per_point, axis=0)
     count = origins.shape[0]
     return RaySet(origins, directions.astype(np.float32), np.full(count, length, np.float32), "occluded")
 
